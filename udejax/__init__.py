@@ -1,0 +1,50 @@
+"""udejax: a differentiable JAX simulator of UDE-based variable impedance control.
+
+Float64 is switched on at import, unless the environment variable
+``JAX_ENABLE_X64`` is set, in which case JAX's own setting is left alone
+(``JAX_ENABLE_X64=0`` gives float32). ``Scenario.astype(jnp.float32)`` gives
+a float32 rollout in a float64 session.
+"""
+
+import os as _os
+
+import jax as _jax
+
+if "JAX_ENABLE_X64" not in _os.environ:
+    _jax.config.update("jax_enable_x64", True)
+
+import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
+
+from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
+from ._controller import impedance as impedance  # noqa: E402
+from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
+from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
+from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
+from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
+from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
+from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
+from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402
+from ._plant import forward_dynamics as forward_dynamics  # noqa: E402
+from ._plant import forward_kinematics as forward_kinematics  # noqa: E402
+from ._plant import gravity as gravity, inverse_kinematics as inverse_kinematics  # noqa: E402
+from ._plant import jacobian as jacobian, jacobian_dot as jacobian_dot  # noqa: E402
+from ._plant import kinetic_energy as kinetic_energy, mass_matrix as mass_matrix  # noqa: E402
+from ._plant import potential_energy as potential_energy, reach as reach  # noqa: E402
+from ._reference import Circle as Circle, FunctionReference as FunctionReference  # noqa: E402
+from ._reference import circle as circle  # noqa: E402
+from ._reference import reference_derivatives as reference_derivatives  # noqa: E402
+from ._scenario import Scenario as Scenario, check_scenario as check_scenario  # noqa: E402
+from ._scenario import paper_scenario as paper_scenario  # noqa: E402
+from ._schedules import Constant as Constant, FromFunction as FromFunction  # noqa: E402
+from ._schedules import Sampled as Sampled, Schedule as Schedule  # noqa: E402
+from ._schedules import Sinusoid as Sinusoid, constant as constant  # noqa: E402
+from ._schedules import derivatives as derivatives, from_function as from_function  # noqa: E402
+from ._schedules import sampled as sampled, sinusoid as sinusoid  # noqa: E402
+from ._simulate import MAX_JOINT_RATE as MAX_JOINT_RATE, State as State  # noqa: E402
+from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size  # noqa: E402
+from ._simulate import closed_loop as closed_loop, controller_blocks as controller_blocks  # noqa: E402
+from ._simulate import initial_state as initial_state, simulate as simulate  # noqa: E402
+from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
+from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
+
+__version__ = "0.1.0"

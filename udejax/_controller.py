@@ -1,0 +1,57 @@
+"""The UDE-based variable impedance control laws (16) and (17).
+
+The controller sees only what a robot measures: the end-effector position x,
+its velocity ẋ (full-state law only), the contact force f, the time t, and
+the one model it is given, the constant nominal inertia M_x0. It never sees
+M(q), C(q, q̇) or G(q).
+
+Per axis, with diagonal schedules, the law is F = M_x0 M_d⁻¹ y, where y is the
+output of the MISO filter of ``ude_blocks``:
+
+    (16)  y = H1 ∗ [f + M_d ẍ_d - C_d ė - K_d e] - H2 ∗ [M_d ẋ]
+    (17)  y = H1 ∗ [f + M_d ẍ_d - K_d e] - H3/(τ_d s + 1) ∗ [C_d e] - H4 ∗ [M_d x]
+
+Shapes: ``x, xdot, f, F: (2,)``; controller state ``z: (2, n)``, one row per
+Cartesian axis.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ._reference import reference_derivatives
+
+
+def impedance(scenario, t):
+    """``(M_d, C_d, K_d)`` at time t, each broadcast to ``(2,)``."""
+    return tuple(jnp.broadcast_to(s(t), (2,)) for s in (scenario.Md, scenario.Cd, scenario.Kd))
+
+
+def control_inputs(scenario, t, x, xdot, f):
+    """The signals the UDE blocks filter, ``(2, m)``; m = 2 for (16), 3 for (17)."""
+    xd, vd, ad = reference_derivatives(scenario.reference, t)
+    md, cd, kd = impedance(scenario, t)
+    e = x - xd
+    if scenario.feedback == "full":
+        edot = xdot - vd
+        return jnp.stack([f + md * ad - cd * edot - kd * e, md * xdot], axis=-1)  # (16)
+    return jnp.stack([f + md * ad - kd * e, cd * e, md * x], axis=-1)  # (17)
+
+
+def control(scenario, blocks, t, z, x, xdot, f):
+    """Control force and controller state derivative.
+
+    Args:
+      scenario: the Scenario (schedules, reference, M_x0, feedback mode).
+      blocks: ``StateSpace`` of ``ude_blocks(scenario.filter, ...)``.
+      t: time [s]. z: (2, n) controller state. x: (2,) position [m].
+      xdot: (2,) velocity [m/s]; unused by (17). f: (2,) contact force [N].
+
+    Returns:
+      ``(F, zdot)``: F (2,) Cartesian control force [N]; zdot (2, n).
+    """
+    u = control_inputs(scenario, t, x, xdot, f)
+    zdot = z @ blocks.A.T + u @ blocks.B.T
+    y = z @ blocks.C + u @ blocks.D
+    md = jnp.broadcast_to(scenario.Md(t), (2,))
+    return jnp.broadcast_to(scenario.Mx0, (2,)) / md * y, zdot

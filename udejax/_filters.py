@@ -1,0 +1,313 @@
+"""The UDE filter G_f(s) = N(s)/D(s) and the realization of the UDE blocks.
+
+Polynomials are coefficient vectors, highest power first (numpy's and
+python-control's convention): ``den = [T, 1]`` is Ts + 1.
+
+The control laws (16) and (17) apply the blocks
+
+    H1 = 1/(1 - G_f) = D/(D - N)          H2 = s G_f/(1 - G_f) = sN/(D - N)
+    H3 = s/(1 - G_f) = sD/(D - N)         H4 = s² G_f/(1 - G_f) = s²N/(D - N)
+
+to measured signals. Every block has the denominator D - N, so each law is
+realized as ONE multi-input, single-output linear system per axis, with that
+common denominator. N/D coprime implies no root of D - N is shared by all the
+numerators, so the joint realization is minimal and needs no pole-zero
+cancellation (design/model.md asks for cancellation when blocks are realized
+one by one; the first-order filter gives H1 = 1 + 1/(Ts), H2 = 1/T here too).
+
+D - N usually has roots at s = 0 (a filter with unit DC gain gives
+D(0) = N(0)): the controller holds integrators. The realization keeps them
+apart from the other modes (``StateSpace.n_integrators``) so that a controller
+can start at rest: every non-integrating mode at its equilibrium for the
+initial inputs, every integrator at zero.
+
+H3 has relative degree -1 for every G_f, so (17) as printed is not realizable.
+We realize H3/(τ_d s + 1) instead, with the roll-off time τ_d a field of the
+scenario (default 1e-4 s).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
+
+# Relative tolerance under which a trailing coefficient of D - N counts as an
+# exact root at s = 0 (an integrator of the controller).
+_ZERO_ROOT_RTOL = 1e-12
+
+
+@pytree_dataclass
+class Filter:
+    """A stable, strictly proper low-pass filter G_f(s) = N(s)/D(s).
+
+    num: (p,) and den: (n + 1,) coefficients, highest power first, p ≤ n.
+    integrators: how many roots D - N has at s = 0 (static: it fixes the
+    controller's structure). ``rational`` infers it from concrete
+    coefficients; the paper's constructors know it from their form.
+    """
+
+    num: jax.Array
+    den: jax.Array
+    integrators: int = static_field(default=0)
+
+    @property
+    def order(self) -> int:
+        """Degree n of the denominator."""
+        return self.den.shape[0] - 1
+
+    @property
+    def relative_degree(self) -> int:
+        """deg D - deg N, from the coefficient vectors' lengths."""
+        return self.den.shape[0] - self.num.shape[0]
+
+    def __call__(self, s):
+        """G_f evaluated at complex frequency ``s``."""
+        return jnp.polyval(self.num, s) / jnp.polyval(self.den, s)
+
+
+def _check_filter(num: np.ndarray, den: np.ndarray, where: str) -> None:
+    """Raise ValueError unless N/D is a stable, strictly proper filter."""
+    if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
+        raise ValueError(f"{where}: num and den must be 1-D coefficient vectors")
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        raise ValueError(f"{where}: coefficients must be finite")
+    if den[0] == 0:
+        raise ValueError(f"{where}: the leading coefficient of den must be non-zero")
+    if not np.any(num != 0):
+        raise ValueError(f"{where}: num is zero")
+    lead = np.flatnonzero(num)[0]
+    if den.size - (num.size - lead) < 1:
+        raise ValueError(
+            f"{where}: G_f must be strictly proper (deg num < deg den); got deg num = "
+            f"{num.size - lead - 1}, deg den = {den.size - 1}"
+        )
+    poles = np.roots(den)
+    if poles.size and np.max(poles.real) >= 0:
+        raise ValueError(
+            f"{where}: G_f must be stable; den has a pole at s = {poles[np.argmax(poles.real)]:.6g}"
+        )
+
+
+def _count_zero_roots(num: np.ndarray, den: np.ndarray) -> int:
+    diff = den.copy()
+    diff[den.size - num.size :] -= num
+    scale = np.max(np.abs(den))
+    k = 0
+    for c in diff[::-1]:
+        if abs(c) > _ZERO_ROOT_RTOL * scale:
+            break
+        k += 1
+    return k
+
+
+def rational(num, den, integrators: int | None = None) -> Filter:
+    """G_f(s) = N(s)/D(s) from coefficients, highest power first.
+
+    ``integrators`` (roots of D - N at s = 0) is inferred when the
+    coefficients are concrete; under a transformation such as vmap it must be
+    given. Raises ValueError for an unstable or not strictly proper filter.
+    """
+    num, den = as_float(num), as_float(den)
+    if num.ndim != 1 or den.ndim != 1:
+        raise ValueError(
+            f"rational: num and den must be 1-D coefficient vectors, got shapes "
+            f"{num.shape} and {den.shape}"
+        )
+    if is_concrete(num, den):
+        n_np, d_np = np.asarray(num), np.asarray(den)
+        _check_filter(n_np, d_np, "rational")
+        # Drop leading zeros of num so the static relative degree is exact.
+        lead = int(np.flatnonzero(n_np)[0])
+        num = num[lead:]
+        found = _count_zero_roots(np.asarray(num), d_np)
+        if integrators is None:
+            integrators = found
+        elif integrators != found:
+            raise ValueError(
+                f"rational: integrators={integrators}, but D - N has {found} root(s) at s = 0"
+            )
+    elif integrators is None:
+        raise ValueError(
+            "rational: under jit/vmap/grad the number of roots of D - N at s = 0 cannot be "
+            "inferred; pass integrators=k (k = 1 for a filter with unit DC gain)"
+        )
+    if not 0 <= integrators <= den.shape[0] - 1:
+        raise ValueError(f"rational: integrators must be in [0, {den.shape[0] - 1}]")
+    return Filter(num, den, int(integrators))
+
+
+def first_order(T=0.01) -> Filter:
+    """G_f = 1/(Ts + 1), T [s] (Section IV-B uses T = 0.01)."""
+    T = as_float(T)
+    return _checked(Filter(jnp.ones((1,), T.dtype), jnp.stack([T, jnp.ones_like(T)]), 1), "first_order")
+
+
+def butterworth(T1=0.001) -> Filter:
+    """The second-order Butterworth filter (32): 1/((T1 s)² + √2 T1 s + 1)."""
+    T1 = as_float(T1)
+    one = jnp.ones_like(T1)
+    den = jnp.stack([T1**2, jnp.sqrt(2.0) * T1, one])
+    return _checked(Filter(jnp.ones((1,), T1.dtype), den, 1), "butterworth")
+
+
+def internal_model(T2=10.0, exact: bool = False) -> Filter:
+    """The internal-model filter (33): (T2 s + 2.5)/(s² + T2 s + 0.25π²).
+
+    Taken literally, its DC gain is 2.5/(0.25π²) = 1.013, not 1, and D - N
+    has no root at s = 0 but two real roots ±0.18: one unstable controller
+    mode. ``exact=True`` replaces 2.5 by 0.25π², giving unit DC gain and a
+    double integrator in the controller.
+    """
+    T2 = as_float(T2)
+    one = jnp.ones_like(T2)
+    w2 = 0.25 * jnp.pi**2 * one
+    c = w2 if exact else 2.5 * one
+    return _checked(
+        Filter(jnp.stack([T2, c]), jnp.stack([one, T2, w2]), 2 if exact else 0), "internal_model"
+    )
+
+
+def _checked(filt: Filter, where: str) -> Filter:
+    if is_concrete(filt):
+        _check_filter(np.asarray(filt.num), np.asarray(filt.den), where)
+    return filt
+
+
+# ---------------------------------------------------------------- realization
+
+
+@pytree_dataclass
+class StateSpace:
+    """A multi-input, single-output LTI system ż = A z + B u, y = C z + D u.
+
+    A: (n, n), B: (n, m), C: (n,), D: (m,). The first ``n - n_integrators``
+    states are the non-integrating modes (A's leading block is invertible);
+    the last ``n_integrators`` states form a chain of integrators (A's
+    trailing block is nilpotent). ``inputs`` names the m input channels.
+    """
+
+    A: jax.Array
+    B: jax.Array
+    C: jax.Array
+    D: jax.Array
+    n_integrators: int = static_field(default=0)
+    inputs: tuple = static_field(default=())
+
+    def frequency_response(self, s):
+        """Transfer of each input at complex ``s``: ``(m,)`` complex."""
+        n = self.A.shape[0]
+        if n == 0:
+            return self.D.astype(complex)
+        X = jnp.linalg.solve(s * jnp.eye(n) - self.A, self.B.astype(complex))
+        return self.C @ X + self.D
+
+    def rest_state(self, u0):
+        """State at rest under constant inputs ``u0: (..., m)``: ``(..., n)``.
+
+        Each non-integrating mode sits at its equilibrium (A z + B u0 = 0 on
+        that block); each integrator starts at zero.
+        """
+        n, k = self.A.shape[0], self.n_integrators
+        z = jnp.zeros(u0.shape[:-1] + (n,), u0.dtype)
+        if n == k:
+            return z
+        A11, B1 = self.A[: n - k, : n - k], self.B[: n - k]
+        rhs = u0.reshape(-1, u0.shape[-1]) @ B1.T  # (batch, n - k)
+        z1 = -jnp.linalg.solve(A11, rhs.T).T
+        return z.at[..., : n - k].set(z1.reshape(u0.shape[:-1] + (n - k,)))
+
+
+def _pad_left(p, n):
+    """``p`` as a length-n coefficient vector: zero-padded on the left, or with
+    surplus leading entries dropped (callers only drop structural zeros)."""
+    if p.shape[0] < n:
+        return jnp.concatenate([jnp.zeros((n - p.shape[0],), p.dtype), p])
+    return p[p.shape[0] - n :]
+
+
+def _observer_form(a, rems):
+    """Observable canonical form of Σ_j rems[j](s)/a(s), a monic, deg rems < deg a."""
+    n = a.shape[0] - 1
+    if n == 0:
+        return jnp.zeros((0, 0), a.dtype), jnp.zeros((0, len(rems)), a.dtype), jnp.zeros((0,), a.dtype)
+    A = jnp.zeros((n, n), a.dtype).at[:, 0].set(-a[1:])
+    A = A.at[jnp.arange(n - 1), jnp.arange(1, n)].set(1.0)
+    B = jnp.stack([_pad_left(r, n) for r in rems], axis=1)
+    C = jnp.zeros((n,), a.dtype).at[0].set(1.0)
+    return A, B, C
+
+
+def realize(den_common, numerators, integrators: int, inputs: tuple = ()) -> StateSpace:
+    """Realize y = Σ_j numerators[j](s)/den_common(s) · u_j as a StateSpace.
+
+    ``den_common`` has exactly ``integrators`` roots at s = 0 (its trailing
+    coefficients are treated as zero); each numerator has degree ≤ that of
+    ``den_common``. Splits a(s) = s^k r(s) and writes each proper remainder in
+    partial fractions p_j/r + q_j/s^k, so that the integrators are explicit.
+    """
+    k = integrators
+    lead = den_common[0]
+    a = den_common / lead
+    n = a.shape[0] - 1
+    if k:
+        a = a.at[n + 1 - k :].set(0.0)
+    nums = [_pad_left(b / lead, n + 1) for b in numerators]
+    D = jnp.stack([b[0] for b in nums])
+    rems = [b[1:] - b[0] * a[1:] for b in nums]  # (n,) each, strictly proper part
+    m = n - k
+    r = a[: m + 1]  # a(s) = s^k r(s); r monic of degree m, r(0) != 0
+    if k == 0:
+        A, B, C = _observer_form(r, rems)
+    else:
+        # Solve rem = p s^k + q r for p (deg < m) and q (deg < k): the columns
+        # of S are s^k s^i (i < m) and r s^i (i < k), as length-n vectors.
+        cols = []
+        for i in range(m):
+            e = jnp.zeros((n,), a.dtype).at[n - 1 - i - k].set(1.0)
+            cols.append(e)
+        for i in range(k):
+            shifted = jnp.concatenate([r, jnp.zeros((i,), a.dtype)])
+            cols.append(_pad_left(shifted, n))
+        S = jnp.stack(cols, axis=1)
+        coef = jnp.linalg.solve(S, jnp.stack(rems, axis=1))  # (n, inputs)
+        p = [coef[:m, j][::-1] for j in range(len(rems))]
+        q = [coef[m:, j][::-1] for j in range(len(rems))]
+        A1, B1, C1 = _observer_form(r, p)
+        A2, B2, C2 = _observer_form(jnp.zeros((k + 1,), a.dtype).at[0].set(1.0), q)
+        A = jnp.zeros((n, n), a.dtype).at[:m, :m].set(A1).at[m:, m:].set(A2)
+        B = jnp.concatenate([B1, B2], axis=0)
+        C = jnp.concatenate([C1, C2])
+    return StateSpace(A, B, C, D, k, tuple(inputs))
+
+
+def ude_blocks(filt: Filter, feedback: str = "full", tau_d=1e-4) -> StateSpace:
+    """The UDE law's filter part as one MISO system per axis.
+
+    ``feedback="full"``, (16): inputs ``(u1, M_d ẋ)`` with transfers
+    ``(H1, -H2)``, where u1 = f + M_d ẍ_d - C_d ė - K_d e.
+
+    ``feedback="output"``, (17): inputs ``(u1', C_d e, M_d x)`` with transfers
+    ``(H1, -H3/(τ_d s + 1), -H4)``, where u1' = f + M_d ẍ_d - K_d e.
+
+    The output y gives the control F = M_x0 M_d⁻¹ y.
+    """
+    N = _pad_left(filt.num, filt.den.shape[0])
+    Dp = filt.den
+    a = Dp - N  # (n + 1,)
+    s1 = jnp.array([1.0, 0.0], a.dtype)
+    if feedback == "full":
+        return realize(a, [Dp, -jnp.convolve(s1, N)], filt.integrators, ("u1", "Md*xdot"))
+    if feedback == "output":
+        tau_d = as_float(tau_d)
+        roll = jnp.stack([tau_d, jnp.ones_like(tau_d)])
+        s2 = jnp.array([1.0, 0.0, 0.0], a.dtype)
+        return realize(
+            jnp.convolve(a, roll),
+            [jnp.convolve(Dp, roll), -jnp.convolve(s1, Dp), -jnp.convolve(jnp.convolve(s2, N), roll)],
+            filt.integrators,
+            ("u1", "Cd*e", "Md*x"),
+        )
+    raise ValueError(f"feedback must be 'full' or 'output', got {feedback!r}")

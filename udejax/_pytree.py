@@ -1,0 +1,61 @@
+"""Frozen dataclasses registered as JAX pytrees.
+
+A field is a pytree leaf (traced: vmap and grad reach it) unless it is marked
+``static_field()``. Static fields hold structure only: sizes, modes, step
+counts, callables. An array in a static field is a bug.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+
+
+def static_field(**kwargs):
+    """A dataclass field that is part of the pytree structure, not a leaf."""
+    metadata = dict(kwargs.pop("metadata", {}))
+    metadata["static"] = True
+    return dataclasses.field(metadata=metadata, **kwargs)
+
+
+def pytree_dataclass(cls):
+    """Make ``cls`` a frozen dataclass and register it as a pytree node."""
+    cls = dataclasses.dataclass(frozen=True)(cls)
+    fields = dataclasses.fields(cls)
+    data = [f.name for f in fields if not f.metadata.get("static", False)]
+    meta = [f.name for f in fields if f.metadata.get("static", False)]
+    jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+
+    def replace(self, **changes):
+        """A copy with the named fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    if "replace" not in cls.__dict__:
+        cls.replace = replace
+    return cls
+
+
+def is_concrete(*trees) -> bool:
+    """True when every leaf of ``trees`` is a concrete value, not a tracer.
+
+    Value checks run only then; under jit, vmap or grad they are skipped and
+    the rollout's ``diverged`` flag covers what they would have caught.
+    """
+    leaves = jax.tree_util.tree_leaves(trees)
+    return not any(isinstance(leaf, jax.core.Tracer) for leaf in leaves)
+
+
+def as_float(value):
+    """``value`` as a JAX array of a floating dtype.
+
+    Python numbers and integer arrays become the default float (float64 once
+    x64 is on); floating arrays, tracers included, keep their dtype, so a
+    float32 scenario stays float32.
+    """
+    import jax.numpy as jnp
+
+    arr = jnp.asarray(value)
+    if not jnp.issubdtype(arr.dtype, jnp.floating):
+        arr = arr.astype(jnp.result_type(float))
+    return arr

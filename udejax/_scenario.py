@@ -1,0 +1,288 @@
+"""The Scenario pytree: everything one rollout needs, and its checks.
+
+``paper_scenario(**overrides)`` is Section IV-B's setup. Numeric fields are
+pytree leaves (vmap and grad reach them); the feedback mode, the controller's
+start, the horizon, the step and the recording stride are static structure.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._filters import Filter, first_order
+from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
+from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
+from ._reference import Circle, circle
+from ._schedules import Schedule, sinusoid
+from ._wall import Wall, paper_wall
+
+FEEDBACK_MODES = ("full", "output")
+START_MODES = ("rest", "zero")
+
+
+@pytree_dataclass
+class Scenario:
+    """One robot–wall rollout.
+
+    Fields:
+      arm: the plant (Table I). Only the simulation sees it.
+      wall: the compliant wall.
+      reference: x_d(t), a pytree callable returning (2,) [m].
+      filter: the UDE filter G_f(s).
+      Mx0: (2,) nominal Cartesian inertia [kg], the controller's only model.
+      Md, Cd, Kd: impedance schedules of (4), scalar or per-axis (2,).
+      q0, qdot0: (2,) initial joint angles [rad] and rates [rad/s].
+      tau_d: roll-off time [s] of H3/(τ_d s + 1) in (17); unused by (16).
+      feedback: "full" for (16) or "output" for (17) (static).
+      start: "rest" starts every non-integrating controller mode at its
+        equilibrium for the initial measurements (a bumpless start);
+        "zero" starts all controller states at zero, the literal
+        zero-initial-condition convolution (static).
+      t_final: horizon [s] (static). dt: fixed RK4 step [s] (static).
+      record_every: keep every k-th step in the Trajectory (static).
+    """
+
+    arm: Arm
+    wall: Wall
+    reference: Circle
+    filter: Filter
+    Mx0: jax.Array
+    Md: Schedule
+    Cd: Schedule
+    Kd: Schedule
+    q0: jax.Array
+    qdot0: jax.Array
+    tau_d: jax.Array
+    feedback: str = static_field(default="full")
+    start: str = static_field(default="rest")
+    t_final: float = static_field(default=16.0)
+    dt: float = static_field(default=1e-4)
+    record_every: int = static_field(default=10)
+
+    @property
+    def x0(self) -> jax.Array:
+        """Initial end-effector position (2,) [m]."""
+        return forward_kinematics(self.arm, self.q0)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of RK4 steps in the horizon."""
+        return int(round(self.t_final / self.dt))
+
+    @property
+    def n_records(self) -> int:
+        """Number of recorded samples, the initial state included."""
+        return self.n_steps // self.record_every + 1
+
+    def replace(self, **changes) -> "Scenario":
+        """A copy with fields changed.
+
+        Besides the fields, ``x0=(x1, x2)`` [m] sets q0 by inverse kinematics on
+        the elbow branch of the current pose, and ``xdot0`` [m/s] sets qdot0
+        through the Jacobian. ``x0`` is applied after every other change, so a
+        new arm is used for it.
+        """
+        x0 = changes.pop("x0", None)
+        xdot0 = changes.pop("xdot0", None)
+        names = {f.name for f in dataclasses.fields(self)}
+        unknown = set(changes) - names
+        if unknown:
+            raise ValueError(
+                f"Scenario: unknown field(s) {sorted(unknown)}; fields are {sorted(names)} "
+                "plus x0 and xdot0"
+            )
+        for key in ("q0", "qdot0", "Mx0", "tau_d"):
+            if key in changes:
+                changes[key] = as_float(changes[key])
+        new = dataclasses.replace(self, **changes)
+        if x0 is not None:
+            new = dataclasses.replace(new, q0=_initial_joints(new.arm, as_float(x0), new.q0))
+        if xdot0 is not None:
+            J = jacobian(new.arm, new.q0)
+            new = dataclasses.replace(new, qdot0=jnp.linalg.solve(J, as_float(xdot0)))
+        return new
+
+    def astype(self, dtype) -> "Scenario":
+        """The same scenario with every floating leaf cast to ``dtype``.
+
+        ``scenario.astype(jnp.float32)`` gives a float32 rollout even with
+        x64 enabled.
+        """
+        def cast(leaf):
+            leaf = jnp.asarray(leaf)
+            return leaf.astype(dtype) if jnp.issubdtype(leaf.dtype, jnp.floating) else leaf
+
+        return jax.tree_util.tree_map(cast, self)
+
+
+def _initial_joints(arm, x0, q_branch):
+    if x0.shape != (2,):
+        raise ValueError(f"Scenario.x0: expected shape (2,), got {x0.shape}")
+    if is_concrete(arm, x0):
+        _check_reachable(arm, np.asarray(x0)[None], "Scenario.x0")
+    # Same elbow branch as the pose it replaces (q2 <= 0 for the paper's pose).
+    elbow = jnp.where(q_branch[1] > 0, 1.0, -1.0)
+    return inverse_kinematics(arm, x0, elbow)
+
+
+def _check_reachable(arm, points: np.ndarray, where: str, times=None):
+    inner, outer = (float(v) for v in reach(arm))
+    r = np.linalg.norm(points, axis=-1)
+    bad = (r < inner) | (r > outer)
+    if np.any(bad):
+        i = int(np.argmax(bad))
+        when = f" at t = {times[i]:.4g} s" if times is not None else ""
+        raise ValueError(
+            f"{where}: point {np.round(points[i], 6).tolist()}{when} is {r[i]:.6g} m from the "
+            f"shoulder, outside the arm's reach [{inner:.6g}, {outer:.6g}] m"
+        )
+
+
+def paper_scenario(**overrides) -> Scenario:
+    """Section IV-B's setup, with any field changed by keyword.
+
+    Defaults: Table I arm from q(0) = (π/2, -π/2), i.e. x(0) = (0.8, 1.0) m at
+    rest; the circle (28); the wall x1 = 1.16 m (k_w = 1000 N/m, b_w = 1 N s/m,
+    frictionless); first-order filter T = 0.01 s; M_x0 = diag(0.15, 0.15);
+    schedules (29)–(31); full-state law (16); 16 s at dt = 1e-4 s, recorded
+    every 10 steps (1 ms).
+
+    Example: ``paper_scenario(Kd=constant(10.0), filter=butterworth(0.001),
+    feedback="output", x0=(0.9, 0.6))``.
+    """
+    w = jnp.pi / 2
+    base = Scenario(
+        arm=table1_arm(),
+        wall=paper_wall(),
+        reference=circle(),
+        filter=first_order(0.01),
+        Mx0=as_float([0.15, 0.15]),
+        Md=sinusoid(0.0005, w, 0.001),  # (29)
+        Cd=sinusoid(0.5, w, 1.0),  # (30)
+        Kd=sinusoid(10.0, w, 20.0),  # (31)
+        q0=as_float([np.pi / 2, -np.pi / 2]),
+        qdot0=as_float([0.0, 0.0]),
+        tau_d=as_float(1e-4),
+    )
+    scenario = base.replace(**overrides)
+    check_scenario(scenario, numeric=False)
+    return scenario
+
+
+# --------------------------------------------------------------------- checks
+
+
+def _shape_of(leaf):
+    return tuple(jnp.shape(leaf))
+
+
+def check_scenario(s: Scenario, numeric: bool = True) -> None:
+    """Raise ValueError, naming the field, for a scenario that cannot run.
+
+    Shapes and static settings are always checked. With ``numeric=True`` and
+    concrete values, so are the values: positive masses, schedules that stay
+    > 0 over the horizon, a stable strictly proper filter, a reachable
+    reference. Under jit/vmap/grad the value checks are skipped; the rollout's
+    ``diverged`` flag covers them there. The step-size check lives in
+    ``check_step_size``.
+    """
+    _check_structure(s)
+    if numeric and is_concrete(s):
+        _check_values(s)
+
+
+def _check_structure(s: Scenario) -> None:
+    if not isinstance(s.filter, Filter):
+        raise ValueError(f"Scenario.filter: expected a Filter, got {type(s.filter).__name__}")
+    for name in ("Md", "Cd", "Kd"):
+        sched = getattr(s, name)
+        if not isinstance(sched, Schedule):
+            raise ValueError(
+                f"Scenario.{name}: expected a schedule (constant, sinusoid, ...), "
+                f"got {type(sched).__name__}"
+            )
+        shape = sched.shape
+        if shape not in ((), (2,)):
+            raise ValueError(
+                f"Scenario.{name}: the simulation takes scalar or per-axis (2,) schedules, got "
+                f"values of shape {shape}"
+            )
+    for name in ("q0", "qdot0"):
+        if _shape_of(getattr(s, name)) != (2,):
+            raise ValueError(f"Scenario.{name}: expected shape (2,), got {_shape_of(getattr(s, name))}")
+    if _shape_of(s.Mx0) not in ((), (2,)):
+        raise ValueError(f"Scenario.Mx0: expected shape () or (2,), got {_shape_of(s.Mx0)}")
+    if _shape_of(s.tau_d) != ():
+        raise ValueError(f"Scenario.tau_d: expected a scalar, got shape {_shape_of(s.tau_d)}")
+    for group in ("arm", "wall"):
+        for f in dataclasses.fields(getattr(s, group)):
+            if _shape_of(getattr(getattr(s, group), f.name)) != ():
+                raise ValueError(
+                    f"Scenario.{group}.{f.name}: expected a scalar, got shape "
+                    f"{_shape_of(getattr(getattr(s, group), f.name))}"
+                )
+    ref_shape = jax.eval_shape(s.reference, jnp.zeros(())).shape
+    if ref_shape != (2,):
+        raise ValueError(f"Scenario.reference: must return shape (2,), returns {ref_shape}")
+    if s.feedback not in FEEDBACK_MODES:
+        raise ValueError(f"Scenario.feedback: must be one of {FEEDBACK_MODES}, got {s.feedback!r}")
+    if s.start not in START_MODES:
+        raise ValueError(f"Scenario.start: must be one of {START_MODES}, got {s.start!r}")
+    if s.feedback == "output" and s.filter.relative_degree < 2:
+        raise ValueError(
+            "Scenario.filter: output feedback (17) needs a filter of relative degree >= 2 "
+            f"(so that s²G_f/(1 - G_f) is proper); this one has {s.filter.relative_degree}. "
+            "Use butterworth(T1), for example"
+        )
+    if not (isinstance(s.t_final, (int, float)) and s.t_final > 0):
+        raise ValueError(f"Scenario.t_final: must be a number > 0, got {s.t_final!r}")
+    if not (isinstance(s.dt, (int, float)) and 0 < s.dt <= s.t_final):
+        raise ValueError(f"Scenario.dt: must be a number in (0, t_final], got {s.dt!r}")
+    if abs(s.n_steps * s.dt - s.t_final) > 1e-9 * s.t_final:
+        raise ValueError(
+            f"Scenario.dt: t_final = {s.t_final} is not a whole number of steps dt = {s.dt}"
+        )
+    if not (isinstance(s.record_every, int) and s.record_every >= 1):
+        raise ValueError(f"Scenario.record_every: must be an int >= 1, got {s.record_every!r}")
+    if s.n_steps % s.record_every:
+        raise ValueError(
+            f"Scenario.record_every: must divide the step count {s.n_steps}, got {s.record_every}"
+        )
+
+
+def _check_values(s: Scenario) -> None:
+    for group, rules in (
+        ("arm", dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0")),
+        ("wall", dict(position="any", stiffness=">=0", damping=">=0", friction=">=0", slip_velocity=">0")),
+    ):
+        obj = getattr(s, group)
+        for name, rule in rules.items():
+            v = float(getattr(obj, name))
+            ok = np.isfinite(v) and (rule == "any" or (v > 0 if rule == ">0" else v >= 0))
+            if not ok:
+                raise ValueError(f"Scenario.{group}.{name}: must be finite and {rule}, got {v}")
+    mx0 = np.asarray(s.Mx0)
+    if not np.all(np.isfinite(mx0) & (mx0 > 0)):
+        raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")
+    if s.feedback == "output" and not float(s.tau_d) > 0:
+        raise ValueError(f"Scenario.tau_d: must be > 0, got {float(s.tau_d)}")
+    for name, arr in (("q0", s.q0), ("qdot0", s.qdot0)):
+        if not np.all(np.isfinite(np.asarray(arr))):
+            raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
+    from ._filters import _check_filter
+
+    _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
+    for name in ("Md", "Cd", "Kd"):
+        low, t_at = getattr(s, name).minimum(s.t_final)
+        if not (np.isfinite(low) and low > 0):
+            raise ValueError(
+                f"Scenario.{name}: the schedule must stay > 0, but reaches {low:.6g} at "
+                f"t = {t_at:.4g} s"
+            )
+    ts = np.linspace(0.0, s.t_final, 2001)
+    pts = np.asarray(jax.vmap(s.reference)(jnp.asarray(ts)))
+    _check_reachable(s.arm, pts, "Scenario.reference", ts)
