@@ -8,8 +8,10 @@ counts, callables. An array in a static field is a bug.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 
 import jax
+import numpy as np
 
 
 def static_field(**kwargs):
@@ -28,12 +30,30 @@ def pytree_dataclass(cls):
     jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
     def replace(self, **changes):
-        """A copy with the named fields changed."""
+        """A copy with the named fields changed.
+
+        Plain numbers and numpy arrays given for a leaf become JAX float
+        arrays, as the constructors make them, so that a changed value does
+        not change the abstract signature (and force a recompile).
+        """
+        changes = {
+            k: as_float(v) if k in data and _is_plain_number(v) else v for k, v in changes.items()
+        }
         return dataclasses.replace(self, **changes)
 
     if "replace" not in cls.__dict__:
         cls.replace = replace
     return cls
+
+
+def _is_plain_number(value) -> bool:
+    if isinstance(value, bool):
+        return False
+    if isinstance(value, (numbers.Number, np.ndarray, np.generic)):
+        return True
+    return isinstance(value, (list, tuple)) and all(
+        isinstance(v, numbers.Number) and not isinstance(v, bool) for v in value
+    )
 
 
 def is_concrete(*trees) -> bool:

@@ -155,7 +155,9 @@ class Sampled(Schedule):
 
     def __call__(self, t):
         ts, ys, ms = self.times, self.values, self.curvature
-        tc = jnp.clip(t, ts[0], ts[-1])
+        # Not jnp.clip: its gradient is split in half at a tie, which would
+        # halve the derivative at the first and last knot.
+        tc = jnp.where(t < ts[0], ts[0], jnp.where(t > ts[-1], ts[-1], t))
         i = jnp.clip(jnp.searchsorted(ts, tc, side="right") - 1, 0, ts.shape[0] - 2)
         t0, t1 = ts[i], ts[i + 1]
         h = t1 - t0

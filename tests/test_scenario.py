@@ -1,0 +1,108 @@
+"""Scenario construction, overrides, and every bad input's error."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udejax as u
+
+
+def test_paper_scenario_defaults():
+    s = u.paper_scenario()
+    np.testing.assert_allclose(s.x0, [0.8, 1.0], atol=1e-15)
+    np.testing.assert_allclose(s.q0, [np.pi / 2, -np.pi / 2])
+    np.testing.assert_allclose(s.reference(0.0), s.x0, atol=1e-15)  # x(0) = x_d(0)
+    assert (s.feedback, s.start, s.t_final, s.dt, s.record_every) == ("full", "rest", 16.0, 1e-4, 10)
+    np.testing.assert_allclose(s.Mx0, [0.15, 0.15])
+    # (29)-(31) at t = 1 s, where sin(π/2) = 1.
+    for sched, peak in ((s.Md, 0.0015), (s.Cd, 1.5), (s.Kd, 30.0)):
+        np.testing.assert_allclose(sched(1.0), peak, rtol=1e-14)
+    np.testing.assert_allclose(np.asarray(s.filter.den), [0.01, 1.0])
+    assert float(s.wall.position) == 1.16 and float(s.wall.stiffness) == 1000.0
+
+
+def test_overrides_and_inverse_kinematics_keep_the_elbow_branch():
+    s = u.paper_scenario(
+        Kd=u.constant(10.0), filter=u.butterworth(0.001), feedback="output", x0=(0.9, 0.6)
+    )
+    np.testing.assert_allclose(s.x0, [0.9, 0.6], atol=1e-12)
+    assert float(s.q0[1]) < 0  # same branch as the default pose, q2 <= 0
+    assert s.feedback == "output" and float(s.Kd(3.0)) == 10.0
+    moving = u.paper_scenario(xdot0=(0.1, -0.2))
+    np.testing.assert_allclose(u.jacobian(moving.arm, moving.q0) @ moving.qdot0, [0.1, -0.2], atol=1e-14)
+
+
+def test_scenario_is_a_pytree_with_static_structure():
+    s = u.paper_scenario()
+    leaves, treedef = jax.tree_util.tree_flatten(s)
+    assert all(isinstance(leaf, jax.Array) for leaf in leaves)
+    s2 = jax.tree_util.tree_unflatten(treedef, leaves)
+    assert s2.dt == s.dt and s2.feedback == s.feedback
+    # Static fields are part of the structure: a new step is a new treedef.
+    assert jax.tree_util.tree_structure(s.replace(dt=5e-5)) != treedef
+
+
+def test_astype_casts_every_float_leaf():
+    s32 = u.paper_scenario().astype(jnp.float32)
+    assert {leaf.dtype for leaf in jax.tree_util.tree_leaves(s32)} == {jnp.dtype("float32")}
+
+
+BAD = [
+    (dict(Kd=u.sinusoid(15.0, 1.0, 10.0)), r"Scenario\.Kd.*stay > 0"),
+    (dict(Md=u.constant(-0.001)), r"Scenario\.Md.*stay > 0"),
+    (dict(Cd=u.constant(0.0)), r"Scenario\.Cd.*stay > 0"),
+    (dict(Cd=u.sampled([0.0, 8.0, 16.0], [1.0, -0.5, 1.0])), r"Scenario\.Cd.*stay > 0"),
+    (dict(Kd=u.from_function(lambda t: 5.0 - t)), r"Scenario\.Kd.*stay > 0"),
+    (dict(Kd=u.constant([1.0, 2.0, 3.0])), r"Scenario\.Kd.*shape \(3,\)"),
+    (dict(Md=u.constant(np.eye(2))), r"Scenario\.Md.*shape \(2, 2\)"),
+    (dict(Kd=10.0), r"Scenario\.Kd.*expected a schedule"),
+    (dict(feedback="output"), r"Scenario\.filter.*relative degree >= 2"),
+    (dict(feedback="outputs"), r"Scenario\.feedback"),
+    (dict(start="warm"), r"Scenario\.start"),
+    (dict(x0=(2.0, 0.5)), r"Scenario\.x0.*outside the arm's reach"),
+    (dict(x0=(0.9, 0.6, 0.1)), r"Scenario\.x0.*shape"),
+    (dict(reference=u.circle(center=(1.5, 1.0))), r"Scenario\.reference.*outside the arm's reach"),
+    (dict(q0=jnp.zeros(3)), r"Scenario\.q0.*shape"),
+    (dict(Mx0=jnp.zeros((2, 2))), r"Scenario\.Mx0.*shape"),
+    (dict(Mx0=jnp.array([0.15, -0.1])), r"Scenario\.Mx0.*> 0"),
+    (dict(wall=u.paper_wall(stiffness=-5.0)), r"Scenario\.wall\.stiffness"),
+    (dict(wall=u.paper_wall(slip_velocity=0.0)), r"Scenario\.wall\.slip_velocity"),
+    (dict(arm=u.table1_arm(m1=0.0)), r"Scenario\.arm\.m1"),
+    (dict(arm=u.table1_arm(I2=-1.0)), r"Scenario\.arm\.I2"),
+    (dict(t_final=-1.0), r"Scenario\.t_final"),
+    (dict(dt=0.0), r"Scenario\.dt"),
+    (dict(dt=3e-4), r"Scenario\.dt.*whole number"),
+    (dict(record_every=7), r"Scenario\.record_every.*divide"),
+    (dict(record_every=0), r"Scenario\.record_every"),
+    (dict(feedback="output", filter=u.butterworth(0.01), tau_d=0.0), r"Scenario\.tau_d"),
+    (dict(gain=3.0), r"unknown field.*gain"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", BAD, ids=[m.split(".")[-1][:24] for _, m in BAD])
+def test_bad_input_raises_an_error_naming_the_field(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        u.simulate(u.paper_scenario(**overrides))
+
+
+def test_a_step_too_large_for_the_fastest_mode_is_rejected_with_its_bound():
+    with pytest.raises(ValueError, match=r"Scenario\.dt.*needs dt < [0-9.e-]+ s") as err:
+        u.simulate(u.paper_scenario(dt=0.01, t_final=2.0))
+    bound = float(str(err.value).split("needs dt < ")[1].split(" s")[0])
+    assert 1e-3 < bound < 0.01
+    # The bound is honest: a step just under it is accepted.
+    u.check_step_size(u.paper_scenario(dt=bound * 0.9, t_final=bound * 0.9 * 10, record_every=1))
+
+
+def test_filter_checks_run_in_the_scenario_too():
+    bad = u.Filter(jnp.array([1.0]), jnp.array([1.0, -2.0]), 0)  # built around `rational`
+    with pytest.raises(ValueError, match=r"Scenario\.filter.*stable"):
+        u.simulate(u.paper_scenario(filter=bad))
+
+
+def test_value_checks_do_not_break_tracing():
+    """Under vmap the value checks are skipped; a bad member shows as diverged."""
+    ks = jnp.array([20.0, 25.0])
+    xs = jax.vmap(lambda k: u.simulate(u.paper_scenario(Kd=u.constant(k), t_final=0.1)).x)(ks)
+    assert xs.shape == (2, 101, 2)

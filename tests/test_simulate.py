@@ -1,0 +1,230 @@
+"""The closed-loop rollout: accuracy, the impedance model, transforms, failure."""
+
+import subprocess
+import sys
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udejax as u
+
+
+@pytest.fixture(scope="module")
+def paper():
+    s = u.paper_scenario()
+    return s, u.simulate(s)
+
+
+def _first_contact(traj):
+    touching = np.asarray(traj.f[:, 0]) < 0
+    return float(traj.t[np.argmax(touching)]) if touching.any() else np.inf
+
+
+def test_paper_rollout_shapes_and_first_contact(paper):
+    s, tr = paper
+    n = s.n_records
+    assert n == 16001
+    np.testing.assert_allclose(tr.t, np.linspace(0.0, 16.0, n), atol=1e-12)
+    for name in ("q", "qdot", "x", "xdot", "xd", "e", "f", "F", "tau"):
+        assert getattr(tr, name).shape == (n, 2), name
+    assert not bool(tr.diverged)
+    assert all(np.isfinite(np.asarray(getattr(tr, k))).all() for k in ("x", "F", "tau"))
+    # First contact near t = 1.6 s (x_d1 = 1.16 at t = 1.59 s), and the wall is
+    # only slightly deformed: K_d e = k_w δ gives δ ≈ 20 · 0.04 / 1000 = 0.8 mm.
+    assert 1.55 < _first_contact(tr) < 1.65
+    depth = np.asarray(tr.x[:, 0]) - 1.16
+    assert 0.5e-3 < depth.max() < 1.2e-3
+    np.testing.assert_allclose(tr.x[0], [0.8, 1.0], atol=1e-12)
+    np.testing.assert_allclose(tr.e, np.asarray(tr.x) - np.asarray(tr.xd), atol=1e-15)
+
+
+def test_tau_is_jacobian_transpose_of_F(paper):
+    s, tr = paper
+    tau = jax.vmap(lambda q, F: u.jacobian(s.arm, q).T @ F)(tr.q[::500], tr.F[::500])
+    np.testing.assert_allclose(tau, tr.tau[::500], atol=1e-10)
+
+
+def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
+    s, tr = paper
+    fine = u.simulate(s.replace(dt=s.dt / 2, record_every=2 * s.record_every))
+    diff = np.abs(np.asarray(fine.x) - np.asarray(tr.x)).max()
+    assert diff < 1e-6
+    assert diff > 0  # the two runs really differ in step
+
+
+def _impedance_residual(s, tr):
+    """|M_d(ẍ - ẍ_d) + C_d ė + K_d e - f| along a trajectory, (N, 2) [N]."""
+
+    def accel(q, qd, tau, f):
+        J = u.jacobian(s.arm, q)
+        qdd = u.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
+        return J @ qdd + u.jacobian_dot(s.arm, q, qd) @ qd
+
+    xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
+    _, vd, ad = jax.vmap(lambda t: u.reference_derivatives(s.reference, t))(tr.t)
+    md, cd, kd = jax.vmap(lambda t: u.impedance(s, t))(tr.t)
+    return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))
+
+
+def test_impedance_model_holds_with_true_inertia_and_wide_filter():
+    """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (model.md).
+
+    The residual is measured away from the first 20 ms (the UDE starts with a
+    zero estimate of gravity) and 20 ms after each contact make or break (the
+    wall's damper makes f jump there). M_d is constant, since with a varying
+    M_d, (16) leaves a residual of about Ṁ_d ẋ at any bandwidth.
+    """
+    arm = u.table1_arm()
+    Mx, _, _ = u.cartesian_dynamics(arm, jnp.array([np.pi / 2, -np.pi / 2]), jnp.zeros(2))
+    worst = {}
+    for T in (1e-3, 1e-4):
+        s = u.paper_scenario(
+            filter=u.first_order(T), Mx0=jnp.diag(Mx), Md=u.constant(0.001),
+            t_final=3.0, dt=2e-5, record_every=10,
+        )
+        tr = u.simulate(s)
+        r = _impedance_residual(s, tr)
+        t = np.asarray(tr.t)
+        touching = np.asarray(tr.f[:, 0]) != 0
+        events = t[1:][touching[1:] != touching[:-1]]
+        assert len(events) == 2  # the run makes and breaks contact
+        keep = t > 0.02
+        for ev in events:
+            keep &= ~((t >= ev) & (t < ev + 0.02))
+        worst[T] = r[keep].max()
+    # The terms of (4) are of order 1 N here (K_d e ≈ 0.8 N in contact).
+    assert worst[1e-4] < 5e-6
+    assert worst[1e-3] > 3 * worst[1e-4]  # and it approaches (4) as the band widens
+
+
+def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
+    """(17) with H3/(τ_d s + 1) tends to (16) as τ_d → 0.
+
+    The two laws agree only for constant M_d and C_d ((17) filters d/dt(C_d e)
+    and d/dt(M_d x), (16) filters C_d ė and M_d ẋ), and when their controllers
+    start from the same history: a reference at rest at t = 0 with e(0) = 0.
+    """
+    ref = u.FunctionReference(
+        lambda t: jnp.stack([0.8 + 0.2 * (1 - jnp.cos(jnp.pi / 2 * t)), 1.0 + 0 * t])
+    )
+    base = dict(
+        reference=ref, filter=u.butterworth(0.01), Md=u.constant(0.001), Cd=u.constant(1.0),
+        t_final=2.5, dt=1e-5, record_every=100,
+    )
+    full = u.simulate(u.paper_scenario(**base))
+    assert 1.55 < _first_contact(full) < 1.65  # the comparison covers contact
+    gaps = []
+    for tau_d in (1e-3, 1e-4, 1e-5):
+        out = u.simulate(u.paper_scenario(feedback="output", tau_d=tau_d, **base))
+        gaps.append(np.abs(np.asarray(out.x) - np.asarray(full.x)).max())
+    assert gaps[0] > 5 * gaps[1] > 25 * gaps[2]
+    assert gaps[2] < 3e-6
+
+
+def test_rest_start_avoids_the_zero_start_kick_of_output_feedback():
+    """With zero initial states, H4's direct term sees M_d x jump from 0 to
+    M_d x0 at t = 0: F(0) ≈ M_x0/M_d · M_d x0/T1² is huge. The rest start
+    treats the measurements as constant before t = 0."""
+    s = u.paper_scenario(filter=u.butterworth(0.001), feedback="output", t_final=0.2)
+    rest = u.simulate(s)
+    zero = u.simulate(s.replace(start="zero"))
+    assert np.abs(np.asarray(zero.F[0])).max() > 1e4
+    assert np.abs(np.asarray(rest.F[0])).max() < 100.0
+    assert not bool(rest.diverged)
+
+
+def test_vmap_matches_a_python_loop():
+    base = u.paper_scenario(t_final=2.0)
+    offsets = jnp.array([15.0, 20.0, 30.0])
+    stiff = jnp.array([300.0, 1000.0, 5000.0])
+    Ts = jnp.array([0.005, 0.01, 0.02])
+    x0s = jnp.array([[0.8, 1.0], [0.85, 0.95], [0.8, 1.05]])
+
+    def run(k, kw, T, x0):
+        s = base.replace(
+            Kd=u.sinusoid(10.0, np.pi / 2, k), wall=base.wall.replace(stiffness=kw),
+            filter=u.first_order(T), x0=x0,
+        )
+        return u.simulate(s).x
+
+    batched = jax.vmap(run)(offsets, stiff, Ts, x0s)
+    for i in range(3):
+        looped = run(float(offsets[i]), float(stiff[i]), float(Ts[i]), x0s[i])
+        np.testing.assert_allclose(batched[i], looped, atol=1e-12)
+    assert np.abs(np.asarray(batched[0] - batched[2])).max() > 1e-3  # members differ
+
+
+def _cost(p, t_final=2.5):
+    """A tracking + force cost of K_d amplitude, K_d frequency, C_d amplitude."""
+    s = u.paper_scenario(
+        Kd=u.sinusoid(p[0], p[1], 20.0), Cd=u.sinusoid(p[2], np.pi / 2, 1.0), t_final=t_final
+    )
+    tr = u.simulate(s)
+    return 1e4 * jnp.mean(tr.e**2) + 0.1 * jnp.mean(tr.f**2)
+
+
+def test_gradients_match_central_finite_differences():
+    p = jnp.array([10.0, np.pi / 2, 0.5])
+    cost = jax.jit(_cost)
+    h = 1e-5
+    fd = np.array([(cost(p + h * e) - cost(p - h * e)) / (2 * h) for e in np.eye(3)])
+    rev = np.asarray(jax.jit(jax.grad(_cost))(p))
+    fwd = np.asarray(jax.jit(jax.jacfwd(_cost))(p))
+    assert np.all(np.abs(fd) > 1e-5)  # every parameter matters to the cost
+    np.testing.assert_allclose(rev, fd, rtol=1e-4)
+    np.testing.assert_allclose(fwd, fd, rtol=1e-4)
+
+
+def test_float32_rollout_and_its_error(paper):
+    s, tr64 = paper
+    short = s.replace(t_final=4.0)
+    tr64 = u.simulate(short)
+    tr32 = u.simulate(short.astype(jnp.float32))
+    assert tr32.x.dtype == jnp.float32 and tr32.F.dtype == jnp.float32
+    err = np.abs(np.asarray(tr32.x, dtype=float) - np.asarray(tr64.x)).max()
+    assert not bool(tr32.diverged)
+    assert err < 1e-4  # measured: see the README's precision section
+
+
+def test_import_respects_jax_enable_x64_environment():
+    code = "import udejax, jax.numpy as jnp; print(jnp.zeros(1).dtype)"
+    env = {"JAX_ENABLE_X64": "0", "JAX_PLATFORMS": "cpu", "PATH": ""}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "float32", out.stderr
+    env.pop("JAX_ENABLE_X64")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.stdout.strip() == "float64", out.stderr
+
+
+def test_divergence_is_flagged_not_silent():
+    s = u.paper_scenario(dt=0.04, record_every=1, t_final=2.0)  # 7x the stable step
+    with pytest.warns(RuntimeWarning, match="diverged"):
+        tr = u.simulate(s, check=False)
+    assert bool(tr.diverged)
+    x = np.asarray(tr.x)
+    bad = np.isnan(x[:, 0])
+    assert bad.any() and bad[-1]
+    first = np.argmax(bad)
+    assert np.all(bad[first:])  # NaN from the divergence on, never finite garbage
+    assert np.all(np.isfinite(x[:first]))
+
+
+def test_one_diverging_member_does_not_sink_a_batch():
+    base = u.paper_scenario(t_final=1.0)
+    Ts = jnp.array([0.01, 1e-7, 0.02])  # 1e-7 s is far too fast for dt = 1e-4 s
+    trs = jax.vmap(lambda T: u.simulate(base.replace(filter=u.first_order(T))))(Ts)
+    np.testing.assert_array_equal(trs.diverged, [False, True, False])
+    assert np.isfinite(np.asarray(trs.x[0])).all() and np.isfinite(np.asarray(trs.x[2])).all()
+
+
+def test_second_call_does_not_recompile():
+    from udejax import _simulate
+
+    s = u.paper_scenario(t_final=0.5)
+    u.simulate(s)
+    size = _simulate._rollout_jit._cache_size()
+    u.simulate(s.replace(Kd=u.sinusoid(5.0, 1.0, 12.0), wall=s.wall.replace(stiffness=500.0)))
+    assert _simulate._rollout_jit._cache_size() == size
