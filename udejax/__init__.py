@@ -21,6 +21,7 @@ from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
 from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
 from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
 from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
+from ._metrics import first_contact_time as first_contact_time, in_contact as in_contact  # noqa: E402
 from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
 from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
 from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402

@@ -1,0 +1,254 @@
+"""udejax against an independent NumPy/SciPy reference (tests/reference_model.py).
+
+The reference is built from the paper and model.md alone, from its own
+constants; udejax is used only through its public API (paper_scenario,
+simulate, the filter and schedule constructors). The scenario's fields are
+checked against the reference's constants, so both sides simulate the same
+closed loop, and the trajectories are compared sample by sample.
+
+The reference integrates with tight tolerances and locates every contact
+switch (event on min(delta, k_w delta + b_w x1')), so it is not limited by the
+wall law's kinks. udejax steps RK4 at a fixed dt through them; the remaining
+differences start at the contact switches (before first contact the two agree
+to 1e-10 m or better) and are what that stepping costs.
+
+Set UDEJAX_SLOW_TESTS=1 to also run the dt-convergence study of the stiff
+Butterworth T1 = 1e-3 contact phase (about 30 s more).
+"""
+
+import math
+import os
+
+import numpy as np
+import pytest
+
+import udejax as u
+
+import reference_model as R
+
+T_SHORT = 3.0  # one horizon for all short runs, so that udejax compiles once per structure
+TOL_X = 1e-5  # m, the required agreement of end-effector positions
+
+
+def _check_scenario_matches_reference(s, loop):
+    """The udejax scenario is the closed loop the reference simulates."""
+    for k, v in loop.arm.items():
+        assert float(getattr(s.arm, k)) == pytest.approx(v, rel=1e-15), k
+    for k, v in loop.wall.items():
+        assert float(getattr(s.wall, k)) == pytest.approx(v, rel=1e-15), k
+    np.testing.assert_allclose(np.asarray(s.reference.center), loop.circle["center"], rtol=1e-15)
+    assert float(s.reference.radius) == pytest.approx(loop.circle["radius"], rel=1e-15)
+    assert float(s.reference.frequency) == pytest.approx(loop.circle["frequency"], rel=1e-15)
+    np.testing.assert_allclose(np.asarray(s.Mx0), loop.Mx0, rtol=1e-15)
+    num, den = loop.filter
+    np.testing.assert_allclose(np.asarray(s.filter.num), num, rtol=1e-15)
+    np.testing.assert_allclose(np.asarray(s.filter.den), den, rtol=1e-15)
+    for name in ("Md", "Cd", "Kd"):
+        for t in (0.0, 0.37, 1.6, 2.9, 11.3):
+            np.testing.assert_allclose(
+                np.broadcast_to(np.asarray(getattr(s, name)(t)), (2,)), getattr(loop, name)(t), rtol=1e-13
+            )
+    np.testing.assert_allclose(np.asarray(s.q0), loop.q0, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(s.qdot0), loop.qdot0, rtol=0, atol=0)
+    assert s.feedback == loop.feedback
+    if loop.feedback == "output":
+        assert float(s.tau_d) == pytest.approx(loop.tau_d, rel=1e-15)
+
+
+def _run(s, loop, t_max=None, **ivp):
+    """udejax trajectory (as numpy) and the reference at udejax's sample times up to t_max."""
+    _check_scenario_matches_reference(s, loop)
+    tr = u.simulate(s)
+    assert not bool(tr.diverged)
+    ud = {k: np.asarray(getattr(tr, k)) for k in ("t", "q", "qdot", "x", "xdot", "xd", "e", "f", "F", "tau")}
+    n = s.record_every * s.dt
+    np.testing.assert_allclose(ud["t"], np.arange(ud["t"].size) * n, rtol=0, atol=1e-12)
+    assert ud["t"][-1] == pytest.approx(s.t_final, abs=1e-12)
+    keep = ud["t"] <= (t_max if t_max is not None else np.inf) + 1e-12
+    ud = {k: v[keep] for k, v in ud.items()}
+    ref = loop.simulate(ud["t"], **ivp)
+    return ud, ref
+
+
+def _maxdiff(ud, ref, key, mask=None):
+    d = np.abs(ud[key] - ref[key])
+    if mask is not None:
+        d = d[mask]
+    return float(d.max()) if d.size else 0.0
+
+
+def _check_recorded_consistency(ud, loop):
+    """udejax's recorded x, xdot, f, tau are the model's functions of its q, qdot, F."""
+    for i in range(0, ud["t"].size, 7):
+        q, qdot = ud["q"][i], ud["qdot"][i]
+        x = R.forward_kinematics(q, loop.arm)
+        J = R.jacobian(q, loop.arm)
+        np.testing.assert_allclose(ud["x"][i], x, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(ud["xdot"][i], J @ qdot, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(ud["f"][i], loop.wall_force_switch_free(x, J @ qdot), rtol=0, atol=1e-9)
+        np.testing.assert_allclose(ud["tau"][i], J.T @ ud["F"][i], rtol=1e-12, atol=1e-9)
+        xd, _, _ = loop.reference(ud["t"][i])
+        np.testing.assert_allclose(ud["xd"][i], xd, rtol=0, atol=1e-14)
+
+
+def _report(name, ud, ref):
+    print(
+        f"\n[{name}] samples={ud['t'].size} switches={len(ref['switches'])} nfev={ref['nfev']}"
+        f"\n  max|dx|={_maxdiff(ud, ref, 'x'):.3e} m  max|dxdot|={_maxdiff(ud, ref, 'xdot'):.3e} m/s"
+        f"\n  max|df|={_maxdiff(ud, ref, 'f'):.3e} N  max|dF|={_maxdiff(ud, ref, 'F'):.3e} N"
+        f" (max|F|={np.abs(ref['F']).max():.3e} N)"
+        f"\n  before first contact: max|dx|={_maxdiff(ud, ref, 'x', _before_contact(ud, ref)):.3e}"
+        f" max|dF|={_maxdiff(ud, ref, 'F', _before_contact(ud, ref)):.3e}"
+    )
+
+
+def _before_contact(ud, ref):
+    """Samples before the first contact switch (all of them if there is none)."""
+    if not ref["switches"]:
+        return np.ones(ud["t"].size, dtype=bool)
+    return ud["t"] < ref["switches"][0][0]
+
+
+def _assert_agreement(ud, ref, pre_x, pre_F_rel, F_rel=3e-3):
+    """x to TOL_X everywhere; tighter before the first contact, where the loop is smooth.
+
+    After contact the differences come from udejax stepping RK4 over the wall
+    law's kinks (f_n jumps by b_w x1' on entry): f then inherits
+    k_w |dx| + b_w |dxdot| (~1e-3 + 2e-4 N), and F, which carries
+    (M_x0/M_d)(C_d + ...) |dxdot|, stays within F_rel of max|F|.
+    """
+    pre = _before_contact(ud, ref)
+    Fmax = np.abs(ref["F"]).max()
+    assert _maxdiff(ud, ref, "x") < TOL_X
+    assert _maxdiff(ud, ref, "x", pre) < pre_x
+    assert _maxdiff(ud, ref, "F", pre) < pre_F_rel * Fmax
+    assert _maxdiff(ud, ref, "f") < 2e-3
+    assert _maxdiff(ud, ref, "F") < F_rel * Fmax
+
+
+def _first_contact(t, x, x_w):
+    inside = x[:, 0] > x_w
+    assert inside.any()
+    return float(t[np.argmax(inside)])
+
+
+# --------------------------------------------------------------------------
+
+
+def test_reference_model_self_checks():
+    """The reference's own blocks and plant behave as derived by hand."""
+    # first order: H1 = 1 + 1/(Ts), H2 = 1/T (a pure gain) after cancelling s
+    b = R.ude_blocks(*R.first_order(0.01))
+    assert b["H1"].order == 1 and b["H1"].D == 1.0
+    assert b["H2"].order == 0 and b["H2"].D == pytest.approx(100.0)
+    # Butterworth: H2 = 1/(T1^2 s + sqrt2 T1); H4 = s/(T1^2 s + sqrt2 T1) has direct term 1/T1^2;
+    # H3r = D/((T1^2 s + sqrt2 T1)(tau_d s + 1)) has direct term 1/tau_d
+    T1, tau_d = 0.01, 1e-4
+    b = R.ude_blocks(*R.butterworth(T1), tau_d=tau_d)
+    assert [b[k].order for k in ("H1", "H2", "H3r", "H4")] == [2, 1, 2, 1]
+    assert b["H4"].D == pytest.approx(1 / T1**2) and b["H3r"].D == pytest.approx(1 / tau_d)
+    for k, blk in b.items():  # frequency responses of the realizations match the rational functions
+        for w in (0.3, 10.0, 700.0):
+            sj = 1j * w
+            G = 1.0 / ((T1 * sj) ** 2 + math.sqrt(2) * T1 * sj + 1.0)
+            want = {"H1": 1 / (1 - G), "H2": sj * G / (1 - G),
+                    "H3r": sj / (1 - G) / (tau_d * sj + 1), "H4": sj**2 * G / (1 - G)}[k]
+            got = blk.C @ np.linalg.solve(sj * np.eye(blk.order) - blk.A, blk.B) + blk.D
+            assert got == pytest.approx(want, rel=1e-10), k
+    # paper pose, and the fast right-hand side equals the plain one
+    np.testing.assert_allclose(R.forward_kinematics(R.Q0), [0.8, 1.0], atol=1e-15)
+    rng = np.random.default_rng(0)
+    for loop in (R.ReferenceLoop(), R.ReferenceLoop(filter=R.butterworth(0.01), feedback="output")):
+        for mode in (False, True):
+            st = rng.normal(size=loop.initial_state().size)
+            a, b_ = loop.rhs(0.7, st, mode), loop.rhs_slow(0.7, st, mode)
+            np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-9 * np.abs(b_).max())
+
+
+def test_paper_scenario_matches_reference():
+    """Section IV-B: first-order T = 0.01, schedules (29)-(31), 16 s, default start."""
+    s = u.paper_scenario()
+    loop = R.ReferenceLoop()  # the reference's own paper constants
+    ud, ref = _run(s, loop)
+    _report("paper 16 s", ud, ref)
+    _check_recorded_consistency(ud, loop)
+
+    # measured: dx 9.3e-7 (2.0e-12 before contact), df 7.6e-4 N, dF 0.11 N = 1.2e-3 max|F|
+    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-8)
+    # first contact near 1.6 s (x_d1 reaches 1.16 at t = 1.590 s), the same sample in both
+    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
+    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    assert abs(tc_r - 1.6) < 0.02 and abs(tc_u - tc_r) <= 1.5e-3
+    assert ref["switches"][0][0] == pytest.approx(1.5903, abs=1e-3)
+
+
+def test_butterworth_zero_start_matches_reference():
+    """Butterworth (32), T1 = 0.01, zero start, from Section IV-D's x(0) = (0.9, 0.6)."""
+    x0 = (0.9, 0.6)
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.01), start="zero", x0=x0)
+    q0 = R.inverse_kinematics(x0, elbow_sign=-1.0)  # the elbow branch of the paper's q(0)
+    loop = R.ReferenceLoop(filter=R.butterworth(0.01), q0=tuple(q0))
+    ud, ref = _run(s, loop)
+    _report("butterworth T1=0.01, x0=(0.9,0.6), 3 s", ud, ref)
+    _check_recorded_consistency(ud, loop)
+    # F starts at ~1.2 kN: e(0) = (0.1, -0.4) enters H1's direct term.
+    # measured: dx 7.2e-7 (7.8e-11 before contact), df 6.9e-4 N, dF 0.077 N = 6e-5 max|F|
+    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
+
+
+def test_butterworth_fast_filter_noncontact_matches_reference():
+    """Butterworth T1 = 1e-3 (Section IV-E's filter), zero start, up to just before contact.
+
+    In contact this filter makes the arm chatter on the wall (dozens of
+    switches in a second, x1' up to ~8 m/s); there udejax's fixed-step RK4 is
+    off by ~2.6e-4 m at dt = 1e-4 and 1.6e-4 m at dt = 5e-5, converging to
+    the reference at roughly first order in dt (see the slow test below). Before contact the loop is smooth
+    and the two agree to round-off.
+    """
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero")
+    loop = R.ReferenceLoop(filter=R.butterworth(0.001))
+    ud, ref = _run(s, loop, t_max=1.55)
+    _report("butterworth T1=0.001, 0-1.55 s", ud, ref)
+    assert not ref["switches"]
+    # measured: dx 3.4e-11, dF 3.0e-5 N = 6e-7 max|F|
+    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-5)
+
+
+def test_output_feedback_matches_reference():
+    """Output feedback (17) with H3/(tau_d s + 1), Butterworth T1 = 0.01, zero start.
+
+    From the paper's x(0) = x_d(0), e(0) = 0, so H3r's direct term 1/tau_d sees
+    nothing at t = 0, but H4's direct term 1/T1^2 on M_d x jumps: F(0) is about
+    -(1.2, 1.5) kN, a transient that dies within ~10 ms. It is integrable (LSODA).
+    """
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.01), start="zero", feedback="output")
+    loop = R.ReferenceLoop(filter=R.butterworth(0.01), feedback="output", tau_d=float(s.tau_d))
+    ud, ref = _run(s, loop, t_max=2.0, method="LSODA", rtol=1e-9, atol=1e-11, max_step=2e-3)
+    _report("output feedback T1=0.01, 0-2 s", ud, ref)
+    _check_recorded_consistency(ud, loop)
+    # the zero-start transient, in both
+    Md0, T1 = loop.Md(0.0), 0.01
+    F0 = -np.asarray(loop.Mx0) / Md0 * (Md0 * np.array([0.8, 1.0]) / T1**2)
+    np.testing.assert_allclose(ref["F"][0], F0, rtol=1e-3)
+    np.testing.assert_allclose(ud["F"][0], ref["F"][0], rtol=1e-9)
+    # measured: dx 2.6e-7 (2.8e-10 before contact), df 2.7e-4 N, dF 0.035 N = 2.3e-5 max|F|
+    _assert_agreement(ud, ref, pre_x=1e-8, pre_F_rel=1e-4)
+    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
+    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    assert abs(tc_u - tc_r) <= 1.5e-3
+
+
+@pytest.mark.skipif(not os.environ.get("UDEJAX_SLOW_TESTS"), reason="set UDEJAX_SLOW_TESTS=1")
+def test_butterworth_fast_filter_contact_converges_in_dt():
+    """In the chattering contact phase of T1 = 1e-3, udejax's error shrinks ~linearly with dt."""
+    loop = R.ReferenceLoop(filter=R.butterworth(0.001))
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero")
+    ud, ref = _run(s, loop)
+    errs = [_maxdiff(ud, ref, "x")]
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero", dt=5e-5, record_every=20)
+    tr = u.simulate(s)
+    np.testing.assert_allclose(np.asarray(tr.t), ref["t"], rtol=0, atol=1e-12)
+    errs.append(float(np.abs(np.asarray(tr.x) - ref["x"]).max()))
+    print(f"\n[T1=1e-3 contact] max|dx| at dt=1e-4: {errs[0]:.3e}, at dt=5e-5: {errs[1]:.3e}")
+    assert errs[1] < 0.75 * errs[0]
+
