@@ -45,6 +45,11 @@ from ._simulate import MAX_JOINT_RATE as MAX_JOINT_RATE, State as State  # noqa:
 from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size  # noqa: E402
 from ._simulate import closed_loop as closed_loop, controller_blocks as controller_blocks  # noqa: E402
 from ._simulate import initial_state as initial_state, simulate as simulate  # noqa: E402
+from ._stability import StabilityReport as StabilityReport, WorstPoint as WorstPoint  # noqa: E402
+from ._stability import alpha_interval as alpha_interval  # noqa: E402
+from ._stability import check_stability as check_stability  # noqa: E402
+from ._stability import stability_penalty as stability_penalty  # noqa: E402
+from ._stability import stability_times as stability_times  # noqa: E402
 from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
 from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
 
