@@ -106,3 +106,14 @@ def test_value_checks_do_not_break_tracing():
     ks = jnp.array([20.0, 25.0])
     xs = jax.vmap(lambda k: u.simulate(u.paper_scenario(Kd=u.constant(k), t_final=0.1)).x)(ks)
     assert xs.shape == (2, 101, 2)
+
+
+def test_batches_need_one_structure_and_name_a_bad_member():
+    a = u.paper_scenario(t_final=0.5)
+    with pytest.raises(ValueError, match="scenario 1 differs in structure"):
+        u.stack_scenarios([a, a.replace(Kd=u.constant(10.0))])
+    with pytest.raises(ValueError, match=r"scenario 1: Scenario\.Kd"):
+        u.simulate_batch([a, a.replace(Kd=u.sinusoid(30.0, 1.0, 20.0))])
+    batch = u.simulate_batch([a, a.replace(Kd=u.sinusoid(5.0, 1.0, 20.0))])
+    assert batch.x.shape == (2, a.n_records, 2)
+    np.testing.assert_allclose(batch.x[0], u.simulate(a).x, atol=1e-12)

@@ -15,13 +15,21 @@ if "JAX_ENABLE_X64" not in _os.environ:
 
 import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
 
+from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
 from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
 from ._controller import impedance as impedance  # noqa: E402
 from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
 from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
 from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
 from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
-from ._metrics import first_contact_time as first_contact_time, in_contact as in_contact  # noqa: E402
+from ._metrics import contact_events as contact_events, control_peak as control_peak  # noqa: E402
+from ._metrics import control_rms as control_rms, first_contact_time as first_contact_time  # noqa: E402
+from ._metrics import error_rate as error_rate, force_variation as force_variation  # noqa: E402
+from ._metrics import in_contact as in_contact, max_wall_deformation as max_wall_deformation  # noqa: E402
+from ._metrics import noncontact_rms_error as noncontact_rms_error  # noqa: E402
+from ._metrics import peak_contact_force as peak_contact_force, summary as summary  # noqa: E402
+from ._metrics import velocity_overshoot as velocity_overshoot  # noqa: E402
+from ._metrics import velocity_target as velocity_target  # noqa: E402
 from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
 from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
 from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402
@@ -50,6 +58,8 @@ from ._stability import alpha_interval as alpha_interval  # noqa: E402
 from ._stability import check_stability as check_stability  # noqa: E402
 from ._stability import stability_penalty as stability_penalty  # noqa: E402
 from ._stability import stability_times as stability_times  # noqa: E402
+from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios  # noqa: E402
+from ._sweep import unstack as unstack  # noqa: E402
 from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
 from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
 

@@ -23,6 +23,7 @@ from ._controller import control, control_inputs
 from ._filters import StateSpace, ude_blocks
 from ._plant import forward_dynamics, forward_kinematics, jacobian
 from ._pytree import is_concrete, pytree_dataclass
+from ._reference import reference_derivatives
 from ._scenario import Scenario, check_scenario
 from ._wall import contact_force
 
@@ -46,7 +47,8 @@ class Trajectory:
 
     t: (N,) [s]. q, qdot: (N, 2) joint angles [rad] and rates [rad/s].
     x, xdot: (N, 2) end-effector position [m] and velocity [m/s].
-    xd: (N, 2) reference [m]. e: (N, 2) tracking error x - x_d [m].
+    xd, xd_dot: (N, 2) reference [m] and its velocity [m/s].
+    e: (N, 2) tracking error x - x_d [m].
     f: (N, 2) contact force on the arm [N]. F: (N, 2) Cartesian control [N].
     tau: (N, 2) joint torques Jᵀ F [N m]. z: (N, 2, n) controller states.
     diverged: () bool, True if the rollout blew up (non-finite state or a
@@ -59,6 +61,7 @@ class Trajectory:
     x: jax.Array
     xdot: jax.Array
     xd: jax.Array
+    xd_dot: jax.Array
     e: jax.Array
     f: jax.Array
     F: jax.Array
@@ -143,8 +146,8 @@ def _rollout(s: Scenario) -> Trajectory:
 
     def sample(t, y, bad):
         _, out = closed_loop(s, blocks, t, y)
-        xd = s.reference(t)
-        rec = dict(t=t, q=y.q, qdot=y.qdot, xd=xd, e=out["x"] - xd, z=y.z, **out)
+        xd, xd_dot, _ = reference_derivatives(s.reference, t)
+        rec = dict(t=t, q=y.q, qdot=y.qdot, xd=xd, xd_dot=xd_dot, e=out["x"] - xd, z=y.z, **out)
         return {k: jnp.where(bad, jnp.nan, v) if k != "t" else v for k, v in rec.items()}
 
     def step(carry, _):
