@@ -60,6 +60,12 @@ from ._stability import stability_penalty as stability_penalty  # noqa: E402
 from ._stability import stability_times as stability_times  # noqa: E402
 from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios  # noqa: E402
 from ._sweep import unstack as unstack  # noqa: E402
+from ._tuning import DEFAULT_TUNE as DEFAULT_TUNE, FORCE_METRICS as FORCE_METRICS  # noqa: E402
+from ._tuning import GRADIENT_MODES as GRADIENT_MODES, PARAMETERS as PARAMETERS  # noqa: E402
+from ._tuning import GridResult as GridResult, TuningResult as TuningResult  # noqa: E402
+from ._tuning import Problem as TuningProblem, Weights as TuningWeights  # noqa: E402
+from ._tuning import grid_search as grid_search, tune_schedule as tune_schedule  # noqa: E402
+from ._tuning import measure_gradient_modes as measure_gradient_modes  # noqa: E402
 from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
 from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
 

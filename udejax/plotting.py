@@ -69,3 +69,73 @@ def plot_trajectory(traj, scenario, title: str | None = None):
     if title:
         fig.suptitle(title)
     return fig
+
+
+# ------------------------------------------------------------ tuning
+
+
+def plot_convergence(result, grid_cost: float | None = None):
+    """J per iteration for every start, the best so far, the paper's J (and
+    the grid's best); returns the matplotlib Figure."""
+    import matplotlib.pyplot as plt
+
+    costs = np.asarray(result.history["costs"], float)
+    it = np.arange(costs.shape[0])
+    fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
+    for k in range(costs.shape[1]):
+        ax.plot(it, costs[:, k], lw=1, alpha=0.7, label=f"start {k}")
+    ax.plot(it, result.history["best"], "k", lw=2, label="best so far (certified)")
+    ax.axhline(result.initial_cost, color="tab:red", ls="--", lw=1, label="paper's schedule")
+    if grid_cost is not None:
+        ax.axhline(grid_cost, color="tab:green", ls=":", lw=1.5, label="grid search best")
+    ax.set(xlabel="iteration", ylabel="J", yscale="log",
+           title=f"Tuning {result.target}: {', '.join(result.tune)} (T = {result.horizon:g} s)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=8)
+    return fig
+
+
+def plot_before_after(result):
+    """The paper's schedule against the tuned one (one rollout each): x1 at
+    the wall, the noncontact errors, the normal force and the schedules."""
+    import matplotlib.pyplot as plt
+
+    import jax
+
+    from ._scenario import paper_scenario
+    from ._simulate import simulate
+    from ._tuning import PARAMETERS
+
+    base = paper_scenario(t_final=result.horizon)
+    runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
+    fig, ax = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
+    for label, s in runs.items():
+        tr = simulate(s)
+        t, x, e, f = (np.asarray(v) for v in (tr.t, tr.x, tr.e, tr.f))
+        free = ~np.asarray(in_contact(tr))
+        ax[0, 0].plot(t, x[:, 0], label=f"$x_1$ {label}")
+        for i in range(2):
+            ax[0, 1 + i].plot(t, np.where(free, e[:, i], np.nan) * 1e3, label=label)
+        ax[1, 0].plot(t, f[:, 0], label=label)
+        ax[1, 1].plot(t, np.asarray(jax.vmap(getattr(s, result.target))(tr.t)), label=label)
+    ax[0, 0].plot(t, np.asarray(tr.xd[:, 0]), "k--", lw=0.8, label="$x_{d1}$")
+    ax[0, 0].axhline(float(base.wall.position), color="tab:red", lw=1.5, label="wall")
+    ax[0, 0].set(ylim=(float(base.wall.position) - 0.03, float(base.wall.position) + 0.01),
+                 xlabel="t [s]", ylabel="$x_1$ [m]", title="(a) position at the wall")
+    ax[0, 1].set(xlabel="t [s]", ylabel="$e_1$ [mm]", title="(b) $e_1$, noncontact phase")
+    ax[0, 2].set(xlabel="t [s]", ylabel="$e_2$ [mm]", title="(c) $e_2$, noncontact phase")
+    ax[1, 0].set(xlabel="t [s]", ylabel="$f_1$ [N]", title="(d) normal contact force")
+    unit = "N/m" if result.target == "Kd" else "N s/m"
+    ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
+    a = ax[1, 2]
+    a.axis("off")
+    lines = [f"{k}: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
+             for k in PARAMETERS]
+    lines += [f"J: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
+              f"certified: {result.stability['feasible']} "
+              f"(alpha in [{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}])"]
+    a.text(0.0, 0.9, "\n".join(lines), va="top", family="monospace", fontsize=9)
+    for a in ax.flat[:5]:
+        a.grid(alpha=0.3)
+        a.legend(fontsize=8)
+    return fig

@@ -1,0 +1,125 @@
+"""Schedule tuning (udejax._tuning): gradients, descent, resume, constraints, flags.
+
+Every rollout here is 1.8 s (the first contact is at 1.59 s, so both cost
+terms are live) with 2 starts, so one compiled program serves every test.
+"""
+
+import json
+import os
+import sys
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udejax as u
+from udejax import _tuning as T
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "tuning"))
+import _cli  # noqa: E402  (the scripts' shared command line)
+
+PROBLEM = T.Problem(target="Kd", horizon=1.8)
+STARTS = 2
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """A 4-iteration run straight through, and the same run stopped after 2 and resumed."""
+    a = str(tmp_path_factory.mktemp("straight"))
+    b = str(tmp_path_factory.mktemp("resumed"))
+    straight = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=a, progress=False)
+    first = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=b, stop_after=2, progress=False)
+    resumed = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, resume=b, progress=False)
+    return dict(straight=straight, first=first, resumed=resumed, dir_a=a, dir_b=b)
+
+
+def test_gradient_matches_finite_differences():
+    # α = 0.2 1/s is below the paper's alpha_min (0.43), so the Theorem 1
+    # penalty is active too and all three terms enter the gradient.
+    theta = T.initial_theta(PROBLEM).at[4].set(np.log(0.2))
+    j, g, terms = T._batched_cost_and_grad(jnp.stack([theta] * STARTS), PROBLEM, "forward")
+    assert float(terms["stab"][0]) > 0 and float(terms["force"][0]) > 0
+    # h = 1e-5: at 1e-4 the central difference of the peak force picks up the
+    # ripple of RK4 stepping through the wall's kink (0.8 % off in ω); at 1e-5
+    # and 1e-6 it agrees with forward mode to 1e-6.
+    for i, h in ((0, 1e-5), (1, 1e-5), (4, 1e-5)):
+        pair = jnp.stack([theta.at[i].add(h), theta.at[i].add(-h)])
+        jp, jm = np.asarray(T._batched_cost_and_grad(pair, PROBLEM, "forward")[0])
+        fd = (jp - jm) / (2 * h)
+        assert abs(float(g[0, i]) - fd) <= 1e-4 * abs(fd) + 1e-7, (i, float(g[0, i]), fd)
+    # Untuned entries (offset, phase) get no gradient.
+    assert float(g[0, 2]) == 0.0 and float(g[0, 3]) == 0.0
+
+
+def test_steps_lower_cost_from_paper_schedule(runs):
+    r = runs["straight"]
+    assert r.initial_params == {"amplitude": 10.0, "frequency": pytest.approx(np.pi / 2),
+                                "offset": 20.0, "phase": 0.0}
+    assert r.initial_cost == pytest.approx(T.cost(T.initial_theta(PROBLEM), PROBLEM), rel=1e-12)
+    assert r.final_cost < 0.97 * r.initial_cost
+    # The reported final cost is the cost of the reported parameters.
+    theta = T.encode(r.schedule(), r.alpha)
+    assert T.cost(theta, PROBLEM) == pytest.approx(r.final_cost, rel=1e-9)
+    assert r.iterations == 4 and r.rollouts == 4 * STARTS
+
+
+def test_resume_continues_where_it_left_off(runs):
+    first, resumed, straight = runs["first"], runs["resumed"], runs["straight"]
+    assert first.iterations == 2 and resumed.iterations == 4
+    np.testing.assert_allclose(resumed.history["costs"][:2], first.history["costs"], rtol=1e-12)
+    np.testing.assert_allclose(resumed.history["costs"], straight.history["costs"], rtol=1e-9)
+    assert resumed.params == pytest.approx(straight.params, rel=1e-9)
+    # Resuming with other settings is refused.
+    with pytest.raises(ValueError, match="different run"):
+        T.tune_schedule(PROBLEM, steps=5, starts=STARTS, resume=runs["dir_b"], progress=False)
+
+
+def test_parameters_satisfy_constraints_by_construction(runs):
+    rng = np.random.default_rng(0)
+    thetas = rng.normal(scale=8.0, size=(2000, 5))
+    for theta in thetas:
+        s, alpha = T.decode(jnp.asarray(theta))
+        a, w, b = float(s.amplitude), float(s.frequency), float(s.offset)
+        assert b > abs(a) > 0 and w > 0 and float(alpha) > 0
+    for key in ("straight", "resumed"):
+        p = runs[key].params
+        assert p["offset"] > abs(p["amplitude"]) > 0 and p["frequency"] > 0
+
+
+def test_certificate_in_result_json_matches_fresh_check(runs):
+    with open(os.path.join(runs["dir_a"], "result.json")) as fh:
+        saved = json.load(fh)
+    for key in ("initial_params", "initial_cost", "params", "final_cost", "cost_terms",
+                "iterations", "stability", "gradient_mode", "seconds"):
+        assert key in saved
+    base = u.paper_scenario(t_final=PROBLEM.horizon)
+    fresh = u.check_stability(base.Md, base.Cd, u.sinusoid(**saved["params"]), PROBLEM.horizon)
+    assert saved["stability"]["feasible"] is bool(fresh.feasible) is True
+    for k in ("alpha_min", "alpha_max", "margin"):
+        assert saved["stability"][k] == pytest.approx(getattr(fresh, k), rel=1e-9)
+    assert T.TuningResult.load(os.path.join(runs["dir_a"], "result.json")) == runs["straight"]
+
+
+@pytest.mark.parametrize("argv, flag", [
+    (["--w-track", "-1"], "--w-track"),
+    (["--w-stab", "-0.5"], "--w-stab"),
+    (["--tune", "phase,stiffness"], "--tune"),
+    (["--horizon", "0"], "--horizon"),
+    (["--steps", "0"], "--steps"),
+])
+def test_bad_flags_name_the_flag(argv, flag, capsys):
+    with pytest.raises(SystemExit) as err:
+        _cli.run_script("Kd", argv)
+    assert err.value.code == 2
+    assert f"argument {flag}:" in capsys.readouterr().err
+
+
+def test_bad_api_arguments_raise_value_error():
+    with pytest.raises(ValueError, match="horizon"):
+        T.Problem(horizon=0.0)
+    with pytest.raises(ValueError, match="unknown parameter 'stiffness'"):
+        T.Problem(tune=("stiffness",))
+    with pytest.raises(ValueError, match="weights.force"):
+        T.Problem(weights=T.Weights(force=-1.0))
+    with pytest.raises(ValueError, match="target"):
+        T.Problem(target="Md")

@@ -1,0 +1,167 @@
+"""The command line shared by optimize_stiffness.py and optimize_damping.py.
+
+Every flag maps onto ``udejax.tune_schedule`` and ``udejax.grid_search``;
+this module only parses, prints and writes files.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import os
+
+from udejax import (
+    DEFAULT_TUNE,
+    FORCE_METRICS,
+    GRADIENT_MODES,
+    PARAMETERS,
+    TuningProblem as Problem,
+    TuningResult,
+    TuningWeights as Weights,
+    grid_search,
+    measure_gradient_modes,
+    tune_schedule,
+)
+from udejax.plotting import plot_before_after, plot_convergence
+
+
+def _nonneg(flag):
+    def parse(text):
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+        if not (math.isfinite(v) and v >= 0):
+            raise argparse.ArgumentTypeError(f"must be a finite weight >= 0, got {text}")
+        return v
+    return parse
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def _positive_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return v
+
+
+def _names(text):
+    names = tuple(n.strip() for n in text.split(",") if n.strip())
+    for n in names:
+        if n not in PARAMETERS:
+            raise argparse.ArgumentTypeError(
+                f"unknown parameter {n!r}; choose from {', '.join(PARAMETERS)}")
+    return names
+
+
+def build_parser(target: str):
+    """The command line shared by tuning/optimize_stiffness.py and optimize_damping.py."""
+    what = {"Kd": "stiffness K_d(t)", "Cd": "damping C_d(t)"}[target]
+    p = argparse.ArgumentParser(
+        description=f"Tune the {what} = a sin(wt + phi) + b of the paper's scenario with optax.")
+    w = Weights()
+    p.add_argument("--out", help="directory for result.json, state.npz and the figures")
+    p.add_argument("--resume", help="continue the run saved in this directory")
+    p.add_argument("--steps", type=_positive_int, default=20, help="optimiser iterations")
+    p.add_argument("--starts", type=_positive_int, default=4, help="starting points (vmapped)")
+    p.add_argument("--horizon", type=_positive_float, default=8.0, help="rollout horizon [s] (default 8: two contact phases)")
+    p.add_argument("--tune", type=_names, default=(),
+                   help="extra parameters to tune besides amplitude,frequency: phase,offset")
+    p.add_argument("--w-track", type=_nonneg("--w-track"), default=w.track,
+                   help="weight of the squared noncontact RMS error [1/m^2]")
+    p.add_argument("--w-force", type=_nonneg("--w-force"), default=w.force,
+                   help="weight of the squared peak force [1/N^2] (or deformation [1/m^2])")
+    p.add_argument("--w-stab", type=_nonneg("--w-stab"), default=w.stab,
+                   help="weight of the Theorem 1 penalty")
+    p.add_argument("--force-metric", choices=FORCE_METRICS, default="force")
+    p.add_argument("--learning-rate", type=_positive_float, default=0.15)
+    p.add_argument("--gradient-mode", choices=GRADIENT_MODES, default="forward")
+    p.add_argument("--grid", type=int, default=0,
+                   help="also run a vmapped grid search with N points per tuned parameter")
+    p.add_argument("--measure-gradients", action="store_true",
+                   help="time forward against reverse mode first")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def run_script(target: str, argv=None) -> TuningResult:
+    """Parse ``argv`` with ``build_parser(target)`` and call ``script_main``."""
+    parser = build_parser(target)
+    args = parser.parse_args(argv)
+    if args.grid and args.grid < 2:
+        parser.error(f"argument --grid: must be >= 2 points per parameter, got {args.grid}")
+    return script_main(target, out=args.out, resume=args.resume, steps=args.steps,
+                       starts=args.starts, horizon=args.horizon,
+                       tune=DEFAULT_TUNE + tuple(n for n in args.tune if n not in DEFAULT_TUNE),
+                       w_track=args.w_track, w_force=args.w_force, w_stab=args.w_stab,
+                       force_metric=args.force_metric, learning_rate=args.learning_rate,
+                       gradient_mode=args.gradient_mode, grid=args.grid,
+                       measure_gradients=args.measure_gradients, progress=not args.no_progress)
+
+
+def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=8.0,
+                tune=DEFAULT_TUNE, w_track=Weights.track, w_force=Weights.force,
+                w_stab=Weights.stab, force_metric="force", learning_rate=0.15,
+                gradient_mode="forward", grid=0, measure_gradients=False,
+                progress=True) -> TuningResult:
+    """What the two scripts do: tune, optionally grid-search, save and plot."""
+    problem = Problem(target=target, tune=tuple(tune), horizon=horizon,
+                      weights=Weights(w_track, w_force, w_stab), force_metric=force_metric)
+    out = out if out is not None else resume
+    timings = None
+    if measure_gradients:
+        timings = measure_gradient_modes(problem, starts=1)
+        print(f"gradients, 1 start, T = {horizon:g} s: " + ", ".join(
+            f"{m} {timings[m]['run_s']:.2f} s/call (compile {timings[m]['compile_s']:.1f} s)"
+            for m in GRADIENT_MODES) + f"; max rel. difference {timings['max_rel_diff']:.2e}")
+    result = tune_schedule(problem, steps=steps, starts=starts, learning_rate=learning_rate,
+                           gradient_mode=gradient_mode, out=out, resume=resume, progress=progress)
+    drop = 100 * (1 - result.final_cost / result.initial_cost)
+    print(f"{target}: J {result.initial_cost:.5g} (paper) -> {result.final_cost:.5g} "
+          f"({drop:.1f} % lower) in {result.iterations} iterations, {result.rollouts} rollouts, "
+          f"{result.seconds:.0f} s [{result.gradient_mode} mode]")
+    print("  tuned: " + ", ".join(f"{k} = {v:.5g}" for k, v in result.params.items())
+          + f", alpha = {result.alpha:.4g} 1/s")
+    st = result.stability
+    print(f"  Theorem 1: {'feasible' if st['feasible'] else 'NOT feasible'}, alpha in "
+          f"[{st['alpha_min']:.4g}, {st['alpha_max']:.4g}] 1/s, margin {st['margin']:.3g}")
+    grid_res = None
+    if grid:
+        grid_res = grid_search(problem, grid, progress=progress)
+        print(f"  grid search: best J {grid_res.cost:.5g} with {grid_res.rollouts} rollouts "
+              f"({grid_res.seconds:.0f} s) at " + ", ".join(
+                  f"{k} = {grid_res.params[k]:.4g}" for k in problem.tune)
+              + f"; optimiser {result.final_cost:.5g} with {result.rollouts} rollouts")
+    if out is not None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        extra = {}
+        if grid_res is not None:
+            extra["grid"] = dataclasses.asdict(grid_res)
+        if timings is not None:
+            extra["gradient_timings"] = timings
+        result.save(os.path.join(out, "result.json"), **extra)
+        fig = plot_convergence(result, grid_res.cost if grid_res else None)
+        fig.savefig(os.path.join(out, "convergence.png"), dpi=110)
+        plt.close(fig)
+        fig = plot_before_after(result)
+        fig.savefig(os.path.join(out, "before_after.png"), dpi=110)
+        plt.close(fig)
+        print(f"  wrote {out}/result.json, convergence.png, before_after.png")
+    return result

@@ -1,0 +1,28 @@
+"""Tune the stiffness schedule K_d(t) = a sin(ωt + φ) + b with optax.
+
+    python tuning/optimize_stiffness.py [--out DIR] [--resume DIR] [--steps N]
+        [--horizon S] [--tune phase,offset] [--w-track W] [--w-force W]
+        [--w-stab W] [--grid N] [--measure-gradients]
+
+C_d and M_d stay at the paper's (29) and (30). Defaults tune a and ω (as
+Section IV-C's cases C1 and C2 vary them) over an 8 s horizon (two contact phases) from 4 starts,
+20 Adam iterations. The machinery is ``udejax.tune_schedule``; the flags are in ``_cli.py``.
+"""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import _cli  # noqa: E402  (tuning/_cli.py, beside this script)
+
+
+def main(**kwargs):
+    """Keyword form of the command line (same names, ``tune`` a tuple): e.g.
+    ``main(out="out/k", steps=5, horizon=4.0, grid=5)``."""
+    return _cli.script_main("Kd", **kwargs)
+
+
+if __name__ == "__main__":
+    _cli.run_script("Kd")

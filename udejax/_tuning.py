@@ -1,0 +1,648 @@
+"""Gradient-based tuning of one sinusoidal impedance schedule, with optax.
+
+One schedule of the target model (4), ``K_d(t)`` or ``C_d(t)``, is written
+``a · sin(ω t + φ) + b`` (``sinusoid``) and tuned against
+
+    J = w_track · ‖e_rms‖² + w_force · g² + w_stab · stability_penalty
+
+where ``e_rms (2,)`` [m] is the noncontact RMS tracking error, ``g`` is the
+peak contact force [N] (or the wall deformation [m]), and the penalty is
+Theorem 1's conditions (P1, P2, β) as a smooth function, 0 where they hold
+with a margin. The other two schedules stay at the paper's (29)–(31).
+
+Validity by construction (no clipping): the optimiser moves an
+unconstrained vector ``θ = (s, log ω, log b, φ, log α)`` and
+
+    b = exp(log b),  a = b · sigmoid(s),  ω = exp(log ω),  α = exp(log α)
+
+so ``b > a > 0``, ``ω > 0`` and ``α > 0`` for every finite θ. Entries that
+are not tuned keep their initial (paper) values; α is always tuned.
+
+The optimiser is Adam (per-coordinate step sizes, so the very different
+scales of ∂J/∂s and ∂J/∂log ω need no hand tuning) with a cosine-decayed
+learning rate, run from several starts at once under ``jax.vmap`` because J
+is not convex in ω. The best iterate whose penalty is 0 is kept. Gradients
+of the rollout come from forward mode (``jax.jacfwd``, 2–4 tangents through
+the scan); the penalty's from reverse mode. ``measure_gradient_modes``
+times both against checkpointed reverse mode.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import math
+import os
+import sys
+import time
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ._metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
+from ._scenario import paper_scenario
+from ._schedules import Sinusoid, sinusoid
+from ._simulate import simulate
+from ._stability import check_stability, stability_penalty
+
+PARAMETERS = ("amplitude", "frequency", "offset", "phase")
+TARGETS = ("Kd", "Cd")
+FORCE_METRICS = ("force", "deformation")
+GRADIENT_MODES = ("forward", "reverse")
+DEFAULT_TUNE = ("amplitude", "frequency")
+# Index of each schedule parameter in θ; θ[4] is log α.
+_INDEX = {"amplitude": 0, "frequency": 1, "offset": 2, "phase": 3}
+_ALPHA = 4
+# Samples of the penalty's time grid: 32 per period for ω ≤ 2π · 4000 / (32 T).
+_PENALTY_POINTS = 4001
+
+
+# ---------------------------------------------------------------- problem
+
+
+@dataclasses.dataclass(frozen=True)
+class Weights:
+    """Cost weights: ``w_track`` [1/m²], ``w_force`` [1/N²] (or [1/m²] for the
+    deformation), ``w_stab`` (dimensionless). The defaults put the tracking
+    and force terms at about 1 each for the paper's schedules."""
+
+    track: float = 1.5e6
+    force: float = 1.5
+    stab: float = 10.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """Static description of one tuning problem (hashable: a jit static arg).
+
+    ``target``: "Kd" or "Cd"; ``tune``: names from PARAMETERS; ``horizon``
+    [s]; ``weights``; ``force_metric``: "force" (peak |f1| [N]) or
+    "deformation" (max wall penetration [m]); ``margin``: the penalty's
+    relative margin.
+    """
+
+    target: str = "Kd"
+    tune: tuple = DEFAULT_TUNE
+    horizon: float = 8.0
+    weights: Weights = Weights()
+    force_metric: str = "force"
+    margin: float = 0.01
+
+    def __post_init__(self):
+        if self.target not in TARGETS:
+            raise ValueError(f"target: must be one of {TARGETS}, got {self.target!r}")
+        tune = tuple(self.tune)
+        if not tune:
+            raise ValueError(f"tune: name at least one of {PARAMETERS}")
+        for name in tune:
+            if name not in PARAMETERS:
+                raise ValueError(f"tune: unknown parameter {name!r}; choose from {PARAMETERS}")
+        if len(set(tune)) != len(tune):
+            raise ValueError(f"tune: repeated parameter in {tune}")
+        object.__setattr__(self, "tune", tuple(sorted(tune, key=PARAMETERS.index)))
+        if not (isinstance(self.horizon, (int, float)) and math.isfinite(self.horizon)
+                and self.horizon > 0):
+            raise ValueError(f"horizon: must be a number > 0 [s], got {self.horizon!r}")
+        object.__setattr__(self, "horizon", float(self.horizon))
+        for name in ("track", "force", "stab"):
+            w = getattr(self.weights, name)
+            if not (isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
+                raise ValueError(f"weights.{name}: must be a finite number >= 0, got {w!r}")
+        if self.force_metric not in FORCE_METRICS:
+            raise ValueError(f"force_metric: must be one of {FORCE_METRICS}, "
+                             f"got {self.force_metric!r}")
+        if not self.margin >= 0:
+            raise ValueError(f"margin: must be >= 0, got {self.margin!r}")
+
+    def base(self):
+        """The paper's scenario on this horizon."""
+        return paper_scenario(t_final=self.horizon)
+
+    @property
+    def tuned_index(self) -> tuple:
+        """Indices into θ of the tuned schedule parameters."""
+        return tuple(_INDEX[n] for n in self.tune)
+
+
+# ------------------------------------------------------- parameterisation
+
+
+def encode(schedule: Sinusoid, alpha) -> jax.Array:
+    """θ ``(5,)`` of a scalar sinusoid with ``offset > |amplitude| > 0`` and α [1/s].
+
+    A negative amplitude is stored as |a| with φ + π (the same function).
+    """
+    a, w, b, p = (np.asarray(v, float) for v in
+                  (schedule.amplitude, schedule.frequency, schedule.offset, schedule.phase))
+    if a.shape or w.shape or b.shape or p.shape:
+        raise ValueError("encode: tuning takes scalar schedules")
+    if a < 0:
+        a, p = -a, p + np.pi
+    if not (b > a > 0 and w > 0 and alpha > 0):
+        raise ValueError(f"encode: need offset > |amplitude| > 0, frequency > 0 and alpha > 0, "
+                         f"got a={a}, b={b}, ω={w}, α={alpha}")
+    r = a / b
+    return jnp.asarray([np.log(r / (1 - r)), np.log(w), np.log(b), p, np.log(alpha)])
+
+
+def decode(theta) -> tuple[Sinusoid, jax.Array]:
+    """``(schedule, alpha)`` of θ ``(5,)``: b > a > 0, ω > 0, α > 0 by construction."""
+    b = jnp.exp(theta[2])
+    return sinusoid(b * jax.nn.sigmoid(theta[0]), jnp.exp(theta[1]), b, theta[3]), \
+        jnp.exp(theta[_ALPHA])
+
+
+def schedule_params(schedule: Sinusoid) -> dict:
+    """``{amplitude, frequency, offset, phase}`` as floats (the ``sinusoid`` keys)."""
+    return {n: float(getattr(schedule, n)) for n in PARAMETERS}
+
+
+# ------------------------------------------------------------------ cost
+
+
+def _rollout_terms(theta, problem: Problem):
+    """Weighted rollout cost and its terms at θ ``(5,)``: ``(J_sim, (track, force, bad))``.
+
+    track = ‖noncontact RMS error‖² [m²]; force = peak |f1|² [N²] (or the
+    deformation² [m²]); bad: the rollout diverged or is not finite.
+    """
+    base = problem.base()
+    schedule, _ = decode(theta)
+    scenario = base.replace(**{problem.target: schedule})
+    traj = simulate(scenario)
+    track = jnp.sum(noncontact_rms_error(traj) ** 2)
+    if problem.force_metric == "force":
+        g = peak_contact_force(traj)
+    else:
+        g = max_wall_deformation(traj, scenario.wall)
+    force = g**2
+    w = problem.weights
+    j = w.track * track + w.force * force
+    bad = traj.diverged | ~jnp.isfinite(j)
+    return j, (track, force, bad)
+
+
+def _penalty_term(theta, problem: Problem):
+    """Theorem 1 penalty at θ: the tuned schedule with the paper's other two, α = exp θ[4]."""
+    base = problem.base()
+    schedule, alpha = decode(theta)
+    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
+    ts = jnp.linspace(0.0, problem.horizon, _PENALTY_POINTS)
+    return stability_penalty(s["Md"], s["Cd"], s["Kd"], alpha, ts, margin=problem.margin)
+
+
+def cost_and_grad(theta, problem: Problem, mode: str = "forward"):
+    """J and ∂J/∂θ at θ ``(5,)`` for one start.
+
+    Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
+    bad)``; the gradient is zero for entries that are not tuned. ``mode``:
+    "forward" (``jax.jacfwd`` over the tuned entries) or "reverse"
+    (``jax.grad``; each record block of the scan is checkpointed). A diverged
+    rollout gives J = inf and a zero gradient.
+    """
+    idx = jnp.asarray(problem.tuned_index)
+
+    def sub(v):
+        return _rollout_terms(theta.at[idx].set(v), problem)
+
+    v0 = theta[idx]
+    if mode == "forward":
+        (jac, (j_sim, aux)) = jax.jacfwd(lambda v: (lambda r: (r[0], r))(sub(v)),
+                                         has_aux=True)(v0)
+    elif mode == "reverse":
+        (j_sim, aux), jac = jax.value_and_grad(sub, has_aux=True)(v0)
+    else:
+        raise ValueError(f"gradient mode: must be one of {GRADIENT_MODES}, got {mode!r}")
+    track, force, bad = aux
+    stab, g_stab = jax.value_and_grad(_penalty_term)(theta, problem)
+    w = problem.weights.stab
+    j = j_sim + w * stab
+    grad = (w * g_stab).at[idx].add(jac)
+    keep = jnp.zeros(5, bool).at[idx].set(True).at[_ALPHA].set(True)
+    grad = jnp.where(keep & ~bad & jnp.all(jnp.isfinite(grad)), grad, 0.0)
+    j = jnp.where(bad, jnp.inf, j)
+    return j, grad, dict(track=track, force=force, stab=stab, bad=bad)
+
+
+@functools.partial(jax.jit, static_argnums=(1, 2))
+def _batched_cost_and_grad(thetas, problem, mode):
+    return jax.vmap(lambda t: cost_and_grad(t, problem, mode))(thetas)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _batched_cost(thetas, problem):
+    def one(theta):
+        j_sim, (track, force, bad) = _rollout_terms(theta, problem)
+        stab = _penalty_term(theta, problem)
+        j = jnp.where(bad, jnp.inf, j_sim + problem.weights.stab * stab)
+        return j, dict(track=track, force=force, stab=stab, bad=bad)
+
+    return jax.vmap(one)(thetas)
+
+
+def cost(theta, problem: Problem) -> float:
+    """J at one θ ``(5,)`` (no gradient), as a float."""
+    return float(_batched_cost(jnp.asarray(theta)[None], problem)[0][0])
+
+
+# ------------------------------------------------------------- optimiser
+
+
+def _optimizer(learning_rate: float, steps: int):
+    # Adam with a cosine decay to 10 % of the initial rate over the run.
+    sched = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
+    return optax.adam(sched)
+
+
+def initial_theta(problem: Problem) -> jax.Array:
+    """θ of the paper's schedule, α at its certificate's alpha_best (≈ 500 1/s)."""
+    base = problem.base()
+    report = check_stability(base.Md, base.Cd, base.Kd, problem.horizon)
+    return encode(getattr(base, problem.target), report.alpha_best)
+
+
+def start_points(problem: Problem, starts: int) -> jax.Array:
+    """``(starts, 5)``: start 0 is the paper's schedule; the others spread ω
+    over factors 2, 1/2, 3, 1/3, ... of the paper's and the other tuned
+    parameters over fixed offsets in θ (deterministic)."""
+    theta0 = initial_theta(problem)
+    out = [theta0]
+    for k in range(1, starts):
+        t = theta0
+        m = (k + 1) // 2
+        sign = 1.0 if k % 2 else -1.0
+        if "frequency" in problem.tune:
+            t = t.at[1].add(sign * np.log(1.0 + m))
+        if "amplitude" in problem.tune:
+            t = t.at[0].add(0.5 * sign * m)
+        if "phase" in problem.tune:
+            t = t.at[3].add(np.pi * k / starts)
+        if "offset" in problem.tune:
+            t = t.at[2].add(-0.2 * sign * m)
+        out.append(t)
+    return jnp.stack(out)
+
+
+@dataclasses.dataclass(frozen=True)
+class TuningResult:
+    """The outcome of ``tune_schedule``; reload with ``TuningResult.load(path)``.
+
+    ``initial_params``/``params``: the paper's and the tuned schedule
+    (``amplitude``, ``frequency`` [rad/s], ``offset``, ``phase`` [rad]);
+    ``initial_cost``, ``final_cost``: J; ``initial_terms``, ``cost_terms``:
+    dict(track [m²], force [N² or m²], stab, J) unweighted terms and J;
+    ``alpha`` [1/s]: the tuned α of the penalty; ``iterations``: optimiser
+    iterations done; ``rollouts``: rollouts spent (starts × iterations);
+    ``stability``: the tuned schedule's certificate (feasible, alpha_min,
+    alpha_max, alpha_best, margin); ``history``: per iteration, the cost of
+    every start ``(iterations, starts)`` and the best so far;
+    ``gradient_mode``; ``seconds``: wall time of the run (resumed runs add up).
+    """
+
+    target: str
+    tune: tuple
+    horizon: float
+    weights: dict
+    initial_params: dict
+    initial_cost: float
+    initial_terms: dict
+    params: dict
+    final_cost: float
+    cost_terms: dict
+    alpha: float
+    iterations: int
+    rollouts: int
+    starts: int
+    stability: dict
+    gradient_mode: str
+    seconds: float
+    history: dict
+
+    def schedule(self) -> Sinusoid:
+        """The tuned schedule as a ``sinusoid``."""
+        return sinusoid(**self.params)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["tune"] = list(self.tune)
+        return d
+
+    def save(self, path: str, **extra) -> None:
+        """Write the result as JSON (atomically), with ``extra`` fields beside it
+        (e.g. a grid search's result); ``load`` ignores fields it does not know."""
+        _write_json(path, {**self.to_dict(), **extra})
+
+    @classmethod
+    def load(cls, path: str) -> "TuningResult":
+        with open(path) as fh:
+            d = json.load(fh)
+        d["tune"] = tuple(d["tune"])
+        names = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in names})
+
+
+def _write_json(path, obj):
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(obj, fh, indent=2, default=_jsonable)
+    os.replace(tmp, path)
+
+
+def _jsonable(v):
+    if isinstance(v, (np.generic, jax.Array)):
+        return np.asarray(v).tolist()
+    raise TypeError(type(v).__name__)
+
+
+def certificate(problem: Problem, schedule: Sinusoid) -> dict:
+    """``check_stability`` of the tuned schedule with the paper's other two."""
+    base = problem.base()
+    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
+    r = check_stability(s["Md"], s["Cd"], s["Kd"], problem.horizon)
+    return dict(feasible=bool(r.feasible), alpha_min=float(r.alpha_min),
+                alpha_max=float(r.alpha_max), alpha_best=float(r.alpha_best),
+                margin=float(r.margin))
+
+
+class _Progress:
+    """A one-line progress bar on stderr: iteration, cost terms, best cost."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
+
+    def update(self, it: int, j: float, terms: dict, best: float):
+        if not self.enabled:
+            return
+        n = 24
+        done = int(n * it / max(self.total, 1))
+        el = time.perf_counter() - self.t0
+        sys.stderr.write(
+            f"\r[{'#' * done}{'.' * (n - done)}] it {it}/{self.total} J={j:.4g} "
+            f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) "
+            f"best {best:.4g}  {el:.0f}s ")
+        sys.stderr.flush()
+
+    def close(self):
+        if self.enabled:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+
+
+def _config(problem: Problem, starts, learning_rate, mode) -> dict:
+    return dict(target=problem.target, tune=list(problem.tune), horizon=problem.horizon,
+                weights=dataclasses.asdict(problem.weights), force_metric=problem.force_metric,
+                margin=problem.margin, starts=starts, learning_rate=learning_rate,
+                gradient_mode=mode)
+
+
+def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int = 4,
+                  learning_rate: float = 0.15, gradient_mode: str = "forward",
+                  out: str | None = None, resume: str | None = None,
+                  stop_after: int | None = None, progress: bool = True) -> TuningResult:
+    """Tune ``problem.target``'s sinusoid with Adam from ``starts`` points at once.
+
+    Each iteration evaluates J and ∂J/∂θ at every start (one vmapped batch,
+    ``starts`` rollouts), records the best iterate whose Theorem 1 penalty is
+    0 (or the lowest J if none is), and takes one Adam step. Runs until
+    ``steps`` iterations in all are done. ``out``: a directory; each
+    iteration saves the optimiser state to ``out/state.npz``, and
+    ``out/result.json`` is written whenever the best improves and at the end.
+    ``resume``: a directory written by an earlier run of the same problem; the
+    run continues from its last saved iteration (and saves there unless
+    ``out`` says otherwise); it must use the same settings, ``steps`` included.
+    ``stop_after``: stop after this many iterations of this call (an
+    interruption on purpose; resume later). Returns a TuningResult, certified
+    afresh by ``check_stability``.
+    """
+    if not (isinstance(steps, int) and steps >= 1):
+        raise ValueError(f"steps: must be an int >= 1, got {steps!r}")
+    if not (isinstance(starts, int) and starts >= 1):
+        raise ValueError(f"starts: must be an int >= 1, got {starts!r}")
+    if not (learning_rate > 0):
+        raise ValueError(f"learning_rate: must be > 0, got {learning_rate!r}")
+    if gradient_mode not in GRADIENT_MODES:
+        raise ValueError(f"gradient_mode: must be one of {GRADIENT_MODES}, got {gradient_mode!r}")
+    if resume is not None and out is None:
+        out = resume
+    config = dict(_config(problem, starts, learning_rate, gradient_mode), steps=steps)
+    opt = _optimizer(learning_rate, steps)
+    theta0 = initial_theta(problem)
+
+    if resume is not None:
+        st = _load_state(resume, config, opt, starts)
+    else:
+        thetas = start_points(problem, starts)
+        st = dict(thetas=thetas, opt_state=jax.vmap(opt.init)(thetas), iteration=0,
+                  best_theta=np.asarray(thetas[0]), best_cost=math.inf, best_terms=None,
+                  best_certified=False, costs=[], best_so_far=[], seconds=0.0,
+                  initial_cost=math.nan, initial_terms=None)
+    if out is not None:
+        os.makedirs(out, exist_ok=True)
+
+    update = jax.jit(jax.vmap(opt.update))
+    bar = _Progress(steps, progress)
+    t_start = time.perf_counter() - st["seconds"]
+    thetas, opt_state = st["thetas"], st["opt_state"]
+    it = st["iteration"]
+    last = steps if stop_after is None else min(steps, it + stop_after)
+    try:
+        while it < last:
+            j, grad, terms = _batched_cost_and_grad(thetas, problem, gradient_mode)
+            j_np = np.asarray(j)
+            terms_np = {k: np.asarray(v) for k, v in terms.items()}
+            if it == 0:
+                st["initial_cost"] = float(j_np[0])
+                st["initial_terms"] = _terms_at(terms_np, j_np, 0)
+            # Prefer iterates that Theorem 1 covers with the margin on the grid.
+            certified = terms_np["stab"] <= 0.0
+            for k in range(starts):
+                better = (certified[k] and (not st["best_certified"] or j_np[k] < st["best_cost"])) \
+                    or (not st["best_certified"] and not certified[k] and j_np[k] < st["best_cost"])
+                if better and np.isfinite(j_np[k]):
+                    st.update(best_theta=np.asarray(thetas[k]), best_cost=float(j_np[k]),
+                              best_terms=_terms_at(terms_np, j_np, k),
+                              best_certified=bool(certified[k]), new_best=True)
+            updates, opt_state = update(grad, opt_state)
+            thetas = optax.apply_updates(thetas, updates)
+            it += 1
+            st["costs"].append(j_np.tolist())
+            st["best_so_far"].append(st["best_cost"])
+            st.update(thetas=thetas, opt_state=opt_state, iteration=it,
+                      seconds=time.perf_counter() - t_start)
+            kbest = int(np.nanargmin(np.where(np.isfinite(j_np), j_np, np.nan))) \
+                if np.any(np.isfinite(j_np)) else 0
+            bar.update(it, float(j_np[kbest]), _terms_at(terms_np, j_np, kbest), st["best_cost"])
+            if out is not None:
+                _save_state(out, st, config)
+                if st.pop("new_best", False):
+                    _result(problem, st, theta0, gradient_mode, starts, certify=False).save(
+                        os.path.join(out, "result.json"))
+    finally:
+        bar.close()
+    st["seconds"] = time.perf_counter() - t_start
+    result = _result(problem, st, theta0, gradient_mode, starts, certify=True)
+    if out is not None:
+        _save_state(out, st, config)
+        result.save(os.path.join(out, "result.json"))
+    return result
+
+
+def _terms_at(terms, j, k) -> dict:
+    return dict(track=float(terms["track"][k]), force=float(terms["force"][k]),
+                stab=float(terms["stab"][k]), J=float(j[k]))
+
+
+def _result(problem, st, theta0, mode, starts, certify: bool) -> TuningResult:
+    schedule, alpha = decode(jnp.asarray(st["best_theta"]))
+    initial = getattr(problem.base(), problem.target)  # exact, not through θ
+    stability = certificate(problem, schedule) if certify else dict(
+        feasible=None, alpha_min=None, alpha_max=None, alpha_best=None, margin=None)
+    return TuningResult(
+        target=problem.target, tune=problem.tune, horizon=problem.horizon,
+        weights=dict(dataclasses.asdict(problem.weights), force_metric=problem.force_metric),
+        initial_params=schedule_params(initial), initial_cost=st["initial_cost"],
+        initial_terms=st["initial_terms"], params=schedule_params(schedule),
+        final_cost=st["best_cost"], cost_terms=st["best_terms"], alpha=float(alpha),
+        iterations=st["iteration"], rollouts=st["iteration"] * starts, starts=starts,
+        stability=stability, gradient_mode=mode, seconds=float(st["seconds"]),
+        history=dict(costs=st["costs"], best=st["best_so_far"]))
+
+
+def _save_state(path, st, config):
+    leaves = jax.tree_util.tree_leaves(st["opt_state"])
+    meta = dict(config=config, iteration=st["iteration"], best_cost=st["best_cost"],
+                best_terms=st["best_terms"], best_certified=st["best_certified"],
+                costs=st["costs"], best_so_far=st["best_so_far"], seconds=st["seconds"],
+                initial_cost=st["initial_cost"], initial_terms=st["initial_terms"])
+    tmp = os.path.join(path, "state.tmp.npz")
+    np.savez(tmp, thetas=np.asarray(st["thetas"]), best_theta=np.asarray(st["best_theta"]),
+             meta=np.asarray(json.dumps(meta)),
+             **{f"opt_{i}": np.asarray(x) for i, x in enumerate(leaves)})
+    os.replace(tmp, os.path.join(path, "state.npz"))
+
+
+def _load_state(path, config, opt, starts):
+    file = os.path.join(path, "state.npz")
+    if not os.path.exists(file):
+        raise ValueError(f"resume: no saved state at {file}")
+    with np.load(file) as z:
+        meta = json.loads(str(z["meta"]))
+        saved = meta["config"]
+        if saved != json.loads(json.dumps(config)):
+            diff = sorted(k for k in config if saved.get(k) != json.loads(json.dumps(config))[k])
+            raise ValueError(f"resume: {file} was saved for a different run (differs in {diff})")
+        thetas = jnp.asarray(z["thetas"])
+        template = jax.vmap(opt.init)(thetas)
+        treedef = jax.tree_util.tree_structure(template)
+        leaves = [jnp.asarray(z[f"opt_{i}"]) for i in range(treedef.num_leaves)]
+        best_theta = np.asarray(z["best_theta"])
+    st = dict(meta, thetas=thetas, opt_state=jax.tree_util.tree_unflatten(treedef, leaves),
+              best_theta=best_theta)
+    st.pop("config")
+    return st
+
+
+# ------------------------------------------------------------ grid search
+
+
+@dataclasses.dataclass(frozen=True)
+class GridResult:
+    """``grid_search``: the best grid point's ``params``, ``cost`` (J with the
+    penalty at the best α of a log grid), ``rollouts`` (grid size), ``seconds``."""
+
+    params: dict
+    cost: float
+    rollouts: int
+    seconds: float
+
+
+def grid_axes(problem: Problem, n: int) -> dict:
+    """The grid's values per tuned parameter, in θ's coordinates.
+
+    amplitude: a/b in (0, 1) evenly (n interior points); frequency: ω0 · [1/4, 8]
+    log-spaced; offset: b0 · [1/2, 2] log-spaced; phase: [0, 2π) evenly.
+    """
+    theta0 = np.asarray(initial_theta(problem))
+    axes = {}
+    for name in problem.tune:
+        if name == "amplitude":
+            r = (np.arange(n) + 0.5) / n
+            axes[name] = np.log(r / (1 - r))
+        elif name == "frequency":
+            axes[name] = theta0[1] + np.linspace(np.log(0.25), np.log(8.0), n)
+        elif name == "offset":
+            axes[name] = theta0[2] + np.linspace(np.log(0.5), np.log(2.0), n)
+        else:
+            axes[name] = 2 * np.pi * np.arange(n) / n
+    return axes
+
+
+def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = True) -> GridResult:
+    """Evaluate J on an ``n^k`` grid of the k tuned parameters (vmapped batches).
+
+    α is not a grid axis: each point takes the least penalty over 25
+    log-spaced α in [1, 1e5] 1/s (cheap, no rollout).
+    """
+    if not (isinstance(n, int) and n >= 2):
+        raise ValueError(f"grid: must be an int >= 2, got {n!r}")
+    theta0 = np.asarray(initial_theta(problem))
+    axes = grid_axes(problem, n)
+    mesh = np.meshgrid(*axes.values(), indexing="ij")
+    pts = np.tile(theta0, (mesh[0].size, 1))
+    for name, m in zip(axes, mesh):
+        pts[:, _INDEX[name]] = m.reshape(-1)
+    alphas = np.log(np.logspace(0, 5, 25))
+    t0 = time.perf_counter()
+    best_j, best_k = math.inf, 0
+    bar = _Progress(len(pts), progress)
+    for s in range(0, len(pts), batch):
+        chunk = pts[s:s + batch]
+        pad = np.concatenate([chunk, np.tile(chunk[-1:], (batch - len(chunk), 1))])
+        j = np.asarray(_grid_cost(jnp.asarray(pad), jnp.asarray(alphas), problem))[:len(chunk)]
+        k = int(np.argmin(np.where(np.isfinite(j), j, np.inf)))
+        if j[k] < best_j:
+            best_j, best_k = float(j[k]), s + k
+        bar.update(min(s + batch, len(pts)), float(j[k]),
+                   dict(track=math.nan, force=math.nan, stab=math.nan), best_j)
+    bar.close()
+    schedule, _ = decode(jnp.asarray(pts[best_k]))
+    return GridResult(schedule_params(schedule), best_j, len(pts), time.perf_counter() - t0)
+
+
+@functools.partial(jax.jit, static_argnums=2)
+def _grid_cost(thetas, log_alphas, problem):
+    def one(theta):
+        j_sim, (_, _, bad) = _rollout_terms(theta, problem)
+        stab = jnp.min(jax.vmap(lambda la: _penalty_term(theta.at[_ALPHA].set(la), problem))(
+            log_alphas))
+        return jnp.where(bad, jnp.inf, j_sim + problem.weights.stab * stab)
+
+    return jax.vmap(one)(thetas)
+
+
+# ----------------------------------------------------- gradient benchmark
+
+
+def measure_gradient_modes(problem: Problem, starts: int = 1, repeats: int = 1) -> dict:
+    """Seconds per call (after compiling) and to compile, for J and ∂J/∂θ at
+    ``starts`` points, in forward (jacfwd) and reverse (checkpointed grad) mode.
+    Also the largest relative difference of the two gradients."""
+    thetas = start_points(problem, starts)
+    out, grads = {}, {}
+    for mode in GRADIENT_MODES:
+        t = time.perf_counter()
+        jax.block_until_ready(_batched_cost_and_grad(thetas, problem, mode))
+        first = time.perf_counter() - t
+        t = time.perf_counter()
+        for _ in range(repeats):
+            r = jax.block_until_ready(_batched_cost_and_grad(thetas + 1e-9, problem, mode))
+        run = (time.perf_counter() - t) / repeats
+        grads[mode] = np.asarray(r[1])
+        out[mode] = dict(compile_s=first - run, run_s=run)
+    g1, g2 = grads["forward"], grads["reverse"]
+    out["max_rel_diff"] = float(np.max(np.abs(g1 - g2)) / max(np.max(np.abs(g1)), 1e-300))
+    return out
