@@ -26,36 +26,25 @@ from udejax import (
 from udejax.plotting import plot_before_after, plot_convergence
 
 
-def _nonneg(flag):
+def _number(cast, low: float, strict: bool):
+    """An argparse type: ``cast(text)``, finite and > low (or >= low)."""
+    word = {int: "an integer", float: "a number"}[cast]
+
     def parse(text):
         try:
-            v = float(text)
+            v = cast(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-        if not (math.isfinite(v) and v >= 0):
-            raise argparse.ArgumentTypeError(f"must be a finite weight >= 0, got {text}")
+            raise argparse.ArgumentTypeError(f"must be {word}, got {text!r}") from None
+        if not (math.isfinite(v) and (v > low if strict else v >= low)):
+            raise argparse.ArgumentTypeError(f"must be {'>' if strict else '>='} {low:g}, got {text}")
         return v
+
     return parse
 
 
-def _positive_float(text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return v
-
-
-def _positive_int(text):
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
-    return v
+_weight = _number(float, 0.0, strict=False)
+_positive_float = _number(float, 0.0, strict=True)
+_positive_int = _number(int, 1, strict=False)
 
 
 def _names(text):
@@ -80,11 +69,11 @@ def build_parser(target: str):
     p.add_argument("--horizon", type=_positive_float, default=8.0, help="rollout horizon [s] (default 8: two contact phases)")
     p.add_argument("--tune", type=_names, default=(),
                    help="extra parameters to tune besides amplitude,frequency: phase,offset")
-    p.add_argument("--w-track", type=_nonneg("--w-track"), default=w.track,
+    p.add_argument("--w-track", type=_weight, default=w.track,
                    help="weight of the squared noncontact RMS error [1/m^2]")
-    p.add_argument("--w-force", type=_nonneg("--w-force"), default=w.force,
+    p.add_argument("--w-force", type=_weight, default=w.force,
                    help="weight of the squared peak force [1/N^2] (or deformation [1/m^2])")
-    p.add_argument("--w-stab", type=_nonneg("--w-stab"), default=w.stab,
+    p.add_argument("--w-stab", type=_weight, default=w.stab,
                    help="weight of the Theorem 1 penalty")
     p.add_argument("--force-metric", choices=FORCE_METRICS, default="force")
     p.add_argument("--learning-rate", type=_positive_float, default=0.15)

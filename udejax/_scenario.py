@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._filters import Filter, first_order
+from ._filters import Filter, _check_filter, first_order
 from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
 from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
 from ._reference import Circle, circle
@@ -273,8 +273,6 @@ def _check_values(s: Scenario) -> None:
     for name, arr in (("q0", s.q0), ("qdot0", s.qdot0)):
         if not np.all(np.isfinite(np.asarray(arr))):
             raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
-    from ._filters import _check_filter
-
     _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
     for name in ("Md", "Cd", "Kd"):
         low, t_at = getattr(s, name).minimum(s.t_final)
