@@ -153,3 +153,21 @@ def test_E_output_feedback_converges_quickly(runs):
     m = runs["E"]
     assert not m["diverged"].any()
     assert (m["rms_error"] < 1e-3).all()
+
+
+def test_D_butterworth_in_contact_disagrees_with_the_paper():
+    """The paper: "When the contact occurs at t = 1.6 s, the smaller bandwidth
+    results in larger oscillation"; "For 2 < t < 16 s ... the big bandwidth
+    results in the smaller and smoother tracking error". Here the widest filter,
+    T1 = 0.001, chatters on the wall (its force varies hundreds of times faster
+    than the others') and tracks worse than T1 = 0.1 once contact has begun.
+    With M_x0 = 0.15 against M_x ≈ 1.85 kg along x1, its UDE loop is lightly
+    damped. Documented in the README. (4 s runs, Butterworth batch only.)"""
+    batch = u.section_iv_cases(t_final=4.0)["D"].batches[0]
+    traj = u.simulate_batch([s for _, s in batch])
+    m = jax.vmap(u.summary, in_axes=(0, None))(traj, batch[0][1].wall)
+    force_var = np.asarray(m["force_variation"])
+    assert force_var[2] > 100 * force_var[:2].max()  # T1 = 0.001 chatters
+    rms = np.asarray(m["rms_error"])[:, 0]
+    assert rms[2] > rms[1]  # and tracks worse than T1 = 0.1
+    assert not np.asarray(m["diverged"]).any()
