@@ -59,17 +59,7 @@ LAYOUTS = {
     11: ("x1_run", "x2_run", "e1_run", "e2_run"),
 }
 
-_SUMMARY_KEYS = []  # udejax.summary's keys in its own order (jit sorts dict keys)
-
-
-def _summary_in_order(traj, wall):
-    """``udejax.summary``, noting its key order while it is traced."""
-    out = u.summary(traj, wall)
-    _SUMMARY_KEYS[:] = list(out)
-    return out
-
-
-_summary_batch = jax.jit(jax.vmap(_summary_in_order))
+_summary_batch = jax.jit(jax.vmap(u.summary))
 
 
 # ---------------------------------------------------------------------------
@@ -458,7 +448,7 @@ def case_rows(case, trajs):
         walls = jax.tree_util.tree_map(lambda *w: jnp.stack([jnp.asarray(x) for x in w]),
                                        *[s.wall for _, s in members])
         metrics = _summary_batch(traj, walls)
-        metrics = {k: np.asarray(metrics[k]) for k in _SUMMARY_KEYS or sorted(metrics)}
+        metrics = {k: np.asarray(metrics[k]) for k in u.SUMMARY_KEYS}
         for i, (label, s) in enumerate(members):
             row = {"case": case.name, "label": label}
             for key, value in metrics.items():

@@ -68,3 +68,7 @@ def test_summary_marks_a_diverged_run_nan():
     m = u.summary(tr, u.paper_wall())
     assert bool(m["diverged"])
     assert all(np.isnan(np.asarray(v)).all() for k, v in m.items() if k != "diverged")
+
+
+def test_summary_keys_are_listed_in_order():
+    assert tuple(u.summary(_traj(), u.paper_wall())) == u.SUMMARY_KEYS

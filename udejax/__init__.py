@@ -27,7 +27,8 @@ from ._metrics import control_rms as control_rms, first_contact_time as first_co
 from ._metrics import error_rate as error_rate, force_variation as force_variation  # noqa: E402
 from ._metrics import in_contact as in_contact, max_wall_deformation as max_wall_deformation  # noqa: E402
 from ._metrics import noncontact_rms_error as noncontact_rms_error  # noqa: E402
-from ._metrics import peak_contact_force as peak_contact_force, summary as summary  # noqa: E402
+from ._metrics import SUMMARY_KEYS as SUMMARY_KEYS, summary as summary  # noqa: E402
+from ._metrics import peak_contact_force as peak_contact_force  # noqa: E402
 from ._metrics import velocity_overshoot as velocity_overshoot  # noqa: E402
 from ._metrics import velocity_target as velocity_target  # noqa: E402
 from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402

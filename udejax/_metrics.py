@@ -123,10 +123,17 @@ def control_peak(traj) -> jax.Array:
     return jnp.max(jnp.abs(traj.F), axis=0)
 
 
+SUMMARY_KEYS = (
+    "rms_error", "max_deformation", "peak_force", "overshoot_entry", "overshoot_exit",
+    "error_rate", "force_variation", "control_rms", "control_peak", "first_contact", "diverged",
+)
+
+
 def summary(traj, wall) -> dict:
     """Every metric above by name, NaN where the run diverged.
 
-    Keys: ``rms_error`` (2,), ``max_deformation``, ``peak_force``,
+    Keys, in the order of ``SUMMARY_KEYS`` (a dict that passes through jit
+    comes back with sorted keys): ``rms_error`` (2,), ``max_deformation``, ``peak_force``,
     ``overshoot_entry`` (2,), ``overshoot_exit`` (2,), ``error_rate`` (2,),
     ``force_variation``, ``control_rms`` (2,),
     ``control_peak`` (2,), ``first_contact``, ``diverged``.
