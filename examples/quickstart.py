@@ -28,14 +28,12 @@ def main(out: str = "out", t_final: float = 16.0) -> str:
     traj.x.block_until_ready()
     seconds = time.perf_counter() - start
 
-    free = ~np.asarray(u.in_contact(traj))
-    e = np.asarray(traj.e)
+    rms = 1e3 * np.asarray(u.noncontact_rms_error(traj))
     print(f"simulated {t_final:g} s in {seconds:.2f} s (compilation included)")
     print(f"first contact at t = {float(u.first_contact_time(traj)):.3f} s")
-    print(f"peak contact force {np.abs(np.asarray(traj.f[:, 0])).max():.3f} N, "
-          f"max wall deformation {1e3 * max(0.0, np.asarray(traj.x[:, 0]).max() - 1.16):.3f} mm")
-    print(f"noncontact RMS error e1 = {1e3 * np.sqrt(np.mean(e[free, 0] ** 2)):.3f} mm, "
-          f"e2 = {1e3 * np.sqrt(np.mean(e[free, 1] ** 2)):.3f} mm")
+    print(f"peak contact force {float(u.peak_contact_force(traj)):.3f} N, max wall deformation "
+          f"{1e3 * float(u.max_wall_deformation(traj, scenario.wall)):.3f} mm")
+    print(f"noncontact RMS error e1 = {rms[0]:.3f} mm, e2 = {rms[1]:.3f} mm")
     if bool(traj.diverged):
         print("the rollout DIVERGED")
 
