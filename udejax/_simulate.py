@@ -109,9 +109,10 @@ def initial_state(s: Scenario, blocks: StateSpace) -> State:
 
 
 # Classic RK4 as a scan over its four stages: stage i evaluates the closed loop
-# at t + c_i dt, y + c_i dt k_(i-1), and adds w_i dt k_i. One copy of the
-# closed loop in the compiled program instead of four compiles ~10x faster
-# and runs no slower on a CPU.
+# at t + c_i dt, y + c_i dt k_(i-1), and adds w_i dt k_i. With one copy of the
+# closed loop in the compiled program instead of four, a rollout compiles
+# about 10x faster (1.4 s against 14 s, measured side by side on a 2-core CPU);
+# its effect on run time is within this machine's noise (up to ~30 %).
 _RK4_C = (0.0, 0.5, 0.5, 1.0)
 _RK4_W = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
