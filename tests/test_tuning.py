@@ -123,3 +123,10 @@ def test_bad_api_arguments_raise_value_error():
         T.Problem(weights=T.Weights(force=-1.0))
     with pytest.raises(ValueError, match="target"):
         T.Problem(target="Md")
+
+
+def test_frequency_step_shrinks_with_the_horizon():
+    """One log-ω step shifts the phase by about ω·t·δ at time t, so the step is
+    scaled by 4 s / horizon beyond 4 s (and left alone below)."""
+    assert T.frequency_step_scale(2.0) == 1.0
+    assert T.frequency_step_scale(16.0) == pytest.approx(0.25)

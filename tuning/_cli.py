@@ -66,7 +66,7 @@ def build_parser(target: str):
     p.add_argument("--resume", help="continue the run saved in this directory")
     p.add_argument("--steps", type=_positive_int, default=20, help="optimiser iterations")
     p.add_argument("--starts", type=_positive_int, default=4, help="starting points (vmapped)")
-    p.add_argument("--horizon", type=_positive_float, default=8.0, help="rollout horizon [s] (default 8: two contact phases)")
+    p.add_argument("--horizon", type=_positive_float, default=16.0, help="rollout horizon [s] (default: the paper's 16)")
     p.add_argument("--tune", type=_names, default=(),
                    help="extra parameters to tune besides amplitude,frequency: phase,offset")
     p.add_argument("--w-track", type=_weight, default=w.track,
@@ -101,7 +101,7 @@ def run_script(target: str, argv=None) -> TuningResult:
                        measure_gradients=args.measure_gradients, progress=not args.no_progress)
 
 
-def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=8.0,
+def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=16.0,
                 tune=DEFAULT_TUNE, w_track=Weights.track, w_force=Weights.force,
                 w_stab=Weights.stab, force_metric="force", learning_rate=0.15,
                 gradient_mode="forward", grid=0, measure_gradients=False,

@@ -5,7 +5,7 @@
         [--w-stab W] [--grid N] [--measure-gradients]
 
 C_d and M_d stay at the paper's (29) and (30). Defaults tune a and ω (as
-Section IV-C's cases C1 and C2 vary them) over an 8 s horizon (two contact phases) from 4 starts,
+Section IV-C's cases C1 and C2 vary them) over the paper's 16 s horizon from 4 starts,
 20 Adam iterations. The machinery is ``udejax.tune_schedule``; the flags are in ``_cli.py``.
 """
 

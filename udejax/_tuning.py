@@ -87,7 +87,7 @@ class Problem:
 
     target: str = "Kd"
     tune: tuple = DEFAULT_TUNE
-    horizon: float = 8.0
+    horizon: float = 16.0
     weights: Weights = Weights()
     force_metric: str = "force"
     margin: float = 0.01
@@ -252,10 +252,25 @@ def cost(theta, problem: Problem) -> float:
 # ------------------------------------------------------------- optimiser
 
 
-def _optimizer(learning_rate: float, steps: int):
-    # Adam with a cosine decay to 10 % of the initial rate over the run.
+def _optimizer(learning_rate: float, steps: int, horizon: float):
+    """Adam with a cosine decay to 10 % of the initial rate over the run.
+
+    The step in log ω is shrunk by ``frequency_step_scale(horizon)``: a change
+    of log ω by δ shifts the schedule's phase by about ω t δ at time t, so the
+    same δ moves a long rollout's cost much more than a short one's.
+    """
     sched = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
-    return optax.adam(sched)
+    scale = jnp.ones(5).at[_INDEX["frequency"]].set(frequency_step_scale(horizon))
+    return optax.chain(
+        optax.adam(sched), optax.stateless(lambda updates, params=None: updates * scale)
+    )
+
+
+def frequency_step_scale(horizon: float) -> float:
+    """Factor on the log-ω step: 1 up to 4 s, then 4 / horizon [s]. It keeps
+    the phase shift that one step causes at the end of the horizon, about
+    ω₀ · horizon · δ(log ω), near what it is over 4 s."""
+    return min(1.0, 4.0 / float(horizon))
 
 
 def initial_theta(problem: Problem) -> jax.Array:
@@ -429,7 +444,7 @@ def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int 
     if resume is not None and out is None:
         out = resume
     config = dict(_config(problem, starts, learning_rate, gradient_mode), steps=steps)
-    opt = _optimizer(learning_rate, steps)
+    opt = _optimizer(learning_rate, steps, problem.horizon)
     theta0 = initial_theta(problem)
 
     if resume is not None:
