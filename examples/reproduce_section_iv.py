@@ -45,7 +45,7 @@ COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:b
 WALL_COLOR = "tab:red"
 REF_STYLE = dict(color="0.25", ls="--", lw=1.0)
 EPISODE_GAP = 0.3  # [s] contact intervals closer than this form one episode (bounces)
-CHATTER_IMPACTS = 10  # more wall impacts per contact episode than this: "chatters"
+CHATTER_IMPACTS = 10  # more wall impacts per contact phase than this: "chatters"
 
 # The panels of each figure, in the order of the paper's caption.
 LAYOUTS = {
@@ -77,6 +77,8 @@ class Batch:
         for name in ("t", "x", "xdot", "xd", "xd_dot", "e", "f", "F", "diverged"):
             setattr(self, name, np.asarray(getattr(traj, name)))
         self.contact = np.asarray(jax.vmap(u.in_contact)(traj))  # (B, N)
+        self.impacts = np.asarray(jax.vmap(u.contact_impacts)(traj))  # (B,)
+        self.impacts_per_contact = np.asarray(jax.vmap(u.impacts_per_contact)(traj))  # (B,)
         self.show_peak_control = False  # plot_case sets it for figures without forces
 
     def __len__(self):
@@ -91,10 +93,8 @@ class Batch:
             finite = np.flatnonzero(np.isfinite(self.x[i, :, 0]))
             t_div = self.t[i, finite[-1]] if finite.size else self.t[i, 0]
             notes.append(f"diverged at t = {t_div:.3g} s")
-        impacts = int(np.sum(self.contact[i, 1:] & ~self.contact[i, :-1]) + self.contact[i, 0])
-        episodes = len(contact_episodes(self.t[i], self.contact[i]))
-        if episodes and impacts > CHATTER_IMPACTS * episodes:
-            notes.append(f"chatters: {impacts} wall impacts")
+        if self.impacts_per_contact[i] > CHATTER_IMPACTS:
+            notes.append(f"chatters: {self.impacts[i]} wall impacts")
         if self.show_peak_control:
             notes.append(f"peak |F| = {_fmt(np.nanmax(np.abs(self.F[i])), 'N')}")
         return pretty(self.labels[i]) + (f" ({'; '.join(notes)})" if notes else "")

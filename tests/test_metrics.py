@@ -30,6 +30,12 @@ def test_contact_phase_and_events_ignore_a_bounce():
     assert float(u.first_contact_time(tr)) == np.float64(np.asarray(tr.t)[30])
 
 
+def test_impacts_count_bounces_within_one_contact_phase():
+    tr = _traj()
+    assert int(u.contact_impacts(tr)) == 2  # the strike at 0.30 s and the bounce back at 0.34 s
+    np.testing.assert_allclose(u.impacts_per_contact(tr), 2.0)
+
+
 def test_tracking_force_deformation_and_control():
     tr = _traj()
     np.testing.assert_allclose(u.noncontact_rms_error(tr), [0.01, 0.02], rtol=1e-12)

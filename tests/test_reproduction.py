@@ -168,6 +168,16 @@ def test_D_butterworth_in_contact_disagrees_with_the_paper():
     m = jax.vmap(u.summary, in_axes=(0, None))(traj, batch[0][1].wall)
     force_var = np.asarray(m["force_variation"])
     assert force_var[2] > 100 * force_var[:2].max()  # T1 = 0.001 chatters
+    impacts = np.asarray(m["impacts_per_contact"])
+    assert impacts[2] > 10 and impacts[1] < 4  # tens of strikes per contact, against a few
     rms = np.asarray(m["rms_error"])[:, 0]
     assert rms[2] > rms[1]  # and tracks worse than T1 = 0.1
     assert not np.asarray(m["diverged"]).any()
+
+
+def test_B1_contact_settles_after_a_bounce(runs):
+    """"there are a few oscillations while the robot comes in contact with the
+    wall ... but the control force tends immediately to be smooth": here the
+    arm strikes the wall twice per contact phase (one bounce), then stays."""
+    per_contact = runs["B1"]["impacts_per_contact"]
+    assert ((per_contact > 1) & (per_contact <= 3)).all()

@@ -23,6 +23,8 @@ from ._filters import butterworth as butterworth, first_order as first_order  # 
 from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
 from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
 from ._metrics import contact_events as contact_events, control_peak as control_peak  # noqa: E402
+from ._metrics import contact_impacts as contact_impacts  # noqa: E402
+from ._metrics import impacts_per_contact as impacts_per_contact  # noqa: E402
 from ._metrics import control_rms as control_rms, first_contact_time as first_contact_time  # noqa: E402
 from ._metrics import error_rate as error_rate, force_variation as force_variation  # noqa: E402
 from ._metrics import in_contact as in_contact, max_wall_deformation as max_wall_deformation  # noqa: E402

@@ -45,6 +45,24 @@ def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     return entry, leave
 
 
+def contact_impacts(traj) -> jax.Array:
+    """Number of times the arm strikes the wall: every free-to-contact sample,
+    the bounces of an impact included (an int array)."""
+    c = in_contact(traj)
+    before = jnp.concatenate([jnp.zeros((1,), bool), c[:-1]])
+    return jnp.sum(c & ~before)
+
+
+def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
+    """Impacts per contact phase (phases as in ``contact_events``).
+
+    About 1 to 3 for a contact that settles after a bounce or two; tens when
+    the arm chatters against the wall. 0 if the arm never touches it.
+    """
+    entry, _ = contact_events(traj, dwell)
+    return contact_impacts(traj) / jnp.maximum(jnp.sum(entry), 1)
+
+
 def noncontact_rms_error(traj) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
     phase, per axis. NaN if the arm is never free."""
@@ -125,7 +143,7 @@ def control_peak(traj) -> jax.Array:
 
 SUMMARY_KEYS = (
     "rms_error", "max_deformation", "peak_force", "overshoot_entry", "overshoot_exit",
-    "error_rate", "force_variation", "control_rms", "control_peak", "first_contact", "diverged",
+    "error_rate", "force_variation", "impacts_per_contact", "control_rms", "control_peak", "first_contact", "diverged",
 )
 
 
@@ -135,7 +153,7 @@ def summary(traj, wall) -> dict:
     Keys, in the order of ``SUMMARY_KEYS`` (a dict that passes through jit
     comes back with sorted keys): ``rms_error`` (2,), ``max_deformation``, ``peak_force``,
     ``overshoot_entry`` (2,), ``overshoot_exit`` (2,), ``error_rate`` (2,),
-    ``force_variation``, ``control_rms`` (2,),
+    ``force_variation``, ``impacts_per_contact``, ``control_rms`` (2,),
     ``control_peak`` (2,), ``first_contact``, ``diverged``.
     """
     over = velocity_overshoot(traj)
@@ -147,6 +165,7 @@ def summary(traj, wall) -> dict:
         overshoot_exit=over[1],
         error_rate=error_rate(traj),
         force_variation=force_variation(traj),
+        impacts_per_contact=impacts_per_contact(traj),
         control_rms=control_rms(traj),
         control_peak=control_peak(traj),
         first_contact=first_contact_time(traj),
