@@ -18,11 +18,6 @@ def paper():
     return s, u.simulate(s)
 
 
-def _first_contact(traj):
-    touching = np.asarray(traj.f[:, 0]) < 0
-    return float(traj.t[np.argmax(touching)]) if touching.any() else np.inf
-
-
 def test_paper_rollout_shapes_and_first_contact(paper):
     s, tr = paper
     n = s.n_records
@@ -34,7 +29,7 @@ def test_paper_rollout_shapes_and_first_contact(paper):
     assert all(np.isfinite(np.asarray(getattr(tr, k))).all() for k in ("x", "F", "tau"))
     # First contact near t = 1.6 s (x_d1 = 1.16 at t = 1.59 s), and the wall is
     # only slightly deformed: K_d e = k_w δ gives δ ≈ 20 · 0.04 / 1000 = 0.8 mm.
-    assert 1.55 < _first_contact(tr) < 1.65
+    assert 1.55 < float(u.first_contact_time(tr)) < 1.65
     depth = np.asarray(tr.x[:, 0]) - 1.16
     assert 0.5e-3 < depth.max() < 1.2e-3
     np.testing.assert_allclose(tr.x[0], [0.8, 1.0], atol=1e-12)
@@ -115,7 +110,7 @@ def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
         t_final=2.5, dt=1e-5, record_every=100,
     )
     full = u.simulate(u.paper_scenario(**base))
-    assert 1.55 < _first_contact(full) < 1.65  # the comparison covers contact
+    assert 1.55 < float(u.first_contact_time(full)) < 1.65  # the comparison covers contact
     gaps = []
     for tau_d in (1e-3, 1e-4, 1e-5):
         out = u.simulate(u.paper_scenario(feedback="output", tau_d=tau_d, **base))
@@ -179,7 +174,7 @@ def test_gradients_match_central_finite_differences():
 
 
 def test_float32_rollout_and_its_error(paper):
-    s, tr64 = paper
+    s, _ = paper
     short = s.replace(t_final=4.0)
     tr64 = u.simulate(short)
     tr32 = u.simulate(short.astype(jnp.float32))

@@ -15,7 +15,7 @@ import numpy as np
 
 from ._filters import Filter, _check_filter, first_order
 from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
-from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
+from ._pytree import _is_plain_number, as_float, is_concrete, pytree_dataclass, static_field
 from ._reference import Circle, circle
 from ._schedules import Schedule, sinusoid
 from ._wall import Wall, paper_wall
@@ -95,9 +95,12 @@ class Scenario:
                 f"Scenario: unknown field(s) {sorted(unknown)}; fields are {sorted(names)} "
                 "plus x0 and xdot0"
             )
-        for key in ("q0", "qdot0", "Mx0", "tau_d"):
-            if key in changes:
-                changes[key] = as_float(changes[key])
+        # Plain numbers given for a leaf become arrays, as in every
+        # pytree_dataclass.replace; static fields (t_final, dt, ...) stay numbers.
+        leaves = {f.name for f in dataclasses.fields(self) if not f.metadata.get("static")}
+        changes = {
+            k: as_float(v) if k in leaves and _is_plain_number(v) else v for k, v in changes.items()
+        }
         new = dataclasses.replace(self, **changes)
         if x0 is not None:
             new = dataclasses.replace(new, q0=_initial_joints(new.arm, as_float(x0), new.q0))
