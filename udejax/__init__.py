@@ -63,6 +63,8 @@ from ._stability import stability_penalty as stability_penalty  # noqa: E402
 from ._stability import stability_times as stability_times  # noqa: E402
 from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios  # noqa: E402
 from ._sweep import unstack as unstack  # noqa: E402
+from ._sweep import BATCH_AXIS as BATCH_AXIS, default_mesh as default_mesh  # noqa: E402
+from ._sweep import run_batch as run_batch, share_scenarios as share_scenarios  # noqa: E402
 from ._tuning import DEFAULT_TUNE as DEFAULT_TUNE, FORCE_METRICS as FORCE_METRICS  # noqa: E402
 from ._tuning import GRADIENT_MODES as GRADIENT_MODES, PARAMETERS as PARAMETERS  # noqa: E402
 from ._tuning import GridResult as GridResult, TuningResult as TuningResult  # noqa: E402

@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import _kernel
 from ._controller import control, control_inputs
 from ._filters import StateSpace, ude_blocks
 from ._plant import forward_dynamics, forward_kinematics, jacobian
@@ -108,11 +109,199 @@ def initial_state(s: Scenario, blocks: StateSpace) -> State:
     return State(s.q0, s.qdot0, z0)
 
 
-# Classic RK4 as a scan over its four stages: stage i evaluates the closed loop
-# at t + c_i dt, y + c_i dt k_(i-1), and adds w_i dt k_i. With one copy of the
-# closed loop in the compiled program instead of four, a rollout compiles
-# about 10x faster (1.4 s against 14 s, measured side by side on a 2-core CPU);
-# its effect on run time is within this machine's noise (up to ~30 %).
+def _healthy(y, dt):
+    """Per member: the state is finite and both joint rates are below the
+    divergence limit; ``y: (d, ...)`` packed, returns shape ``y.shape[1:]``.
+
+    The limit is MAX_JOINT_RATE, or a turn of ``_kernel.MAX_STEP_ANGLE``
+    per step if that is lower (only for dt > 1e-4 s), beyond which the fast
+    step's sin/cos series would lose accuracy.
+    """
+    limit = min(MAX_JOINT_RATE, _kernel.MAX_STEP_ANGLE / dt)
+    return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
+
+
+def _packed_initial_state(s: Scenario):
+    """Initial state of one scenario, packed: ``(d,) = (q, q̇, z_axis1, z_axis2)``."""
+    y0 = initial_state(s, controller_blocks(s))
+    return jnp.concatenate([y0.q, y0.qdot, y0.z.reshape(-1)])
+
+
+def _integrate(k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = False):
+    """RK4 from the packed state ``y0: (d, ...)``, one record per ``stride`` steps.
+
+    ``k``: the loop Constants. ``time_terms``: the pair of ``_time_terms_fn``. Trailing axes of the state are the batch: each
+    state component is one contiguous vector over the members.
+
+    ``split``: see ``_kernel.rk4_step``.
+
+    Returns the records (component-major, batch last, stacked over the
+    n_blocks + 1 sample times) and the per-member ``diverged`` flag.
+    """
+    n_z = (y0.shape[0] - 4) // 2
+    dt_value = dt
+    dt = jnp.asarray(dt, y0.dtype)
+
+    time_terms, layout = time_terms
+
+    def sample(t, y, bad, terms):
+        _, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, y, _kernel.sincos(y))
+        vec = lambda pair: jnp.stack([jnp.broadcast_to(v, y.shape[1:]) for v in pair])  # noqa: E731
+        ref = terms[0:6]
+        rec = dict(
+            q=y[0:2], qdot=y[2:4], x=vec(x), xdot=vec(xdot), xd=vec(ref[0:2]),
+            xd_dot=vec(ref[2:4]), f=vec(f), F=vec(F), tau=vec(tau),
+            z=y[4:].reshape((2, n_z) + y.shape[1:]),
+        )
+        rec["e"] = rec["x"] - rec["xd"]
+        rec = {name: jnp.where(bad, jnp.nan, v) for name, v in rec.items()}
+        rec["t"] = t
+        return rec
+
+    def step(carry, groups):
+        y, bad = carry
+        # groups: (shared, per_member), each a triple at t, t + dt/2, t + dt.
+        terms = tuple(
+            _rows(layout, *(None if g is None else g[i] for g in groups)) for i in range(3)
+        )
+        y_new = _kernel.rk4_step(k, terms, y, dt, split)
+        bad = bad | ~_healthy(y_new, dt_value)
+        # Hold the last healthy state so no inf/NaN feeds later steps.
+        return (jnp.where(bad, y, y_new), bad), None
+
+    half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
+
+    @jax.checkpoint
+    def block(carry, i):
+        y, bad = carry
+        # The stage times of the block's steps: t_j, t_j + dt/2 and t_j + dt.
+        ts = (i * stride + half_steps) * dt
+        groups = time_terms(ts)
+        rec = sample(ts[0], y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
+        per_step = tuple(None if g is None else (g[0:-1:2], g[1::2], g[2::2]) for g in groups)
+        carry, _ = jax.lax.scan(step, carry, per_step, unroll=_UNROLL)
+        return carry, rec
+
+    start = (y0, ~_healthy(y0, dt_value))
+    (y, bad), recs = jax.lax.scan(block, start, jnp.arange(n_blocks, dtype=y0.dtype))
+    t_end = n_blocks * stride * dt
+    groups = time_terms(t_end[None])
+    last = sample(t_end, y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
+    recs = {name: jnp.concatenate([v, last[name][None]]) for name, v in recs.items()}
+    return recs, bad
+
+
+def _time_terms_fn(s: Scenario, batched=None):
+    """``time_terms`` for ``_integrate``, for a scenario or a batch of them.
+
+    ``batched``: None for one scenario, else a Scenario-shaped pytree of
+    bools saying which leaves carry a leading batch axis. Returns a function
+    of the times ``ts: (n_t,)`` that gives ``(shared, per_member)``: the
+    groups of ``_kernel.TERM_GROUPS`` that every member shares, stacked as
+    ``(n_t, rows)``, and the others as ``(n_t, rows, B)`` (either can be
+    None), and the static ``layout``: for each of ``_kernel.TERM_ROWS``, in
+    which of the two arrays and at which row it lies.
+    """
+    shared, per_member, layout = [], [], []
+    for field, fn, rows in _kernel.TERM_GROUPS:
+        flags = () if batched is None else jax.tree_util.tree_leaves(getattr(batched, field))
+        target = per_member if any(flags) else shared
+        offset = sum(r for _, r in target)
+        layout.extend((int(any(flags)), offset + i) for i in range(rows))
+        target.append((fn, rows))
+
+    axes = None if batched is None else jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
+
+    def time_terms(ts):
+        def stack(group, member_axes):
+            if not group:
+                return None
+            def one(sc, t):
+                return jnp.concatenate([fn(sc, t) for fn, _ in group])
+            at_times = lambda sc: jax.vmap(lambda t: one(sc, t))(ts)  # noqa: E731
+            if member_axes is None:
+                return at_times(s)
+            return jax.vmap(at_times, in_axes=(member_axes,), out_axes=-1)(s)
+
+        return stack(shared, None), stack(per_member, axes)
+
+    return time_terms, tuple(layout)
+
+
+def _rows(layout, shared, per_member):
+    """The TERM_ROWS as a tuple, gathered from the two arrays (rows first)."""
+    src = (shared, per_member)
+    return tuple(src[which][row] for which, row in layout)
+
+
+def _pair(value, batched: bool):
+    """Per-axis pair of a leaf that is a scalar or (2,) per member."""
+    if batched:
+        v = jnp.moveaxis(value, 0, -1)  # (B,) or (2, B)
+        return (v, v) if v.ndim == 1 else (v[0], v[1])
+    v = jnp.broadcast_to(value, (2,))
+    return v[0], v[1]
+
+
+def _rollout(s: Scenario) -> Trajectory:
+    """One rollout of ``s`` through ``_kernel`` (the fast path); traceable."""
+    blocks = controller_blocks(s)
+    k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks)
+    recs, bad = _integrate(
+        k, _packed_initial_state(s), _time_terms_fn(s), s.dt, s.n_steps // s.record_every,
+        s.record_every,
+    )
+    return _trajectory(recs, bad)
+
+
+_SPLIT_BATCH = True
+_UNROLL = 1
+
+
+def _rollout_batch(s: Scenario, batched) -> Trajectory:
+    """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
+
+    ``batched`` is a Scenario-shaped pytree of bools: True leaves carry a
+    leading batch axis B, False leaves are shared by every member, and what
+    is computed from shared leaves alone (the arm's constants, the filter's
+    realization, time terms) is computed once, not per member.
+    """
+    axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
+    last = jax.tree_util.tree_map(lambda v, b: jnp.moveaxis(v, 0, -1) if b else v, s, batched)
+
+    def any_batched(tree):
+        return any(jax.tree_util.tree_leaves(tree))
+
+    if any_batched((batched.filter, batched.tau_d)):
+        blocks = jax.vmap(controller_blocks, in_axes=(axes,))(s)
+        blocks = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), blocks)
+    else:
+        blocks = controller_blocks(s)
+    k = _kernel.constants(last.arm, last.wall, _pair(s.Mx0, batched.Mx0), blocks)
+    y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
+    recs, bad = _integrate(
+        k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
+        split=_SPLIT_BATCH,
+    )
+    return _trajectory(recs, bad)
+
+
+def _trajectory(recs, bad) -> Trajectory:
+    """A Trajectory from ``_integrate``'s records, moving the batch axis (if
+    any, last in the records) to the front: fields ``([B,] N, ...)``."""
+    if bad.ndim:
+        recs = {
+            name: jnp.broadcast_to(v, bad.shape + v.shape) if name == "t" else jnp.moveaxis(v, -1, 0)
+            for name, v in recs.items()
+        }
+    return Trajectory(diverged=bad, **recs)
+
+
+# ------------------------------------------------------- the reference path
+#
+# The closed loop exactly as _controller and _plant state it, in vectors and
+# matrices, with RK4 as a scan over its four stages. It is slower and exists
+# to check the fast path (tests/test_kernel.py) and for readers.
 _RK4_C = (0.0, 0.5, 0.5, 1.0)
 _RK4_W = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
 
@@ -133,17 +322,16 @@ def _rk4(s, blocks, t, y, dt):
     return y_next
 
 
-def _healthy(y: State):
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in y]))
-    return finite & jnp.all(jnp.abs(y.qdot) < MAX_JOINT_RATE)
-
-
-def _rollout(s: Scenario) -> Trajectory:
+def _reference_rollout(s: Scenario) -> Trajectory:
+    """The same rollout as ``_rollout``, through ``closed_loop``."""
     blocks = controller_blocks(s)
     y0 = initial_state(s, blocks)
     dtype = jnp.result_type(s.q0)
     dt = jnp.asarray(s.dt, dtype)
     stride, n_blocks = s.record_every, s.n_steps // s.record_every
+
+    def healthy(y: State):
+        return _healthy(jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)]), s.dt)
 
     def sample(t, y, bad):
         _, out = closed_loop(s, blocks, t, y)
@@ -154,19 +342,17 @@ def _rollout(s: Scenario) -> Trajectory:
     def step(carry, _):
         i, y, bad = carry
         y_new = _rk4(s, blocks, i * dt, y, dt)
-        bad = bad | ~_healthy(y_new)
-        # Hold the last healthy state so no inf/NaN feeds later steps.
+        bad = bad | ~healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
         return (i + 1, y, bad), None
 
-    @jax.checkpoint
     def block(carry, _):
         i, y, bad = carry
         rec = sample(i * dt, y, bad)
         carry, _ = jax.lax.scan(step, carry, None, length=stride)
         return carry, rec
 
-    start = (jnp.zeros((), jnp.int32), y0, ~_healthy(y0))
+    start = (jnp.zeros((), jnp.int32), y0, ~healthy(y0))
     (i, y, bad), recs = jax.lax.scan(block, start, None, length=n_blocks)
     last = sample(i * dt, y, bad)
     recs = {k: jnp.concatenate([v, last[k][None]]) for k, v in recs.items()}

@@ -1,34 +1,35 @@
 """Batched rollouts: many scenarios that differ only in numbers, one compile.
 
-Scenarios are stacked leaf by leaf into one batched Scenario (leading axis
-B) and rolled out under ``jax.vmap``. Every member is checked first, so a bad
-input still raises naming its field and member; a member that diverges
-only sets its own ``diverged`` flag.
+``simulate_batch`` finds which leaves the members share and which they
+differ in. Differing leaves are stacked along a batch axis B; shared ones
+stay single, so that what depends on them alone (the arm's constants, the
+filter's realization, the reference) is computed once per step for the
+whole batch. The batch runs through the structure-of-arrays fast path of
+``_kernel`` and, given several devices, is split over them with
+``jax.shard_map``.
+
+Every member is checked first, so a bad input still raises naming its field
+and member; a member that diverges only sets its own ``diverged`` flag.
 """
 
 from __future__ import annotations
 
+import functools
 import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.sharding import Mesh, PartitionSpec
 
 from ._scenario import Scenario, check_scenario
-from ._simulate import Trajectory, _rollout, check_step_size
+from ._simulate import Trajectory, _rollout_batch, check_step_size
+
+# The name of the mesh axis that a sweep's batch is split over.
+BATCH_AXIS = "batch"
 
 
-def stack_scenarios(scenarios) -> Scenario:
-    """One Scenario whose every leaf has a leading batch axis ``B``.
-
-    All members must share their structure: the same schedule and filter
-    types, filter order, feedback mode, horizon, step and stride. (Write a
-    constant schedule as ``sinusoid(0.0, w, value)`` to batch it with
-    sinusoids.)
-    """
-    scenarios = list(scenarios)
-    if not scenarios:
-        raise ValueError("stack_scenarios: no scenarios given")
+def _check_same_structure(scenarios) -> None:
     first = jax.tree_util.tree_structure(scenarios[0])
     for i, s in enumerate(scenarios[1:], start=1):
         if jax.tree_util.tree_structure(s) != first:
@@ -43,19 +44,122 @@ def stack_scenarios(scenarios) -> Scenario:
                     f"stack_scenarios: scenario {i} has a leaf of shape {jnp.shape(b)} where "
                     f"scenario 0 has {jnp.shape(a)}"
                 )
+
+
+def stack_scenarios(scenarios) -> Scenario:
+    """One Scenario whose every leaf has a leading batch axis ``B``.
+
+    All members must share their structure: the same schedule and filter
+    types, filter order, feedback mode, horizon, step and stride. (Write a
+    constant schedule as ``sinusoid(0.0, w, value)`` to batch it with
+    sinusoids.) The result works with ``jax.vmap(udejax.simulate)``.
+    """
+    scenarios = list(scenarios)
+    if not scenarios:
+        raise ValueError("stack_scenarios: no scenarios given")
+    _check_same_structure(scenarios)
     return jax.tree_util.tree_map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *scenarios)
 
 
-_batched_rollout = jax.jit(jax.vmap(_rollout))
+def share_scenarios(scenarios) -> tuple[Scenario, Scenario]:
+    """``(batch, batched)``: the members stacked where they differ.
+
+    ``batch`` is a Scenario whose leaves are stacked along a leading axis B
+    where the members' values differ, and are scenario 0's where all members
+    agree; ``batched`` is the same tree of bools (True: stacked).
+    """
+    scenarios = list(scenarios)
+    if not scenarios:
+        raise ValueError("simulate_batch: no scenarios given")
+    _check_same_structure(scenarios)
+    columns = zip(*(jax.tree_util.tree_leaves(s) for s in scenarios))
+    leaves, flags = [], []
+    for column in columns:
+        values = [np.asarray(v) for v in column]
+        shared = all(np.array_equal(values[0], v) for v in values[1:])
+        leaves.append(jnp.asarray(column[0]) if shared else jnp.stack([jnp.asarray(v) for v in column]))
+        flags.append(not shared)
+    treedef = jax.tree_util.tree_structure(scenarios[0])
+    return jax.tree_util.tree_unflatten(treedef, leaves), jax.tree_util.tree_unflatten(treedef, flags)
 
 
-def simulate_batch(scenarios, check: bool = True) -> Trajectory:
-    """Roll out a list of scenarios as one vmapped batch.
+def default_mesh() -> Mesh:
+    """A 1-D mesh over every local device, with the axis ``"batch"``.
+
+    On a CPU, XLA shows one device unless told otherwise: set
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` before JAX is
+    imported to split a sweep over N cores.
+    """
+    return Mesh(np.array(jax.local_devices()), (BATCH_AXIS,))
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _run_batch(batch, batched):
+    return _rollout_batch(batch, batched)
+
+
+@functools.lru_cache(maxsize=None)
+def _sharded_runner(batched, mesh: Mesh):
+    """The batch rollout, split over ``mesh``'s batch axis (one compile per
+    sharing pattern and mesh)."""
+    specs = jax.tree_util.tree_map(lambda b: PartitionSpec(BATCH_AXIS) if b else PartitionSpec(), batched)
+    run = jax.shard_map(
+        lambda s: _rollout_batch(s, batched), mesh=mesh, in_specs=(specs,),
+        out_specs=PartitionSpec(BATCH_AXIS),
+        # No collectives: each device rolls out its own members. Without the
+        # check, a carry that starts shared (the initial state when q0 is)
+        # may become per-device inside the loop.
+        check_vma=False,
+    )
+    return jax.jit(run)
+
+
+def _pad(batch, batched, size: int, target: int):
+    """The batch with its last member repeated up to ``target`` members."""
+    def pad(v, b):
+        if not b or target == size:
+            return v
+        return jnp.concatenate([v, jnp.repeat(v[-1:], target - size, axis=0)])
+
+    return jax.tree_util.tree_map(pad, batch, batched)
+
+
+def run_batch(batch: Scenario, batched: Scenario, mesh: Mesh | None = None) -> Trajectory:
+    """Roll out a ``share_scenarios`` batch without checks; traceable inputs.
+
+    With a ``mesh`` of more than one device the batch is split over its
+    ``"batch"`` axis (padded to a multiple of the device count and trimmed
+    back); the result equals the unsplit one.
+    """
+    flags = jax.tree_util.tree_leaves(batched)
+    if not any(flags):
+        raise ValueError("run_batch: no leaf is batched; use udejax.simulate for one scenario")
+    size = next(jnp.shape(v)[0] for v, b in zip(jax.tree_util.tree_leaves(batch), flags) if b)
+    if mesh is None or mesh.size == 1:
+        return _run_batch(batch, batched)
+    if BATCH_AXIS not in mesh.axis_names or len(mesh.axis_names) != 1:
+        raise ValueError(f"mesh: expected a 1-D mesh with the axis {BATCH_AXIS!r}, got axes "
+                         f"{mesh.axis_names}")
+    n = mesh.size
+    target = -(-size // n) * n
+    traj = _sharded_runner(batched, mesh)(_pad(batch, batched, size, target))
+    if target == size:
+        return traj  # still laid out over the mesh
+    return jax.tree_util.tree_map(lambda v: v[:size], traj)
+
+
+def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> Trajectory:
+    """Roll out a list of scenarios as one batch.
 
     Returns a Trajectory whose fields have a leading batch axis:
-    ``t (B, N)``, ``x (B, N, 2)``, ..., ``diverged (B,)``. With ``check``,
-    every member is validated first; errors name the member. Members that
-    diverge are flagged (and warned about), the others are unaffected.
+    ``t (B, N)``, ``x (B, N, 2)``, ..., ``diverged (B,)``, member i being
+    what ``simulate(scenarios[i])`` gives (to rounding). With ``check``, every
+    member is validated first; errors name the member. Members that diverge
+    are flagged (and warned about), the others are unaffected.
+
+    ``mesh``: a ``jax.sharding.Mesh`` with one axis named ``"batch"`` to split
+    the batch over its devices; by default every local device
+    (``default_mesh()``). A single scenario is allowed (B = 1).
     """
     scenarios = list(scenarios)
     if check:
@@ -65,7 +169,17 @@ def simulate_batch(scenarios, check: bool = True) -> Trajectory:
                 check_step_size(s)
             except ValueError as err:
                 raise ValueError(f"scenario {i}: {err}") from None
-    traj = _batched_rollout(stack_scenarios(scenarios))
+    if len(scenarios) == 1:
+        # Give the one member a batch axis of 1 on a leaf every scenario has.
+        batch, batched = share_scenarios(scenarios)
+        batch = batch.replace(q0=batch.q0[None])
+        batched = batched.replace(q0=True)
+    else:
+        batch, batched = share_scenarios(scenarios)
+        if not any(jax.tree_util.tree_leaves(batched)):
+            batch = batch.replace(q0=jnp.broadcast_to(batch.q0, (len(scenarios),) + batch.q0.shape))
+            batched = batched.replace(q0=True)
+    traj = run_batch(batch, batched, default_mesh() if mesh is None else mesh)
     bad = np.flatnonzero(np.asarray(traj.diverged))
     if bad.size:
         warnings.warn(

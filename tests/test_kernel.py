@@ -1,0 +1,201 @@
+"""The fast path (_kernel, batch-last sweeps, sharding) against the reference path.
+
+``_simulate._reference_rollout`` integrates ``closed_loop``: the loop as
+_controller and _plant state it, in vectors and matrices. Every rollout the
+user gets goes through ``_kernel`` instead; these tests hold the two together.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udejax as u
+from udejax import _kernel, _simulate, _sweep
+
+_reference = jax.jit(_simulate._reference_rollout)
+
+SCENARIOS = {
+    # Through first contact (t = 1.59 s) and 0.4 s of sliding on the wall.
+    "paper": dict(t_final=2.0),
+    "butterworth_zero_start": dict(filter=u.butterworth(0.01), start="zero", x0=(0.9, 0.6),
+                                   t_final=1.0),
+    "output_feedback": dict(filter=u.butterworth(0.01), feedback="output", t_final=1.0),
+    "friction_and_axis_inertias": dict(
+        wall=u.paper_wall(position=1.0, friction=0.3), Mx0=[0.15, 0.4], t_final=1.0
+    ),
+}
+
+
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_fast_path_matches_reference_path(name):
+    s = u.paper_scenario(**SCENARIOS[name])
+    fast, ref = u.simulate(s), _reference(s)
+    assert not bool(fast.diverged) and not bool(ref.diverged)
+    assert np.abs(np.asarray(fast.x - ref.x)).max() < 1e-9  # the issue's bar
+    for field in ("q", "qdot", "xdot", "z", "xd", "e"):
+        a, b = np.asarray(getattr(fast, field)), np.asarray(getattr(ref, field))
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10, err_msg=field)
+    # Forces carry the filter's 1/T gain, so compare them relative to their size.
+    for field in ("f", "F", "tau"):
+        a, b = np.asarray(getattr(fast, field)), np.asarray(getattr(ref, field))
+        assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
+    if name == "paper" or name.startswith("friction"):
+        assert np.abs(np.asarray(fast.f)).max() > 0.1  # the comparison includes contact
+
+
+def test_rhs_matches_closed_loop_at_random_states():
+    s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3])
+    blocks = _simulate.controller_blocks(s)
+    k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks)
+    time_terms, layout = _simulate._time_terms_fn(s)
+    rng = np.random.default_rng(0)
+    n = blocks.A.shape[0]
+    for _ in range(20):
+        t = rng.uniform(0, 16)
+        y = u.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
+                    jnp.asarray(rng.normal(size=(2, n))))
+        want, out = _simulate.closed_loop(s, blocks, t, y)
+        packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
+        terms = _simulate._rows(layout, *(None if g is None else g[0]
+                                          for g in time_terms(jnp.array([t]))))
+        got, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, packed, _kernel.sincos(packed))
+        np.testing.assert_allclose(got[2:4], want.qdot, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(got[4:], np.asarray(want.z).reshape(-1), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(F, out["F"], rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(f, out["f"], rtol=1e-12, atol=1e-12)
+
+
+def test_shifted_sincos_is_exact_to_rounding_within_the_step_limit():
+    rng = np.random.default_rng(1)
+    q = jnp.asarray(rng.uniform(-10, 10, (2, 1000)))
+    d = jnp.asarray(rng.uniform(-1, 1, (2, 1000)) * _kernel.MAX_STEP_ANGLE)
+    trig = (jnp.sin(q[0]), jnp.cos(q[0]), jnp.sin(q[1]), jnp.cos(q[1]))
+    got = _kernel._sincos_shift(trig, d[0], d[1])
+    want = (jnp.sin(q[0] + d[0]), jnp.cos(q[0] + d[0]), jnp.sin(q[1] + d[1]), jnp.cos(q[1] + d[1]))
+    assert max(float(jnp.abs(g - w).max()) for g, w in zip(got, want)) < 2e-15
+
+
+def test_a_step_that_turns_a_joint_too_far_is_divergence():
+    y = jnp.zeros((6, 3)).at[2].set(jnp.array([1.0, 99.0, 101.0]))
+    # dt = 1e-3 s: the limit is MAX_STEP_ANGLE / dt = 100 rad/s, below MAX_JOINT_RATE.
+    np.testing.assert_array_equal(_simulate._healthy(y, 1e-3), [True, True, False])
+    np.testing.assert_array_equal(_simulate._healthy(y, 1e-4), [True, True, True])
+
+
+def test_sweep_shares_what_members_agree_on():
+    base = u.paper_scenario(t_final=0.5)
+    scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 20.0 + d)) for d in (0.0, 1.0, 2.0)]
+    batch, batched = u.share_scenarios(scs)
+    assert batched.Kd.offset and not batched.Kd.amplitude and not batched.arm.m1
+    assert batch.Kd.offset.shape == (3,) and batch.arm.m1.shape == ()
+    # With shared time terms, the reference is one (n_t, 6) array for all.
+    time_terms, layout = _simulate._time_terms_fn(batch, batched)
+    shared, per_member = time_terms(jnp.linspace(0.0, 0.1, 5))
+    assert shared.shape == (5, 12) and per_member.shape == (5, 2, 3)
+
+
+def test_batch_members_match_single_rollouts():
+    base = u.paper_scenario(t_final=2.0)
+    scs = [
+        base,
+        base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 25.0)),
+        base.replace(wall=base.wall.replace(stiffness=3000.0), filter=u.first_order(0.005)),
+        base.replace(Mx0=[0.3, 0.1], x0=(0.8, 1.05)),
+    ]
+    traj = u.simulate_batch(scs)
+    assert traj.x.shape == (4, base.n_records, 2) and traj.z.shape[:2] == (4, base.n_records)
+    for i, s in enumerate(scs):
+        one = u.simulate(s)
+        for field in ("x", "q", "t"):
+            np.testing.assert_allclose(getattr(traj, field)[i], getattr(one, field),
+                                       rtol=1e-12, atol=1e-11, err_msg=f"{field}, member {i}")
+        # The batch computes in another order (see _kernel.rk4_step's split),
+        # and the filter's 1/T gain lifts rounding in the forces to ~1e-10.
+        for field in ("F", "f", "z"):
+            a, b = np.asarray(getattr(traj, field)[i]), np.asarray(getattr(one, field))
+            assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), (field, i)
+    assert np.abs(np.asarray(traj.x[0] - traj.x[2])).max() > 1e-3  # members differ
+
+
+def test_sweep_over_a_filter_batch_survives_a_diverging_member():
+    base = u.paper_scenario(t_final=0.5)
+    scs = [base.replace(filter=u.first_order(T)) for T in (0.01, 1e-7, 0.02)]
+    with pytest.warns(RuntimeWarning, match=r"member\(s\) \[1\] diverged"):
+        traj = u.simulate_batch(scs, check=False)
+    np.testing.assert_array_equal(traj.diverged, [False, True, False])
+    assert np.isfinite(np.asarray(traj.x)[[0, 2]]).all()
+    assert np.isnan(np.asarray(traj.x[1, -1])).all()
+    one = u.simulate(scs[2])
+    np.testing.assert_allclose(traj.x[2], one.x, atol=1e-12)
+
+
+def test_run_batch_refuses_a_batch_without_batched_leaves():
+    s = u.paper_scenario(t_final=0.1)
+    _, flags = u.share_scenarios([s, s])
+    with pytest.raises(ValueError, match="no leaf is batched"):
+        u.run_batch(s, flags)
+
+
+def test_a_mesh_needs_the_batch_axis():
+    s = u.paper_scenario(t_final=0.1)
+    scs = [s, s.replace(Kd=u.sinusoid(10.0, 1.0, 25.0))]
+    batch, batched = u.share_scenarios(scs)
+    devices = np.array(jax.local_devices() * 2)[:2]
+    mesh = jax.sharding.Mesh(devices, ("members",))
+    with pytest.raises(ValueError, match="'batch'"):
+        u.run_batch(batch, batched, mesh)
+
+
+_SHARDED = textwrap.dedent(
+    """
+    import json, jax, jax.numpy as jnp, numpy as np
+    import udejax as u
+    base = u.paper_scenario(t_final=0.5, wall=u.paper_wall(position=0.85))
+    scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 15.0 + 2 * i),
+                        wall=base.wall.replace(stiffness=500.0 * (i + 1))) for i in range(8)]
+    one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.BATCH_AXIS,))
+    out = dict(devices=len(jax.local_devices()))
+    for n in (8, 6):  # 6 members over 4 devices are padded to 8, then trimmed
+        sharded = u.simulate_batch(scs[:n])  # every local device: 4 here
+        plain = u.simulate_batch(scs[:n], mesh=one)
+        out[n] = dict(
+            shape=list(sharded.x.shape),
+            max_diff=max(float(jnp.abs(getattr(sharded, f) - getattr(plain, f)).max())
+                         for f in ("x", "F", "f")),
+            max_f=float(jnp.abs(plain.f).max()),
+            spec=str(sharded.x.sharding.spec),
+        )
+    print(json.dumps(out))
+    """
+)
+
+
+def test_sharded_sweep_matches_unsharded_on_four_host_devices():
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4",
+               JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, "-c", _SHARDED], env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["devices"] == 4
+    assert res["8"]["spec"] == "P('batch',)"  # the result lies over 4 devices
+    for n in ("8", "6"):
+        assert res[n]["shape"] == [int(n), 501, 2]
+        assert res[n]["max_f"] > 0.1  # members are in contact with walls of 4 stiffnesses
+        assert res[n]["max_diff"] == 0.0  # each member computes exactly as unsplit
+
+
+def test_stacked_batch_still_vmaps_simulate():
+    base = u.paper_scenario(t_final=0.3)
+    scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 20.0 + d)) for d in (0.0, 3.0)]
+    vm = jax.vmap(u.simulate)(u.stack_scenarios(scs))
+    sw = u.simulate_batch(scs)
+    np.testing.assert_allclose(vm.x, sw.x, atol=1e-12)
+    assert _sweep.BATCH_AXIS == "batch"

@@ -1,0 +1,279 @@
+"""The closed loop as scalar arithmetic: the fast path of every rollout.
+
+``_simulate.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
+as the paper writes it; it is the reference. This module computes the same
+right-hand side with every quantity a scalar, for two reasons measured on a
+CPU (``benchmarks/run.py``):
+
+- Under ``jax.vmap`` each scalar becomes a contiguous ``(B,)`` vector, so the
+  batched state is laid out structure-of-arrays (batch last), and the whole
+  step fuses into a few elementwise loops. The matrix form instead produces
+  small batched ``dot_general`` calls and strided slices that do not fuse.
+- Terms that depend only on time and on parameters shared by the batch (the
+  reference, unbatched schedules, the arm's constants) are computed once per
+  step for all members: vmap leaves an unbatched value unbatched.
+
+It also saves transcendentals: cos and sin of q1 + q2 follow from those of
+q1 and q2, and J, M, C and G share them.
+
+The state is a flat tuple of scalars ``(q1, q2, q̇1, q̇2, z_1…, z_2…)``: the
+two joints, then the controller state of axis 1 and of axis 2 (n each).
+``tests/test_kernel.py`` checks it against ``closed_loop`` to rounding.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._reference import reference_derivatives
+
+
+class Constants(NamedTuple):
+    """Loop-invariant numbers of a scenario, computed once per rollout.
+
+    Each field is a scalar, or a tuple of scalars. In a batch, a field is
+    ``()`` where every member shares it and ``(B,)`` where they differ: a
+    shared value costs the step nothing to load, and batching the arm's
+    constants that do not vary makes a step several times slower.
+    """
+
+    l1: object
+    l2: object
+    m11_0: object  # m1 lc1² + I1 + m2 l1² + m2 lc2² + I2: M11 at cos q2 = 0 [kg m²]
+    m22: object  # m2 lc2² + I2 [kg m²]
+    h0: object  # m2 l1 lc2 [kg m²]
+    g1: object  # (m1 lc1 + m2 l1) g [N m]
+    g2: object  # m2 lc2 g [N m]
+    wall: tuple  # (position, stiffness, damping, friction, 1 / slip_velocity)
+    mx0: tuple  # (M_x0,1, M_x0,2) [kg]
+    A: tuple  # A[i][j] of the controller's StateSpace
+    B: tuple  # B[i][k]
+    C: tuple  # C[i]
+    D: tuple  # D[k]
+
+
+def constants(arm, wall, mx0, blocks) -> Constants:
+    """The numbers the step needs.
+
+    ``arm`` and ``wall`` are the scenario's (leaves ``()`` or ``(B,)``);
+    ``mx0`` is the pair (M_x0,1, M_x0,2); ``blocks`` the controller's
+    StateSpace, with any batch axis last (A: (n, n[, B]), ...).
+    """
+    lc1, lc2 = arm.l1 / 2, arm.l2 / 2
+    m22 = arm.m2 * lc2**2 + arm.I2
+    n, m = blocks.B.shape[:2]
+    return Constants(
+        l1=arm.l1,
+        l2=arm.l2,
+        m11_0=arm.m1 * lc1**2 + arm.I1 + arm.m2 * arm.l1**2 + m22,
+        m22=m22,
+        h0=arm.m2 * arm.l1 * lc2,
+        g1=(arm.m1 * lc1 + arm.m2 * arm.l1) * arm.g,
+        g2=arm.m2 * lc2 * arm.g,
+        wall=(wall.position, wall.stiffness, wall.damping, wall.friction, 1 / wall.slip_velocity),
+        mx0=tuple(mx0),
+        A=tuple(tuple(blocks.A[i, j] for j in range(n)) for i in range(n)),
+        B=tuple(tuple(blocks.B[i, k] for k in range(m)) for i in range(n)),
+        C=tuple(blocks.C[i] for i in range(n)),
+        D=tuple(blocks.D[k] for k in range(m)),
+    )
+
+
+def _dot(coeffs, values):
+    """Σ coeffs[i] · values[i], unrolled; 0 for empty inputs."""
+    total = 0.0
+    for c, v in zip(coeffs, values):
+        total = total + c * v
+    return total
+
+
+# ----------------------------------------------------------------- time terms
+#
+# What depends on time alone is evaluated per block of steps, outside the
+# step, as the rows of TERM_ROWS: the reference x_d, ẋ_d, ẍ_d, and the
+# impedance schedules on both axes (with 1 / M_d, so that the step
+# multiplies instead of dividing). Rows that every member shares are
+# computed once for the batch.
+TERM_ROWS = (
+    "xd1", "xd2", "vd1", "vd2", "ad1", "ad2",
+    "md1", "md2", "inv_md1", "inv_md2", "cd1", "cd2", "kd1", "kd2",
+)
+
+
+def reference_terms(s, t):
+    """``(6,)``: x_d, ẋ_d, ẍ_d of ``s.reference`` at time t [m, m/s, m/s²]."""
+    return jnp.concatenate(reference_derivatives(s.reference, t))
+
+
+def inertia_terms(s, t):
+    """``(4,)``: M_d on both axes [kg], then 1 / M_d [1/kg]."""
+    md = jnp.broadcast_to(s.Md(t), (2,))
+    return jnp.concatenate([md, 1 / md])
+
+
+def damping_terms(s, t):
+    """``(2,)``: C_d on both axes [N s/m]."""
+    return jnp.broadcast_to(s.Cd(t), (2,))
+
+
+def stiffness_terms(s, t):
+    """``(2,)``: K_d on both axes [N/m]."""
+    return jnp.broadcast_to(s.Kd(t), (2,))
+
+
+# The groups of TERM_ROWS, in order: the Scenario field each reads, its
+# function and its number of rows.
+TERM_GROUPS = (
+    ("reference", reference_terms, 6),
+    ("Md", inertia_terms, 4),
+    ("Cd", damping_terms, 2),
+    ("Kd", stiffness_terms, 2),
+)
+
+
+# ------------------------------------------------------------------ the step
+
+
+def _sincos_shift(trig, d1, d2):
+    """``(sin, cos)`` of (q1 + d1, q2 + d2) from those of (q1, q2).
+
+    The angle-addition formulas with sin d and cos d by their Taylor series
+    to d⁹ and d¹⁰: the truncation is below |d|¹¹/11!, i.e. under 1e-18 for
+    |d| ≤ 0.1 rad. A stage moves a joint by d = c dt q̇, and a step that
+    moves one by more than ``MAX_STEP_ANGLE`` counts as diverged, so this
+    replaces 12 of every 16 sin/cos of an RK4 step (the costliest operations
+    in it) at no loss of accuracy.
+    """
+    s1, c1, s2, c2 = trig
+
+    def rotate(s, c, d):
+        d2_ = d * d
+        sd = d * (1 - d2_ / 6 * (1 - d2_ / 20 * (1 - d2_ / 42 * (1 - d2_ / 72))))
+        cd = 1 - d2_ / 2 * (1 - d2_ / 12 * (1 - d2_ / 30 * (1 - d2_ / 56 * (1 - d2_ / 90))))
+        return s * cd + c * sd, c * cd - s * sd
+
+    s1n, c1n = rotate(s1, c1, d1)
+    s2n, c2n = rotate(s2, c2, d2)
+    return s1n, c1n, s2n, c2n
+
+
+# A step may turn a joint by at most this [rad]; see _sincos_shift.
+MAX_STEP_ANGLE = 0.1
+
+
+def _materialise(values, split: bool):
+    """``values`` (a tuple of arrays) computed in a kernel of their own if
+    ``split``; see ``rk4_step``."""
+    if not split:
+        return values
+    shape = jnp.broadcast_shapes(*(jnp.shape(v) for v in values))
+    out = jax.lax.optimization_barrier(jnp.stack([jnp.broadcast_to(v, shape) for v in values]))
+    return tuple(out[i] for i in range(len(values)))
+
+
+def rhs(k: Constants, terms, y, trig, split: bool = False):
+    """``(ẏ, outputs)`` of the closed loop at the state ``y``.
+
+    ``y`` is ``(d, ...)``: q1, q2, q̇1, q̇2, then the controller state of
+    axis 1 and of axis 2 (n each). ``terms`` holds the TERM_ROWS at the same
+    time, and ``trig`` is (sin q1, cos q1, sin q2, cos q2).
+    Trailing axes broadcast. Returns ẏ as a tuple of d arrays and ``outputs
+    = (x, ẋ, f, F, τ)``, each a pair [m, m/s, N, N, N m]. ``split``: see
+    ``rk4_step``.
+    """
+    n = len(k.C)
+    ref, md, inv_md, cd, kd = terms[0:6], terms[6:8], terms[8:10], terms[10:12], terms[12:14]
+    w1, w2 = y[2], y[3]
+    z = (tuple(y[4 + i] for i in range(n)), tuple(y[4 + n + i] for i in range(n)))
+    s1, c1, s2, c2 = trig
+    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+    # Kinematics: x, and J = [[-x2, -l2 s12], [x1, l2 c12]].
+    a12, b12 = k.l2 * c12, k.l2 * s12
+    x = (k.l1 * c1 + a12, k.l1 * s1 + b12)
+    j12, j22 = -b12, a12
+    xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
+    # Wall (_wall.py): push-only Kelvin-Voigt along x1, tanh friction along x2.
+    position, k_w, b_w, mu, inv_slip = k.wall
+    depth = x[0] - position
+    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
+    f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
+    x1, x2, xdot1, xdot2, f1, f2 = _materialise((*x, *xdot, *f), split)
+    x, xdot, f = (x1, x2), (xdot1, xdot2), (f1, f2)
+    # Controller (_controller.py), per axis: the inputs of (16) or (17),
+    # then the MISO filter ż = A z + B u, y = C z + D u, F = M_x0 / M_d · y.
+    F, zdot = [], []
+    for a in range(2):
+        e = x[a] - ref[a]
+        if len(k.D) == 2:  # (16)
+            u = (f[a] + md[a] * ref[4 + a] - cd[a] * (xdot[a] - ref[2 + a]) - kd[a] * e,
+                 md[a] * xdot[a])
+        else:  # (17)
+            u = (f[a] + md[a] * ref[4 + a] - kd[a] * e, cd[a] * e, md[a] * x[a])
+        zdot.extend(_dot(k.A[i], z[a]) + _dot(k.B[i], u) for i in range(n))
+        F.append(k.mx0[a] * inv_md[a] * (_dot(k.C, z[a]) + _dot(k.D, u)))
+    F1, F2, *zdot = _materialise((F[0], F[1], *zdot), split)
+    F = (F1, F2)
+    # Plant (1): M q̈ = Jᵀ(F + f) - C q̇ - G, with M inverted by Cramer's rule.
+    p1, p2 = F[0] + f[0], F[1] + f[1]
+    tau = (-x[1] * F[0] + x[0] * F[1], j12 * F[0] + j22 * F[1])
+    h = k.h0 * s2
+    r1 = -x[1] * p1 + x[0] * p2 + h * w2 * (2 * w1 + w2) - k.g1 * c1 - k.g2 * c12
+    r2 = j12 * p1 + j22 * p2 - h * w1 * w1 - k.g2 * c12
+    m12 = k.m22 + k.h0 * c2
+    m11 = k.m11_0 + 2 * k.h0 * c2
+    det = m11 * k.m22 - m12 * m12
+    qdd1 = (k.m22 * r1 - m12 * r2) / det
+    qdd2 = (m11 * r2 - m12 * r1) / det
+    ydot = (w1, w2, qdd1, qdd2, *zdot)
+    return ydot, (x, xdot, f, (F[0], F[1]), tau)
+
+
+def sincos(y):
+    """(sin q1, cos q1, sin q2, cos q2) of the state ``y: (d, ...)``.
+
+    The barrier keeps XLA from fusing these four transcendentals into the
+    kernel that assembles ẏ, where it would evaluate them again for each of
+    its d rows.
+    """
+    trig = jax.lax.optimization_barrier(
+        jnp.stack([jnp.sin(y[0]), jnp.cos(y[0]), jnp.sin(y[1]), jnp.cos(y[1])])
+    )
+    return trig[0], trig[1], trig[2], trig[3]
+
+
+def _stacked(values, like):
+    """The tuple ``values`` as one array shaped like ``like``: ``(d, ...)``."""
+    return jnp.stack([jnp.broadcast_to(v, like.shape[1:]) for v in values])
+
+
+def rk4_step(k: Constants, terms, y, dt, split: bool = False):
+    """One classic RK4 step from state ``y: (d, ...)`` over dt [s].
+
+    ``terms``: the TERM_ROWS at t, t + dt/2 and t + dt, three tuples.
+
+    XLA builds one kernel per row of ẏ and evaluates in it everything that
+    row needs, so the quantities that several rows share are computed
+    several times. For one rollout that is cheaper than launching more
+    kernels; for a batch it is not, and ``split=True`` computes the
+    kinematics, the wall and the controller in kernels of their own.
+    """
+    at = terms
+    half = 0.5 * dt
+    trig = sincos(y)
+
+    def f(i, v, trig_v):
+        # Materialise each stage: XLA would otherwise fuse it into the next
+        # stage's kernel and recompute it there for every row.
+        return jax.lax.optimization_barrier(_stacked(rhs(k, at[i], v, trig_v, split)[0], y))
+
+    def shifted(d, kv):
+        return _materialise(_sincos_shift(trig, d * kv[0], d * kv[1]), split)
+
+    k1 = f(0, y, trig)
+    k2 = f(1, y + half * k1, shifted(half, k1))
+    k3 = f(1, y + half * k2, shifted(half, k2))
+    k4 = f(2, y + dt * k3, shifted(dt, k3))
+    return y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
