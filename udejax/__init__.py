@@ -19,6 +19,7 @@ from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: 
 from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
 from ._controller import impedance as impedance  # noqa: E402
 from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
+from ._gradient import forward_gradient as forward_gradient  # noqa: E402
 from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
 from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
 from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402

@@ -137,6 +137,11 @@ TERM_GROUPS = (
 # ------------------------------------------------------------------ the step
 
 
+# Taylor coefficients 1/n! of sin (odd n) and cos (even n).
+_S3, _S5, _S7, _S9 = 1 / 6, 1 / 120, 1 / 5040, 1 / 362880
+_C2, _C4, _C6, _C8, _C10 = 1 / 2, 1 / 24, 1 / 720, 1 / 40320, 1 / 3628800
+
+
 def _sincos_shift(trig, d1, d2):
     """``(sin, cos)`` of (q1 + d1, q2 + d2) from those of (q1, q2).
 
@@ -150,9 +155,11 @@ def _sincos_shift(trig, d1, d2):
     s1, c1, s2, c2 = trig
 
     def rotate(s, c, d):
+        # Horner form with multiplications only: a division by a constant
+        # stays a division in XLA's code, several times the cost.
         d2_ = d * d
-        sd = d * (1 - d2_ / 6 * (1 - d2_ / 20 * (1 - d2_ / 42 * (1 - d2_ / 72))))
-        cd = 1 - d2_ / 2 * (1 - d2_ / 12 * (1 - d2_ / 30 * (1 - d2_ / 56 * (1 - d2_ / 90))))
+        sd = d * (1 - d2_ * (_S3 - d2_ * (_S5 - d2_ * (_S7 - d2_ * _S9))))
+        cd = 1 - d2_ * (_C2 - d2_ * (_C4 - d2_ * (_C6 - d2_ * (_C8 - d2_ * _C10))))
         return s * cd + c * sd, c * cd - s * sd
 
     s1n, c1n = rotate(s1, c1, d1)
@@ -234,14 +241,11 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
 def sincos(y):
     """(sin q1, cos q1, sin q2, cos q2) of the state ``y: (d, ...)``.
 
-    The barrier keeps XLA from fusing these four transcendentals into the
-    kernel that assembles ẏ, where it would evaluate them again for each of
-    its d rows.
+    In a kernel of their own: otherwise XLA fuses these four transcendentals
+    into the kernel that assembles ẏ and evaluates them again for each of its
+    d rows.
     """
-    trig = jax.lax.optimization_barrier(
-        jnp.stack([jnp.sin(y[0]), jnp.cos(y[0]), jnp.sin(y[1]), jnp.cos(y[1])])
-    )
-    return trig[0], trig[1], trig[2], trig[3]
+    return _materialise((jnp.sin(y[0]), jnp.cos(y[0]), jnp.sin(y[1]), jnp.cos(y[1])), True)
 
 
 def _stacked(values, like):

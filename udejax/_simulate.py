@@ -127,13 +127,18 @@ def _packed_initial_state(s: Scenario):
     return jnp.concatenate([y0.q, y0.qdot, y0.z.reshape(-1)])
 
 
-def _integrate(k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = False):
+def _integrate(
+    k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = False, checkpoint: bool = True
+):
     """RK4 from the packed state ``y0: (d, ...)``, one record per ``stride`` steps.
 
     ``k``: the loop Constants. ``time_terms``: the pair of ``_time_terms_fn``. Trailing axes of the state are the batch: each
     state component is one contiguous vector over the members.
 
-    ``split``: see ``_kernel.rk4_step``.
+    ``split``: see ``_kernel.rk4_step``. ``checkpoint``: each block of
+    ``stride`` steps is ``jax.checkpoint``-ed, so that reverse mode stores one
+    state per block and recomputes the steps inside it (turned off only to
+    measure what it saves).
 
     Returns the records (component-major, batch last, stacked over the
     n_blocks + 1 sample times) and the per-member ``diverged`` flag.
@@ -171,7 +176,6 @@ def _integrate(k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = 
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
-    @jax.checkpoint
     def block(carry, i):
         y, bad = carry
         # The stage times of the block's steps: t_j, t_j + dt/2 and t_j + dt.
@@ -179,11 +183,12 @@ def _integrate(k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = 
         groups = time_terms(ts)
         rec = sample(ts[0], y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
         per_step = tuple(None if g is None else (g[0:-1:2], g[1::2], g[2::2]) for g in groups)
-        carry, _ = jax.lax.scan(step, carry, per_step, unroll=_UNROLL)
+        carry, _ = jax.lax.scan(step, carry, per_step)
         return carry, rec
 
     start = (y0, ~_healthy(y0, dt_value))
-    (y, bad), recs = jax.lax.scan(block, start, jnp.arange(n_blocks, dtype=y0.dtype))
+    body = jax.checkpoint(block) if checkpoint else block
+    (y, bad), recs = jax.lax.scan(body, start, jnp.arange(n_blocks, dtype=y0.dtype))
     t_end = n_blocks * stride * dt
     groups = time_terms(t_end[None])
     last = sample(t_end, y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
@@ -243,19 +248,15 @@ def _pair(value, batched: bool):
     return v[0], v[1]
 
 
-def _rollout(s: Scenario) -> Trajectory:
+def _rollout(s: Scenario, checkpoint: bool = True) -> Trajectory:
     """One rollout of ``s`` through ``_kernel`` (the fast path); traceable."""
     blocks = controller_blocks(s)
     k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks)
     recs, bad = _integrate(
         k, _packed_initial_state(s), _time_terms_fn(s), s.dt, s.n_steps // s.record_every,
-        s.record_every,
+        s.record_every, checkpoint=checkpoint,
     )
     return _trajectory(recs, bad)
-
-
-_SPLIT_BATCH = True
-_UNROLL = 1
 
 
 def _rollout_batch(s: Scenario, batched) -> Trajectory:
@@ -281,7 +282,7 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
     y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = _integrate(
         k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
-        split=_SPLIT_BATCH,
+        split=True,  # measured faster from B = 4 (forward_gradient) to 4096
     )
     return _trajectory(recs, bad)
 

@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from ._gradient import forward_gradient
 from ._metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
 from ._scenario import paper_scenario
 from ._schedules import Sinusoid, sinusoid
@@ -164,26 +165,33 @@ def schedule_params(schedule: Sinusoid) -> dict:
 # ------------------------------------------------------------------ cost
 
 
-def _rollout_terms(theta, problem: Problem):
-    """Weighted rollout cost and its terms at θ ``(5,)``: ``(J_sim, (track, force, bad))``.
+def _scenario_of(theta, problem: Problem):
+    """The paper's scenario with the schedule that θ ``(5,)`` encodes."""
+    schedule, _ = decode(theta)
+    return problem.base().replace(**{problem.target: schedule})
+
+
+def _trajectory_terms(traj, problem: Problem):
+    """Weighted rollout cost of a trajectory and its terms: ``(J_sim, (track, force, bad))``.
 
     track = ‖noncontact RMS error‖² [m²]; force = peak |f1|² [N²] (or the
     deformation² [m²]); bad: the rollout diverged or is not finite.
     """
-    base = problem.base()
-    schedule, _ = decode(theta)
-    scenario = base.replace(**{problem.target: schedule})
-    traj = simulate(scenario)
     track = jnp.sum(noncontact_rms_error(traj) ** 2)
     if problem.force_metric == "force":
         g = peak_contact_force(traj)
     else:
-        g = max_wall_deformation(traj, scenario.wall)
+        g = max_wall_deformation(traj, problem.base().wall)
     force = g**2
     w = problem.weights
     j = w.track * track + w.force * force
     bad = traj.diverged | ~jnp.isfinite(j)
     return j, (track, force, bad)
+
+
+def _rollout_terms(theta, problem: Problem):
+    """``_trajectory_terms`` of the rollout at θ ``(5,)``."""
+    return _trajectory_terms(simulate(_scenario_of(theta, problem)), problem)
 
 
 def _penalty_term(theta, problem: Problem):
@@ -200,7 +208,7 @@ def cost_and_grad(theta, problem: Problem, mode: str = "forward"):
 
     Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
     bad)``; the gradient is zero for entries that are not tuned. ``mode``:
-    "forward" (``jax.jacfwd`` over the tuned entries) or "reverse"
+    "forward" (``forward_gradient`` over the tuned entries) or "reverse"
     (``jax.grad``; each record block of the scan is checkpointed). A diverged
     rollout gives J = inf and a zero gradient.
     """
@@ -211,8 +219,11 @@ def cost_and_grad(theta, problem: Problem, mode: str = "forward"):
 
     v0 = theta[idx]
     if mode == "forward":
-        (jac, (j_sim, aux)) = jax.jacfwd(lambda v: (lambda r: (r[0], r))(sub(v)),
-                                         has_aux=True)(v0)
+        # The tuned directions ride as members of one batch (forward_gradient).
+        j_sim, jac, aux = forward_gradient(
+            lambda v: _scenario_of(theta.at[idx].set(v), problem),
+            lambda traj: _trajectory_terms(traj, problem), v0, has_aux=True,
+        )
     elif mode == "reverse":
         (j_sim, aux), jac = jax.value_and_grad(sub, has_aux=True)(v0)
     else:

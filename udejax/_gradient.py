@@ -1,0 +1,52 @@
+"""Forward-mode gradients of a rollout cost, with the directions as a batch.
+
+``jax.jacfwd(cost)`` pushes k tangents through the single-rollout loop as a
+vmapped axis, which XLA compiles into many more kernels per step than the
+rollout itself (about 10x as many on a CPU). ``forward_gradient`` instead
+rolls out k copies of the scenario as one batch (``_simulate._rollout_batch``,
+batch last) and seeds member j with the j-th unit direction: the primal and
+all k tangents then share the step's kernels. ``benchmarks/run.py`` measures
+both against one rollout.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+
+from ._simulate import _rollout_batch
+
+
+def forward_gradient(make_scenario: Callable, cost: Callable, params, has_aux: bool = False):
+    """``(cost(simulate(make_scenario(params))), ∂cost/∂params)``.
+
+    Args:
+      make_scenario: ``p (k,) -> Scenario``, traceable in p.
+      cost: ``Trajectory -> ()``, traceable (e.g. built from udejax metrics);
+        with ``has_aux``, ``Trajectory -> ((), aux)``.
+      params: ``(k,)`` the point [any units].
+
+    Returns ``(value (), gradient (k,))``, and ``aux`` third with
+    ``has_aux``. Equal to ``jax.jacfwd`` of the same composition
+    (tests/test_gradient.py). Traceable: works under jit and vmap.
+    """
+    params = jnp.asarray(params)
+    if params.ndim != 1:
+        raise ValueError(f"forward_gradient: params must be a vector (k,), got shape {params.shape}")
+    k = params.shape[0]
+    template = jax.eval_shape(make_scenario, params)
+    batched = jax.tree_util.tree_map(lambda _: True, template)
+
+    def costs(P):
+        traj = _rollout_batch(jax.vmap(make_scenario)(P), batched)
+        out = jax.vmap(cost)(traj)
+        return out if has_aux else (out, None)
+
+    P = jnp.broadcast_to(params, (k, k))
+    values, tangents, aux = jax.jvp(costs, (P,), (jnp.eye(k, dtype=params.dtype),), has_aux=True)
+    # Member j moved only along direction j, so its tangent is ∂cost/∂p_j.
+    if not has_aux:
+        return values[0], tangents
+    return values[0], tangents, jax.tree_util.tree_map(lambda a: a[0], aux)
