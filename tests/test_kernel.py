@@ -199,3 +199,14 @@ def test_stacked_batch_still_vmaps_simulate():
     sw = u.simulate_batch(scs)
     np.testing.assert_allclose(vm.x, sw.x, atol=1e-12)
     assert _sweep.BATCH_AXIS == "batch"
+
+
+def test_sin_cos_matches_jax_to_rounding():
+    x = jnp.concatenate([jnp.linspace(-100.0, 100.0, 200001),
+                         jnp.array([0.0, np.pi / 4, np.pi / 2, np.pi, -np.pi / 2, 1e4])])
+    s, c = _kernel._sin_cos(x)
+    assert float(jnp.abs(s - jnp.sin(x)).max()) < 3e-15
+    assert float(jnp.abs(c - jnp.cos(x)).max()) < 3e-15
+    s32, c32 = _kernel._sin_cos(x[:2001].astype(jnp.float32))
+    assert s32.dtype == jnp.float32
+    assert float(jnp.abs(s32 - jnp.sin(x[:2001].astype(jnp.float32))).max()) < 1e-5

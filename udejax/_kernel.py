@@ -23,6 +23,7 @@ two joints, then the controller state of axis 1 and of axis 2 (n each).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax
@@ -238,14 +239,52 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
     return ydot, (x, xdot, f, (F[0], F[1]), tau)
 
 
+# π/2 split in two: the first 33 bits, so that k · _PIO2_HI is exact for
+# |k| < 2^20, and the rest, rounded from π to 60 digits.
+_PIO2_HI = 1.5707963267341256
+_PIO2_LO = 6.077100506506192e-11
+# Taylor coefficients of sin r / r - 1 and cos r - 1 in powers of z = r²: to
+# r¹⁵ and r¹⁶, where the series' truncation is below 1e-16 for |r| ≤ π/4.
+_SIN_SERIES = tuple((-1) ** i / math.factorial(2 * i + 1) for i in range(1, 8))
+_COS_SERIES = tuple((-1) ** i / math.factorial(2 * i) for i in range(1, 9))
+
+
+def _horner(coeffs, z):
+    """Σ coeffs[i] z^i."""
+    acc = coeffs[-1]
+    for c in coeffs[-2::-1]:
+        acc = acc * z + c
+    return acc
+
+
+def _sin_cos(x):
+    """``(sin x, cos x)``, to within 3e-15 of ``jnp.sin``/``jnp.cos`` for |x| < 1e4.
+
+    One reduction to r = x - k π/2 with |r| ≤ π/4 serves both, and each is a
+    polynomial in r². XLA's own sin and cos in float64 are separate reductions
+    and cost about 10x as much on a CPU (``tests/test_kernel.py`` checks the
+    accuracy; joint angles are far below 1e4 rad).
+    """
+    k = jnp.round(x * (2 / math.pi))
+    r = (x - k * _PIO2_HI) - k * _PIO2_LO
+    z = r * r
+    s = r + r * z * _horner(_SIN_SERIES, z)
+    c = 1 + z * _horner(_COS_SERIES, z)
+    quadrant = k - 4 * jnp.floor(k / 4)  # k mod 4, as a float in {0, 1, 2, 3}
+    sin = jnp.where(quadrant == 0, s, jnp.where(quadrant == 1, c, jnp.where(quadrant == 2, -s, -c)))
+    cos = jnp.where(quadrant == 0, c, jnp.where(quadrant == 1, -s, jnp.where(quadrant == 2, -c, s)))
+    return sin, cos
+
+
 def sincos(y):
     """(sin q1, cos q1, sin q2, cos q2) of the state ``y: (d, ...)``.
 
-    In a kernel of their own: otherwise XLA fuses these four transcendentals
-    into the kernel that assembles ẏ and evaluates them again for each of its
-    d rows.
+    In a kernel of their own: otherwise XLA fuses them into the kernel that
+    assembles ẏ and evaluates them again for each of its d rows.
     """
-    return _materialise((jnp.sin(y[0]), jnp.cos(y[0]), jnp.sin(y[1]), jnp.cos(y[1])), True)
+    s1, c1 = _sin_cos(y[0])
+    s2, c2 = _sin_cos(y[1])
+    return _materialise((s1, c1, s2, c2), True)
 
 
 def _stacked(values, like):
