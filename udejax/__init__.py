@@ -18,13 +18,24 @@ import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
 from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
 from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
 from ._controller import impedance as impedance  # noqa: E402
+from ._contact_model import ContactStability as ContactStability  # noqa: E402
+from ._contact_model import contact_matrix as contact_matrix, contact_modes as contact_modes  # noqa: E402
+from ._contact_model import contact_pose as contact_pose, contact_times as contact_times  # noqa: E402
+from ._contact_model import contact_stability as contact_stability  # noqa: E402
+from ._contact_model import first_order_band as first_order_band  # noqa: E402
+from ._contact_model import normal_inertia as normal_inertia, rk4_max_step as rk4_max_step  # noqa: E402
 from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
 from ._gradient import forward_gradient as forward_gradient  # noqa: E402
 from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
 from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
 from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
+from ._filter_maps import AXES as MAP_AXES, FilterMap as FilterMap  # noqa: E402
+from ._filter_maps import filter_map as filter_map, map_scenarios as map_scenarios  # noqa: E402
 from ._metrics import contact_events as contact_events, control_peak as control_peak  # noqa: E402
 from ._metrics import contact_impacts as contact_impacts  # noqa: E402
+from ._metrics import ContactChatter as ContactChatter, contact_chatter as contact_chatter  # noqa: E402
+from ._metrics import contact_phase as contact_phase, strikes as strikes  # noqa: E402
+from ._metrics import free_rms_error as free_rms_error, MIN_STEADY_TIME as MIN_STEADY_TIME  # noqa: E402
 from ._metrics import impacts_per_contact as impacts_per_contact  # noqa: E402
 from ._metrics import control_rms as control_rms, first_contact_time as first_contact_time  # noqa: E402
 from ._metrics import error_rate as error_rate, force_variation as force_variation  # noqa: E402

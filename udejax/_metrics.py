@@ -11,8 +11,11 @@ non-zero, and in the *noncontact phase* otherwise.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def in_contact(traj) -> jax.Array:
@@ -45,12 +48,18 @@ def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     return entry, leave
 
 
+def strikes(traj) -> jax.Array:
+    """``(N,)`` bool: the samples at which the arm strikes the wall, each
+    free-to-contact transition (the bounces of an impact included)."""
+    c = in_contact(traj)
+    before = jnp.concatenate([jnp.zeros((1,), bool), c[:-1]])
+    return c & ~before
+
+
 def contact_impacts(traj) -> jax.Array:
     """Number of times the arm strikes the wall: every free-to-contact sample,
     the bounces of an impact included (an int array)."""
-    c = in_contact(traj)
-    before = jnp.concatenate([jnp.zeros((1,), bool), c[:-1]])
-    return jnp.sum(c & ~before)
+    return jnp.sum(strikes(traj))
 
 
 def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
@@ -63,12 +72,148 @@ def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
     return contact_impacts(traj) / jnp.maximum(jnp.sum(entry), 1)
 
 
+def contact_phase(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
+    """``(inside, since_entry)``, each ``(N,)``: whether a sample lies within a
+    contact phase (from its entry up to, not including, its exit, as in
+    ``contact_events``; the short flights of a bounce included), and the time
+    [s] since the latest entry (inf before the first)."""
+    entry, leave = contact_events(traj, dwell)
+    last_entry = jax.lax.cummax(jnp.where(entry, traj.t, -jnp.inf))
+    last_exit = jax.lax.cummax(jnp.where(leave, traj.t, -jnp.inf))
+    return last_entry > last_exit, traj.t - last_entry
+
+
+# A contact counts as held once the arm stays on the wall this long [s] past
+# its impact transients (a flailing arm that crosses the wall for a few
+# milliseconds does not hold it).
+MIN_STEADY_TIME = 0.1
+
+
+class ContactChatter(NamedTuple):
+    """How a rollout's contact phases end up: settled or chattering.
+
+    Each field is ``()``, or has the leading axes of a vmapped call. The
+    *steady part* of a contact phase is what follows its first ``settle``
+    seconds (the impact transient), up to its exit.
+
+    rebounds: re-strikes of the wall in the steady part, per contact phase.
+      0 when every contact settles (a bounce or two at impact is the
+      transient), tens when the arm chatters; inf if the run diverged.
+    ripple: [-] peak-to-peak of the normal force's fast part over the steady
+      part (less its last ``trend_window``/2 before the exit), relative to
+      the mean normal force there. The fast part is the force minus its
+      moving average over ``trend_window`` seconds, so the slow rise and
+      fall of the force as the reference moves does not count: about 0.01
+      for a settled contact, of order 1 for a lightly damped one that rings
+      without leaving the wall, several when the arm leaves the wall each
+      cycle. 0 without contact; inf if the run diverged.
+    frequency: [Hz] the dominant frequency of that fast part (the peak of
+      its spectrum): the chatter's frequency when the contact chatters, not
+      meaningful when it settles (ripple near 0). NaN if the run diverged.
+    steady_time: [s] the total duration of the steady parts. Under
+      ``MIN_STEADY_TIME`` (0.1 s) the arm does not hold the wall: it does
+      not touch it, or only glances off it, and rebounds 0 then does not
+      mean a settled contact. NaN if the run diverged.
+    diverged: bool, the rollout blew up (``Trajectory.diverged``).
+    """
+
+    rebounds: jax.Array
+    ripple: jax.Array
+    frequency: jax.Array
+    steady_time: jax.Array
+    diverged: jax.Array
+
+    @property
+    def chatters(self) -> jax.Array:
+        """bool: the arm re-strikes the wall after the impact transient, or diverged."""
+        return self.rebounds > 0
+
+    @property
+    def holds(self) -> jax.Array:
+        """bool: the arm stays on the wall for at least ``MIN_STEADY_TIME``
+        past its impact transients (not diverged)."""
+        return self.steady_time >= MIN_STEADY_TIME
+
+    @property
+    def settles(self) -> jax.Array:
+        """bool: the arm holds the wall and never re-strikes it after the transient."""
+        return (self.rebounds == 0) & self.holds
+
+
+def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
+                    dwell: float = 0.1) -> ContactChatter:
+    """Does the contact settle or chatter, and how badly (``ContactChatter``).
+
+    ``settle`` [s]: the impact transient at the start of each contact phase,
+    left out. ``trend_window`` [s]: the moving average that the ripple and
+    the frequency are taken against. ``dwell`` [s]: as in
+    ``contact_events`` (what separates contact phases). Needs uniformly
+    spaced samples (every Trajectory has them) for the frequency.
+    """
+    inside, since = contact_phase(traj, dwell)
+    steady = inside & (since >= settle)
+    entry, leave = contact_events(traj, dwell)
+    rebounds = jnp.sum(strikes(traj) & steady) / jnp.maximum(jnp.sum(entry), 1)
+
+    t = traj.t
+    # The ripple leaves out the last half window before each exit: there the
+    # moving average already sees the free flight after it, and the force's
+    # smooth fall to zero would count as ripple.
+    until_exit = jax.lax.cummin(jnp.where(leave, t, jnp.inf), reverse=True) - t
+    core = steady & (until_exit >= 0.5 * trend_window)
+    fn = jnp.where(jnp.isfinite(traj.f[:, 0]), -traj.f[:, 0], 0.0)
+    # Moving average from the running integral, so that the window is in
+    # seconds whatever the sampling; clipped at the ends of the record.
+    integral = jnp.concatenate([jnp.zeros((1,), fn.dtype),
+                                jnp.cumsum(0.5 * (fn[1:] + fn[:-1]) * jnp.diff(t))])
+    lo = jnp.maximum(t - 0.5 * trend_window, t[0])
+    hi = jnp.minimum(t + 0.5 * trend_window, t[-1])
+    trend = (jnp.interp(hi, t, integral) - jnp.interp(lo, t, integral)) / (hi - lo)
+    fast = jnp.where(core, fn - trend, 0.0)
+    n_core = jnp.sum(core)
+    mean = jnp.sum(jnp.where(core, fn, 0.0)) / jnp.maximum(n_core, 1)
+    spread = jnp.max(jnp.where(core, fast, -jnp.inf)) - jnp.min(jnp.where(core, fast, jnp.inf))
+    ripple = jnp.where(n_core > 0, spread / jnp.where(mean > 0, mean, 1.0), 0.0)
+
+    # Zero-padded to 4x the record, for a finer grid of frequencies.
+    n_fft = 1 << int(np.ceil(np.log2(4 * t.shape[0])))
+    power = jnp.abs(jnp.fft.rfft(fast, n_fft))
+    step = (t[-1] - t[0]) / (t.shape[0] - 1)
+    k = jnp.argmax(power.at[0].set(-1.0))  # not the mean
+    frequency = jnp.where(n_core > 0, k / (n_fft * step), 0.0)
+
+    bad = jnp.asarray(traj.diverged)
+    return ContactChatter(
+        rebounds=jnp.where(bad, jnp.inf, rebounds),
+        ripple=jnp.where(bad, jnp.inf, ripple),
+        frequency=jnp.where(bad, jnp.nan, frequency),
+        steady_time=jnp.where(bad, jnp.nan, jnp.sum(steady) * step),
+        diverged=bad,
+    )
+
+
 def noncontact_rms_error(traj) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
     phase, per axis. NaN if the arm is never free."""
     free = ~in_contact(traj)[:, None]
     n = jnp.sum(free)
     return jnp.sqrt(jnp.sum(jnp.where(free, traj.e**2, 0.0), axis=0) / n)
+
+
+def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
+    """``(2,)`` [m]: RMS of the tracking error over the samples outside every
+    contact phase (``contact_phase``), per axis. NaN if there are none.
+
+    Unlike ``noncontact_rms_error``, which takes every sample with f = 0,
+    this leaves out the flights of a bounce or of chatter, where the arm is
+    off the wall but x_d is still beyond it: it measures free motion only.
+    NaN if the run diverged (its NaN samples would otherwise count as
+    contact, and the error before the divergence would pass for the run's).
+    """
+    inside, _ = contact_phase(traj, dwell)
+    free = (~inside & ~in_contact(traj))[:, None]
+    rms = jnp.sqrt(jnp.sum(jnp.where(free, traj.e**2, 0.0), axis=0) / jnp.sum(free))
+    return jnp.where(jnp.asarray(traj.diverged), jnp.nan, rms)
 
 
 def max_wall_deformation(traj, wall) -> jax.Array:
@@ -143,7 +288,8 @@ def control_peak(traj) -> jax.Array:
 
 SUMMARY_KEYS = (
     "rms_error", "max_deformation", "peak_force", "overshoot_entry", "overshoot_exit",
-    "error_rate", "force_variation", "impacts_per_contact", "control_rms", "control_peak", "first_contact", "diverged",
+    "error_rate", "force_variation", "impacts_per_contact", "rebounds", "control_rms", "control_peak",
+    "first_contact", "diverged",
 )
 
 
@@ -153,7 +299,8 @@ def summary(traj, wall) -> dict:
     Keys, in the order of ``SUMMARY_KEYS`` (a dict that passes through jit
     comes back with sorted keys): ``rms_error`` (2,), ``max_deformation``, ``peak_force``,
     ``overshoot_entry`` (2,), ``overshoot_exit`` (2,), ``error_rate`` (2,),
-    ``force_variation``, ``impacts_per_contact``, ``control_rms`` (2,),
+    ``force_variation``, ``impacts_per_contact``, ``rebounds`` (of
+    ``contact_chatter``), ``control_rms`` (2,),
     ``control_peak`` (2,), ``first_contact``, ``diverged``.
     """
     over = velocity_overshoot(traj)
@@ -166,6 +313,7 @@ def summary(traj, wall) -> dict:
         error_rate=error_rate(traj),
         force_variation=force_variation(traj),
         impacts_per_contact=impacts_per_contact(traj),
+        rebounds=contact_chatter(traj).rebounds,
         control_rms=control_rms(traj),
         control_peak=control_peak(traj),
         first_contact=first_contact_time(traj),

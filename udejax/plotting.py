@@ -139,3 +139,100 @@ def plot_before_after(result):
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
     return fig
+
+
+# ------------------------------------------------------------ filter maps
+
+
+_BOUNDARY = "deepskyblue"  # colour of the linear model's stability boundary
+
+
+def _cell_edges(values):
+    """Edges of log-spaced cells centred on ``values`` (geometric midpoints)."""
+    v = np.log(np.asarray(values, float))
+    if v.size == 1:
+        return np.exp(v + np.array([-0.5, 0.5]))
+    mid = 0.5 * (v[1:] + v[:-1])
+    return np.exp(np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]]))
+
+
+def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1):
+    """Chatter and tracking heatmaps of ``FilterMap``s, one row per map.
+
+    Left: ``rebounds`` (re-strikes of the wall per contact phase after the
+    impact transient; white where the contact settles, grey where the arm
+    does not hold the wall). Right: the tracking error outside the contact
+    phases, ‖RMS e‖ [mm] of ``free_rms_error``. Black: the rollout diverged. Lines: where the linearised
+    contact loop loses stability (growth = 0), solid for the two-axis model,
+    dashed for the normal axis alone; dotted where the same loop off the
+    wall does (free_growth = 0); dash-dotted where the least-damped mode in
+    contact has the damping ratio ``damping`` (None: no such line).
+    ``titles``: one string per map. ``marks``: per map, a list of
+    ``(x, y, label)`` points to mark (the paper's settings). Both axes are
+    logarithmic. Returns the matplotlib Figure.
+    """
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap, LogNorm
+    from matplotlib.patches import Patch
+
+    from ._filter_maps import AXES
+
+    maps = list(maps)
+    titles = titles or [""] * len(maps)
+    marks = marks or [[] for _ in maps]
+    fig, axes = plt.subplots(len(maps), 2, figsize=(13, 4.8 * len(maps) + 0.8), squeeze=False,
+                             layout="constrained")
+    black, grey = ListedColormap(["black"]), ListedColormap(["0.7"])
+    # YlOrRd without its palest third, so that one re-strike is not mistaken
+    # for the white of a settled contact.
+    chatter_cmap = ListedColormap(plt.get_cmap("YlOrRd")(np.linspace(0.35, 1.0, 256)))
+    for row, (m, title, pts) in enumerate(zip(maps, titles, marks)):
+        xe, ye = _cell_edges(m.x_values), _cell_edges(m.y_values)
+        xc, yc = np.meshgrid(m.x_values, m.y_values)
+        div = np.where(m.diverged, 1.0, np.nan)
+        lost = np.where(m.no_contact, 1.0, np.nan)
+        chat = np.where(m.diverged | (m.rebounds <= 0), np.nan, m.rebounds)
+        track = np.where(m.diverged, np.nan, np.linalg.norm(m.rms_error, axis=-1) * 1e3)
+        panels = (
+            (chat, chatter_cmap, "re-strikes per contact phase (after 0.1 s)", "chatter"),
+            (track, "viridis", "free-motion ‖RMS e‖ [mm]", "tracking"),
+        )
+        for col, (data, cmap, clabel, what) in enumerate(panels):
+            ax = axes[row, col]
+            ax.set_facecolor("white")
+            finite = data[np.isfinite(data)]
+            if finite.size:
+                lo, hi = float(finite.min()), float(finite.max())
+                norm = LogNorm(vmin=lo, vmax=max(hi, lo * 1.01))
+                pc = ax.pcolormesh(xe, ye, data, cmap=cmap, norm=norm, shading="flat")
+                fig.colorbar(pc, ax=ax, label=clabel)
+            ax.pcolormesh(xe, ye, div, cmap=black, shading="flat")
+            if col == 0:
+                ax.pcolormesh(xe, ye, lost, cmap=grey, shading="flat")
+            for field, level, style in (("growth", 0.0, "-"), ("normal_growth", 0.0, "--"),
+                                        ("free_growth", 0.0, ":"), ("damping", damping, "-.")):
+                g = getattr(m, field)
+                if level is not None and np.nanmin(g) < level < np.nanmax(g) and min(m.shape) > 1:
+                    ax.contour(xc, yc, g, levels=[level], colors=_BOUNDARY, linestyles=style,
+                               linewidths=2.0 if style == "-" else 1.3)
+            for x, y, label in pts:
+                ax.plot([x], [y], marker="*", ms=15, mec="black", mfc="gold", ls="none")
+                ax.annotate(label, (x, y), xytext=(6, 6), textcoords="offset points", fontsize=8,
+                            bbox=dict(boxstyle="round,pad=0.2", fc="white", alpha=0.8))
+            ax.set(xscale="log", yscale="log",
+                   xlabel=f"{AXES[m.x_name].label} [{AXES[m.x_name].unit}]",
+                   ylabel=f"{AXES[m.y_name].label} [{AXES[m.y_name].unit}]",
+                   title=f"{title}: {what}" if title else what)
+    handles = [Patch(fc="white", ec="0.6", label="settles (0 re-strikes)"),
+               Patch(fc="0.7", label="does not hold the wall"), Patch(fc="black", label="diverged"),
+               plt.Line2D([], [], color=_BOUNDARY, lw=2,
+                          label="linear model: loop in contact loses stability"),
+               plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls="--", label="same, normal axis alone"),
+               plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls=":", label="same loop off the wall")]
+    if damping is not None:
+        handles.append(plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls="-.",
+                                  label=f"contact-mode damping ratio {damping:g}"))
+    handles.append(plt.Line2D([], [], marker="*", ms=12, mec="black", mfc="gold", ls="none",
+                              label="the paper's settings"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=9)
+    return fig
