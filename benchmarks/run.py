@@ -220,7 +220,7 @@ def _grad_fn(mode, horizon):
 
 
 _GRAD_CHILD = """
-import json, resource, statistics, sys, time
+import json, statistics, sys, time
 sys.path.insert(0, {here!r})
 import jax, run
 fn, p = run._grad_fn({mode!r}, {horizon!r})
@@ -233,8 +233,9 @@ for _ in range({repeats!r}):
     jax.block_until_ready(fn(p))
     times.append(time.perf_counter() - t0)
 run_s = statistics.median(times)
-print(json.dumps(dict(run_s=run_s, runs_s=times, compile_s=first - run_s,
-                      peak_rss_mib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)))
+# VmHWM, not ru_maxrss: the latter keeps the parent's size from before exec.
+hwm = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM"))
+print(json.dumps(dict(run_s=run_s, runs_s=times, compile_s=first - run_s, peak_rss_mib=hwm / 1024)))
 """
 
 

@@ -2,23 +2,29 @@
 
 ``_simulate.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
 as the paper writes it; it is the reference. This module computes the same
-right-hand side with every quantity a scalar, for two reasons measured on a
-CPU (``benchmarks/run.py``):
+right-hand side with every quantity a scalar, or a ``(B,)`` vector over the
+members of a batch. What was measured to matter, on a CPU
+(``benchmarks/run.py``; together about 10x on a batch):
 
-- Under ``jax.vmap`` each scalar becomes a contiguous ``(B,)`` vector, so the
-  batched state is laid out structure-of-arrays (batch last), and the whole
-  step fuses into a few elementwise loops. The matrix form instead produces
-  small batched ``dot_general`` calls and strided slices that do not fuse.
-- Terms that depend only on time and on parameters shared by the batch (the
-  reference, unbatched schedules, the arm's constants) are computed once per
-  step for all members: vmap leaves an unbatched value unbatched.
+- **Structure of arrays.** The state is packed as rows ``(d, B)``: q1, q2,
+  q̇1, q̇2, then the controller state of axis 1 and of axis 2 (n each), so
+  that each component is one contiguous vector and every operation is
+  elementwise. The matrix form instead gives small batched ``dot_general``
+  calls and strided slices that XLA does not fuse.
+- **Sharing.** A constant that every member shares stays a scalar
+  (``Constants``), and so do time terms that every member shares
+  (``TERM_ROWS``): they cost the batch nothing per member.
+- **Fewer transcendentals.** sin and cos of q1 + q2 follow from those of q1
+  and q2; one range reduction serves sin and cos (``_sin_cos``); and the RK4
+  stages shift them by a series instead of evaluating them again
+  (``_sincos_shift``).
+- **Materialised intermediates.** XLA builds one loop per row of ẏ and
+  evaluates in it everything that row needs; optimisation barriers make
+  the shared parts (sin/cos, kinematics and wall, controller, each stage's ẏ)
+  kernels of their own, computed once (``rk4_step``'s ``split``).
 
-It also saves transcendentals: cos and sin of q1 + q2 follow from those of
-q1 and q2, and J, M, C and G share them.
-
-The state is a flat tuple of scalars ``(q1, q2, q̇1, q̇2, z_1…, z_2…)``: the
-two joints, then the controller state of axis 1 and of axis 2 (n each).
-``tests/test_kernel.py`` checks it against ``closed_loop`` to rounding.
+``tests/test_kernel.py`` checks every right-hand side against
+``closed_loop`` to 1e-12 and whole rollouts to 1e-9 m.
 """
 
 from __future__ import annotations
@@ -300,17 +306,17 @@ def rk4_step(k: Constants, terms, y, dt, split: bool = False):
     XLA builds one kernel per row of ẏ and evaluates in it everything that
     row needs, so the quantities that several rows share are computed
     several times. For one rollout that is cheaper than launching more
-    kernels; for a batch it is not, and ``split=True`` computes the
-    kinematics, the wall and the controller in kernels of their own.
+    kernels; for a batch it is not, and ``split=True`` computes the shifted
+    sin/cos, the kinematics and wall, and the controller in kernels of their
+    own.
     """
-    at = terms
     half = 0.5 * dt
     trig = sincos(y)
 
     def f(i, v, trig_v):
         # Materialise each stage: XLA would otherwise fuse it into the next
         # stage's kernel and recompute it there for every row.
-        return jax.lax.optimization_barrier(_stacked(rhs(k, at[i], v, trig_v, split)[0], y))
+        return jax.lax.optimization_barrier(_stacked(rhs(k, terms[i], v, trig_v, split)[0], y))
 
     def shifted(d, kv):
         return _materialise(_sincos_shift(trig, d * kv[0], d * kv[1]), split)

@@ -4,6 +4,13 @@ The state is (q, q̇, z): joint angles and rates of the plant (1), and the
 UDE controller's filter states z: (2, n). The joint dynamics are integrated
 with the control τ = Jᵀ(q) F and the wall's force through Jᵀ(q) f.
 
+Two paths compute the same rollout. ``closed_loop`` states the loop in
+vectors and matrices, as _controller and _plant do, and
+``_reference_rollout`` integrates it: that is the reference. Every rollout a
+user gets (``simulate``, ``simulate_batch``) goes through ``_kernel``, the
+same loop in scalars with the batch last; tests/test_kernel.py holds the two
+together to 1e-9 m.
+
 Steps are grouped in blocks of ``record_every``; one sample is kept per block
 (memory grows with the number of samples, not steps), and each block is
 ``jax.checkpoint``-ed so that reverse-mode gradients store one state per
@@ -132,8 +139,9 @@ def _integrate(
 ):
     """RK4 from the packed state ``y0: (d, ...)``, one record per ``stride`` steps.
 
-    ``k``: the loop Constants. ``time_terms``: the pair of ``_time_terms_fn``. Trailing axes of the state are the batch: each
-    state component is one contiguous vector over the members.
+    ``k``: the loop Constants. ``time_terms``: the pair that
+    ``_time_terms_fn`` returns. Trailing axes of the state are the batch:
+    each state component is one contiguous vector over the members.
 
     ``split``: see ``_kernel.rk4_step``. ``checkpoint``: each block of
     ``stride`` steps is ``jax.checkpoint``-ed, so that reverse mode stores one
@@ -163,16 +171,13 @@ def _integrate(
         rec["t"] = t
         return rec
 
-    def step(carry, groups):
-        y, bad = carry
-        # groups: (shared, per_member), each a triple at t, t + dt/2, t + dt.
+    def step(y, groups):
+        # groups: (shared, per_member), each (3, rows[, B]): the time terms
+        # at t, t + dt/2 and t + dt.
         terms = tuple(
             _rows(layout, *(None if g is None else g[i] for g in groups)) for i in range(3)
         )
-        y_new = _kernel.rk4_step(k, terms, y, dt, split)
-        bad = bad | ~_healthy(y_new, dt_value)
-        # Hold the last healthy state so no inf/NaN feeds later steps.
-        return (jnp.where(bad, y, y_new), bad), None
+        return _kernel.rk4_step(k, terms, y, dt, split), None
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
@@ -182,9 +187,14 @@ def _integrate(
         ts = (i * stride + half_steps) * dt
         groups = time_terms(ts)
         rec = sample(ts[0], y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
-        per_step = tuple(None if g is None else (g[0:-1:2], g[1::2], g[2::2]) for g in groups)
-        carry, _ = jax.lax.scan(step, carry, per_step)
-        return carry, rec
+        per_step = tuple(None if g is None else jnp.stack([g[0:-1:2], g[1::2], g[2::2]], axis=1)
+                         for g in groups)
+        y_new, _ = jax.lax.scan(step, y, per_step)
+        # Health is checked once per block, where samples are taken: a NaN
+        # or inf anywhere in the block reaches its end. The last healthy
+        # state is held, so no inf/NaN feeds later blocks.
+        bad = bad | ~_healthy(y_new, dt_value)
+        return (jnp.where(bad, y, y_new), bad), rec
 
     start = (y0, ~_healthy(y0, dt_value))
     body = jax.checkpoint(block) if checkpoint else block
