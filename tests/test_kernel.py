@@ -30,6 +30,11 @@ SCENARIOS = {
     "friction_and_axis_inertias": dict(
         wall=u.paper_wall(position=1.0, friction=0.3), Mx0=[0.15, 0.4], t_final=1.0
     ),
+    # Plant uncertainty (issue 7): a payload and joint friction, in contact from t ≈ 0.46 s.
+    "payload_and_joint_friction": dict(
+        arm=u.table1_arm(payload=0.8, friction=(0.3, 0.15)), wall=u.paper_wall(position=0.85),
+        t_final=1.0,
+    ),
 }
 
 
@@ -46,12 +51,14 @@ def test_fast_path_matches_reference_path(name):
     for field in ("f", "F", "tau"):
         a, b = np.asarray(getattr(fast, field)), np.asarray(getattr(ref, field))
         assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
-    if name == "paper" or name.startswith("friction"):
+    if name in ("paper", "payload_and_joint_friction") or name.startswith("friction"):
         assert np.abs(np.asarray(fast.f)).max() > 0.1  # the comparison includes contact
 
 
-def test_rhs_matches_closed_loop_at_random_states():
-    s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3])
+@pytest.mark.parametrize("arm", [u.table1_arm(), u.table1_arm(payload=1.2, friction=(0.5, 0.2))],
+                         ids=["table1", "payload_friction"])
+def test_rhs_matches_closed_loop_at_random_states(arm):
+    s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm)
     blocks = _simulate.controller_blocks(s)
     k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks)
     time_terms, layout = _simulate._time_terms_fn(s)

@@ -126,3 +126,100 @@ def test_cartesian_model_matches_joint_model(q, qdot):
     Mx, Cx, Gx = u.cartesian_dynamics(ARM, q, qdot)
     xdd_cart = jnp.linalg.solve(Mx, F + f - Cx @ (J @ qdot) - Gx)
     np.testing.assert_allclose(xdd_cart, xdd_joint, rtol=1e-9, atol=1e-9)
+
+
+# ------------------------------------------------ payload and joint friction
+
+LOADED = u.table1_arm(payload=0.7)
+
+
+@pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES))[:4])
+def test_payload_is_a_point_mass_at_the_end_effector(q, qdot):
+    """Derived independently: a point mass m_p at x(q) adds ½ m_p |J q̇|² to
+    the kinetic energy and m_p g x2 to the potential, so M gains m_p JᵀJ
+    and G gains m_p g ∂x2/∂q."""
+    q, qdot = jnp.array(q), jnp.array(qdot)
+    J = u.jacobian(ARM, q)
+    np.testing.assert_allclose(u.mass_matrix(LOADED, q), u.mass_matrix(ARM, q) + 0.7 * J.T @ J,
+                               rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(u.gravity(LOADED, q), u.gravity(ARM, q) + 0.7 * 9.81 * J[1],
+                               rtol=1e-13, atol=1e-13)
+    x2 = u.forward_kinematics(ARM, q)[1]
+    np.testing.assert_allclose(u.potential_energy(LOADED, q),
+                               u.potential_energy(ARM, q) + 0.7 * 9.81 * x2, rtol=1e-13, atol=1e-13)
+    # and C follows from the Christoffel symbols of the loaded M
+    Mdot = jax.jvp(lambda qq: u.mass_matrix(LOADED, qq), (q,), (qdot,))[1]
+    S = np.asarray(Mdot - 2 * u.coriolis_matrix(LOADED, q, qdot))
+    np.testing.assert_allclose(S + S.T, 0.0, atol=1e-13)
+    assert not np.allclose(u.coriolis_matrix(LOADED, q, qdot), u.coriolis_matrix(ARM, q, qdot))
+
+
+@pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES))[:4])
+def test_property1_and_2_cartesian_with_payload_and_friction(q, qdot):
+    arm = u.table1_arm(payload=1.5, friction=(0.4, 0.2))
+    q, qdot = jnp.array(q), jnp.array(qdot)
+    Mx, Cx, _ = u.cartesian_dynamics(arm, q, qdot)
+    assert np.linalg.eigvalsh(np.asarray(Mx)).min() > 0
+    Mx_dot = jax.jvp(lambda qq: u.cartesian_dynamics(arm, qq, qdot)[0], (q,), (qdot,))[1]
+    S = np.asarray(Mx_dot - 2 * Cx)
+    np.testing.assert_allclose(S + S.T, 0.0, atol=1e-9 * max(1.0, np.abs(S).max()))
+
+
+@pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES))[:4])
+def test_cartesian_model_matches_joint_model_with_payload_and_friction(q, qdot):
+    """(2) with G_x = J⁻ᵀ(G + B q̇) gives the joint model's ẍ."""
+    arm = u.table1_arm(payload=1.5, friction=(0.4, 0.2))
+    q, qdot = jnp.array(q), jnp.array(qdot)
+    F, f = jnp.array([3.0, -2.0]), jnp.array([-1.5, 0.25])
+    J = u.jacobian(arm, q)
+    qdd = u.forward_dynamics(arm, q, qdot, J.T @ (F + f))
+    xdd_joint = J @ qdd + u.jacobian_dot(arm, q, qdot) @ qdot
+    Mx, Cx, Gx = u.cartesian_dynamics(arm, q, qdot)
+    xdd_cart = jnp.linalg.solve(Mx, F + f - Cx @ (J @ qdot) - Gx)
+    np.testing.assert_allclose(xdd_cart, xdd_joint, rtol=1e-9, atol=1e-9)
+    # friction matters here: without it the answer differs
+    Mx0, Cx0, Gx0 = u.cartesian_dynamics(u.table1_arm(payload=1.5), q, qdot)
+    assert np.abs(np.asarray(jnp.linalg.solve(Mx0, F + f - Cx0 @ (J @ qdot) - Gx0) - xdd_joint)).max() > 1e-3
+
+
+def test_energy_is_conserved_with_payload_without_torque_or_friction():
+    q0, qd0 = jnp.array([0.3, -1.1]), jnp.array([2.0, -3.0])
+    qs, qds = _integrate_free(LOADED, q0, qd0, 1e-4, 20000)
+    energy = jax.vmap(lambda q, qd: u.kinetic_energy(LOADED, q, qd) + u.potential_energy(LOADED, q))(qs, qds)
+    e0 = float(energy[0])
+    assert np.abs(np.asarray(energy) - e0).max() / abs(e0) < 1e-8
+    # The payload changes the motion (the check is not of the unloaded arm).
+    qs0, _ = _integrate_free(ARM, q0, qd0, 1e-4, 20000)
+    assert np.abs(np.asarray(qs - qs0)).max() > 0.1
+
+
+@pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES))[:4])
+def test_friction_dissipates_energy_at_the_rate_qdot_B_qdot(q, qdot):
+    """With τ = 0: dE/dt = -q̇ᵀ B q̇ (E by autodiff along q̈ of (1))."""
+    arm = u.table1_arm(payload=0.3, friction=(0.4, 0.25))
+    q, qdot = jnp.array(q), jnp.array(qdot)
+    qdd = u.forward_dynamics(arm, q, qdot, jnp.zeros(2))
+    energy = lambda qq, vv: u.kinetic_energy(arm, qq, vv) + u.potential_energy(arm, qq)  # noqa: E731
+    dE = jax.jvp(energy, (q, qdot), (qdot, qdd))[1]
+    want = -(0.4 * qdot[0] ** 2 + 0.25 * qdot[1] ** 2)
+    np.testing.assert_allclose(dE, want, rtol=1e-10, atol=1e-12)
+    assert float(want) < -1e-3
+
+
+def test_friction_makes_energy_decrease_along_a_free_motion():
+    arm = u.table1_arm(friction=(0.2, 0.1))
+    q0, qd0 = jnp.array([0.3, -1.1]), jnp.array([2.0, -3.0])
+    qs, qds = _integrate_free(arm, q0, qd0, 1e-4, 10000)
+    energy = np.asarray(jax.vmap(lambda q, qd: u.kinetic_energy(arm, q, qd) + u.potential_energy(arm, q))(qs, qds))
+    assert np.all(np.diff(energy) < 0)
+    assert energy[0] - energy[-1] > 0.1  # J, a visible loss over 1 s
+
+
+def test_table1_arm_takes_payload_and_friction():
+    arm = u.table1_arm(payload=0.5, friction=0.2)
+    assert float(arm.payload) == 0.5
+    np.testing.assert_array_equal(arm.friction, [0.2, 0.2])
+    assert u.table1_arm().friction.shape == (2,) and float(u.table1_arm().payload) == 0.0
+    mass, moment, inertia = u.link2_moments(arm)
+    np.testing.assert_allclose([mass, moment, inertia],
+                               [1.35, 0.85 * 0.4 + 0.5 * 0.8, 0.85 * 0.16 + 0.136 + 0.5 * 0.64])

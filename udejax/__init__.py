@@ -48,7 +48,8 @@ from ._metrics import velocity_target as velocity_target  # noqa: E402
 from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
 from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
 from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402
-from ._plant import forward_dynamics as forward_dynamics  # noqa: E402
+from ._plant import forward_dynamics as forward_dynamics, friction_torque as friction_torque  # noqa: E402
+from ._plant import link2_moments as link2_moments  # noqa: E402
 from ._plant import forward_kinematics as forward_kinematics  # noqa: E402
 from ._plant import gravity as gravity, inverse_kinematics as inverse_kinematics  # noqa: E402
 from ._plant import jacobian as jacobian, jacobian_dot as jacobian_dot  # noqa: E402

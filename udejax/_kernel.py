@@ -29,6 +29,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ._plant import link2_moments
 from ._reference import reference_derivatives
 
 
@@ -43,11 +44,14 @@ class Constants(NamedTuple):
 
     l1: object
     l2: object
-    m11_0: object  # m1 lc1² + I1 + m2 l1² + m2 lc2² + I2: M11 at cos q2 = 0 [kg m²]
-    m22: object  # m2 lc2² + I2 [kg m²]
-    h0: object  # m2 l1 lc2 [kg m²]
-    g1: object  # (m1 lc1 + m2 l1) g [N m]
-    g2: object  # m2 lc2 g [N m]
+    # With the payload m_p (_plant.link2_moments): m2' = m2 + m_p,
+    # s2 = m2 lc2 + m_p l2, j2 = m2 lc2² + I2 + m_p l2².
+    m11_0: object  # m1 lc1² + I1 + m2' l1² + j2: M11 at cos q2 = 0 [kg m²]
+    m22: object  # j2 [kg m²]
+    h0: object  # l1 s2 [kg m²]
+    g1: object  # (m1 lc1 + m2' l1) g [N m]
+    g2: object  # s2 g [N m]
+    b: tuple  # (b1, b2) joint viscous friction [N m s/rad]
     wall: tuple  # (position, stiffness, damping, friction, 1 / slip_velocity)
     mx0: tuple  # (M_x0,1, M_x0,2) [kg]
     A: tuple  # A[i][j] of the controller's StateSpace
@@ -63,17 +67,18 @@ def constants(arm, wall, mx0, blocks) -> Constants:
     ``mx0`` is the pair (M_x0,1, M_x0,2); ``blocks`` the controller's
     StateSpace, with any batch axis last (A: (n, n[, B]), ...).
     """
-    lc1, lc2 = arm.l1 / 2, arm.l2 / 2
-    m22 = arm.m2 * lc2**2 + arm.I2
+    lc1 = arm.l1 / 2
+    mass2, moment2, m22 = link2_moments(arm)
     n, m = blocks.B.shape[:2]
     return Constants(
         l1=arm.l1,
         l2=arm.l2,
-        m11_0=arm.m1 * lc1**2 + arm.I1 + arm.m2 * arm.l1**2 + m22,
+        m11_0=arm.m1 * lc1**2 + arm.I1 + mass2 * arm.l1**2 + m22,
         m22=m22,
-        h0=arm.m2 * arm.l1 * lc2,
-        g1=(arm.m1 * lc1 + arm.m2 * arm.l1) * arm.g,
-        g2=arm.m2 * lc2 * arm.g,
+        h0=arm.l1 * moment2,
+        g1=(arm.m1 * lc1 + mass2 * arm.l1) * arm.g,
+        g2=moment2 * arm.g,
+        b=(arm.friction[0], arm.friction[1]),  # friction: (2,) or (2, B)
         wall=(wall.position, wall.stiffness, wall.damping, wall.friction, 1 / wall.slip_velocity),
         mx0=tuple(mx0),
         A=tuple(tuple(blocks.A[i, j] for j in range(n)) for i in range(n)),
@@ -224,12 +229,12 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
         F.append(k.mx0[a] * inv_md[a] * (_dot(k.C, z[a]) + _dot(k.D, u)))
     F1, F2, *zdot = _materialise((F[0], F[1], *zdot), split)
     F = (F1, F2)
-    # Plant (1): M q̈ = Jᵀ(F + f) - C q̇ - G, with M inverted by Cramer's rule.
+    # Plant (1): M q̈ = Jᵀ(F + f) - C q̇ - G - B q̇, with M inverted by Cramer's rule.
     p1, p2 = F[0] + f[0], F[1] + f[1]
     tau = (-x[1] * F[0] + x[0] * F[1], j12 * F[0] + j22 * F[1])
     h = k.h0 * s2
-    r1 = -x[1] * p1 + x[0] * p2 + h * w2 * (2 * w1 + w2) - k.g1 * c1 - k.g2 * c12
-    r2 = j12 * p1 + j22 * p2 - h * w1 * w1 - k.g2 * c12
+    r1 = -x[1] * p1 + x[0] * p2 + h * w2 * (2 * w1 + w2) - k.g1 * c1 - k.g2 * c12 - k.b[0] * w1
+    r2 = j12 * p1 + j22 * p2 - h * w1 * w1 - k.g2 * c12 - k.b[1] * w2
     m12 = k.m22 + k.h0 * c2
     m11 = k.m11_0 + 2 * k.h0 * c2
     det = m11 * k.m22 - m12 * m12

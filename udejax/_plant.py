@@ -4,6 +4,21 @@ Conventions (design/model.md): q1 is measured from the x1 axis, q2 relative
 to link 1; the arm moves in a vertical plane with gravity along -x2. Each
 link's centre of mass sits at ``lc_i = l_i / 2`` and ``I_i`` is taken about it.
 
+Plant uncertainty beyond Table I (issue 7), both zero by default:
+
+- ``payload`` m_p [kg], a point mass at the end-effector. It rides on link 2
+  at distance l2 from the elbow, so link 2 with its payload has mass
+  m2 + m_p, first moment m2 lc2 + m_p l2 about the elbow, and inertia
+  m2 lc2² + I2 + m_p l2² about the elbow (``link2_moments``). Every plant
+  quantity below is written in those three numbers, so the payload enters
+  M, C, G and the energies by construction.
+- ``friction`` b = (b1, b2) [N m s/rad], joint viscous friction: the
+  torque -b_i q̇_i acts on joint i, so (1) becomes
+  M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f with B = diag(b), and the energy
+  obeys dE/dt = q̇ᵀ(τ + Jᵀ f) - q̇ᵀ B q̇.
+
+The controller never sees any of this (design/model.md): it knows only M_x0.
+
 Shapes: ``q, qdot: (2,)`` [rad, rad/s]; ``x: (2,)`` end-effector position [m].
 """
 
@@ -17,10 +32,13 @@ from ._pytree import as_float, pytree_dataclass
 
 @pytree_dataclass
 class Arm:
-    """Physical parameters of the arm. Every field is a scalar leaf.
+    """Physical parameters of the arm. Every field is a leaf (vmap and grad
+    reach it).
 
     m1, m2 [kg]: link masses. l1, l2 [m]: link lengths. I1, I2 [kg m²]: link
     inertias about their centres of mass. g [m/s²]: gravity along -x2.
+    payload [kg]: point mass at the end-effector (scalar). friction: (2,)
+    joint viscous friction (b1, b2) [N m s/rad].
     """
 
     m1: jax.Array
@@ -30,16 +48,41 @@ class Arm:
     I1: jax.Array
     I2: jax.Array
     g: jax.Array
+    payload: jax.Array
+    friction: jax.Array
 
 
 def table1_arm(**overrides) -> Arm:
-    """The arm of Table I, with any field overridden by keyword."""
-    values = dict(m1=2.00, m2=0.85, l1=1.00, l2=0.80, I1=0.500, I2=0.136, g=9.81)
+    """The arm of Table I, with any field overridden by keyword.
+
+    ``payload`` (default 0 kg) and ``friction`` (default (0, 0) N m s/rad; a
+    scalar is used for both joints) extend Table I.
+    """
+    values = dict(m1=2.00, m2=0.85, l1=1.00, l2=0.80, I1=0.500, I2=0.136, g=9.81,
+                  payload=0.0, friction=(0.0, 0.0))
     unknown = set(overrides) - set(values)
     if unknown:
         raise ValueError(f"table1_arm: unknown field(s) {sorted(unknown)}; known: {sorted(values)}")
     values.update(overrides)
-    return Arm(**{k: as_float(v) for k, v in values.items()})
+    arm = {k: as_float(v) for k, v in values.items()}
+    if jnp.ndim(arm["friction"]) == 0:
+        arm["friction"] = jnp.broadcast_to(arm["friction"], (2,))
+    return Arm(**arm)
+
+
+def link2_moments(arm: Arm) -> tuple:
+    """Link 2 with the payload, about the elbow: ``(mass, first moment, inertia)``.
+
+    mass m2 + m_p [kg]; first moment m2 lc2 + m_p l2 [kg m]; inertia
+    m2 lc2² + I2 + m_p l2² [kg m²] (a point payload at distance l2 from the
+    elbow adds no inertia about its own centre). With m_p = 0 these are the
+    Table I link's m2, m2 lc2 and m2 lc2² + I2.
+    """
+    lc2 = arm.l2 / 2
+    mass = arm.m2 + arm.payload
+    moment = arm.m2 * lc2 + arm.payload * arm.l2
+    inertia = arm.m2 * lc2**2 + arm.I2 + arm.payload * arm.l2**2
+    return mass, moment, inertia
 
 
 def forward_kinematics(arm: Arm, q) -> jax.Array:
@@ -71,12 +114,12 @@ def jacobian_dot(arm: Arm, q, qdot) -> jax.Array:
 
 
 def mass_matrix(arm: Arm, q) -> jax.Array:
-    """Joint-space inertia ``M(q): (2, 2)`` [kg m²] of (1)."""
-    lc1, lc2 = arm.l1 / 2, arm.l2 / 2
+    """Joint-space inertia ``M(q): (2, 2)`` [kg m²] of (1), payload included."""
+    lc1 = arm.l1 / 2
+    mass2, moment2, m22 = link2_moments(arm)
     c2 = jnp.cos(q[1])
-    m22 = arm.m2 * lc2**2 + arm.I2
-    m12 = m22 + arm.m2 * arm.l1 * lc2 * c2
-    m11 = arm.m1 * lc1**2 + arm.I1 + arm.m2 * arm.l1**2 + 2 * m12 - m22
+    m12 = m22 + arm.l1 * moment2 * c2
+    m11 = arm.m1 * lc1**2 + arm.I1 + mass2 * arm.l1**2 + 2 * m12 - m22
     return jnp.array([[m11, m12], [m12, m22]])
 
 
@@ -84,9 +127,11 @@ def coriolis_matrix(arm: Arm, q, qdot) -> jax.Array:
     """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s] of (1).
 
     Built from the Christoffel symbols of M(q), so that Ṁ - 2C is
-    skew-symmetric (the joint-space counterpart of Property 2).
+    skew-symmetric (the joint-space counterpart of Property 2). The payload
+    enters through link 2's first moment; friction is not part of C (it is
+    ``friction_torque``).
     """
-    h = arm.m2 * arm.l1 * (arm.l2 / 2) * jnp.sin(q[1])
+    h = arm.l1 * link2_moments(arm)[1] * jnp.sin(q[1])
     return jnp.array(
         [
             [-h * qdot[1], -h * (qdot[0] + qdot[1])],
@@ -96,20 +141,30 @@ def coriolis_matrix(arm: Arm, q, qdot) -> jax.Array:
 
 
 def gravity(arm: Arm, q) -> jax.Array:
-    """Gravity torque ``G(q): (2,)`` [N m] of (1), gravity along -x2."""
-    lc1, lc2 = arm.l1 / 2, arm.l2 / 2
+    """Gravity torque ``G(q): (2,)`` [N m] of (1), gravity along -x2, payload included."""
+    lc1 = arm.l1 / 2
+    mass2, moment2, _ = link2_moments(arm)
     c1, c12 = jnp.cos(q[0]), jnp.cos(q[0] + q[1])
-    g2 = arm.m2 * lc2 * arm.g * c12
-    return jnp.stack([(arm.m1 * lc1 + arm.m2 * arm.l1) * arm.g * c1 + g2, g2])
+    g2 = moment2 * arm.g * c12
+    return jnp.stack([(arm.m1 * lc1 + mass2 * arm.l1) * arm.g * c1 + g2, g2])
+
+
+def friction_torque(arm: Arm, qdot) -> jax.Array:
+    """Joint viscous friction B q̇ ``: (2,)`` [N m], B = diag(arm.friction).
+
+    It opposes the motion: (1) reads M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f.
+    """
+    return arm.friction * qdot
 
 
 def forward_dynamics(arm: Arm, q, qdot, tau) -> jax.Array:
-    """Joint acceleration ``q̈: (2,)`` [rad/s²] from (1): M q̈ + C q̇ + G = tau.
+    """Joint acceleration ``q̈: (2,)`` [rad/s²] from (1) with joint friction:
+    M q̈ + C q̇ + G + B q̇ = tau.
 
     ``tau: (2,)`` [N m] is the total joint torque, the actuators' plus the
     contact force's Jᵀ f.
     """
-    rhs = tau - coriolis_matrix(arm, q, qdot) @ qdot - gravity(arm, q)
+    rhs = tau - coriolis_matrix(arm, q, qdot) @ qdot - gravity(arm, q) - friction_torque(arm, qdot)
     return solve2(mass_matrix(arm, q), rhs)
 
 
@@ -128,19 +183,24 @@ def kinetic_energy(arm: Arm, q, qdot) -> jax.Array:
 
 
 def potential_energy(arm: Arm, q) -> jax.Array:
-    """Gravitational potential energy [J], zero at the shoulder's height."""
-    lc1, lc2 = arm.l1 / 2, arm.l2 / 2
+    """Gravitational potential energy [J], zero at the shoulder's height,
+    payload included."""
+    lc1 = arm.l1 / 2
+    mass2, moment2, _ = link2_moments(arm)
     y1 = lc1 * jnp.sin(q[0])
-    y2 = arm.l1 * jnp.sin(q[0]) + lc2 * jnp.sin(q[0] + q[1])
-    return arm.g * (arm.m1 * y1 + arm.m2 * y2)
+    # Σ m y over link 2 and payload: (m2 + m_p) l1 sin q1 + (m2 lc2 + m_p l2) sin(q1 + q2).
+    return arm.g * (arm.m1 * y1 + mass2 * arm.l1 * jnp.sin(q[0]) + moment2 * jnp.sin(q[0] + q[1]))
 
 
 def cartesian_dynamics(arm: Arm, q, qdot):
     """The Cartesian quantities of (2): ``(M_x, C_x, G_x)``.
 
     ``M_x = J⁻ᵀ M J⁻¹ : (2, 2)`` [kg], ``C_x = J⁻ᵀ (C - M J⁻¹ J̇) J⁻¹ : (2, 2)``
-    [kg/s] and ``G_x = J⁻ᵀ G : (2,)`` [N]. Only the simulation and the tests
-    see these: the controller never does.
+    [kg/s] and ``G_x = J⁻ᵀ (G + B q̇) : (2,)`` [N]: joint friction is folded
+    into G_x (it is zero by default, and it would break Property 2 if put in
+    C_x), so that M_x ẍ + C_x ẋ + G_x = F + f holds as (2) for every arm.
+    The UDE controller never sees these; the computed-torque baseline sees
+    those of its nominal arm.
     """
     J = jacobian(arm, q)
     Jinv = jnp.linalg.inv(J)
@@ -149,7 +209,7 @@ def cartesian_dynamics(arm: Arm, q, qdot):
     Jdot = jacobian_dot(arm, q, qdot)
     Mx = Jinv.T @ M @ Jinv
     Cx = Jinv.T @ (C - M @ Jinv @ Jdot) @ Jinv
-    Gx = Jinv.T @ gravity(arm, q)
+    Gx = Jinv.T @ (gravity(arm, q) + friction_torque(arm, qdot))
     return Mx, Cx, Gx
 
 

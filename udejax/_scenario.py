@@ -223,9 +223,11 @@ def _check_structure(s: Scenario) -> None:
         raise ValueError(f"Scenario.tau_d: expected a scalar, got shape {_shape_of(s.tau_d)}")
     for group in ("arm", "wall"):
         for f in dataclasses.fields(getattr(s, group)):
-            if _shape_of(getattr(getattr(s, group), f.name)) != ():
+            want = (2,) if (group, f.name) == ("arm", "friction") else ()
+            if _shape_of(getattr(getattr(s, group), f.name)) != want:
                 raise ValueError(
-                    f"Scenario.{group}.{f.name}: expected a scalar, got shape "
+                    f"Scenario.{group}.{f.name}: expected "
+                    f"{'shape (2,)' if want else 'a scalar'}, got shape "
                     f"{_shape_of(getattr(getattr(s, group), f.name))}"
                 )
     ref_shape = jax.eval_shape(s.reference, jnp.zeros(())).shape
@@ -259,7 +261,8 @@ def _check_structure(s: Scenario) -> None:
 
 def _check_values(s: Scenario) -> None:
     for group, rules in (
-        ("arm", dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0")),
+        ("arm", dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0",
+                     payload=">=0")),
         ("wall", dict(position="any", stiffness=">=0", damping=">=0", friction=">=0", slip_velocity=">0")),
     ):
         obj = getattr(s, group)
@@ -268,6 +271,10 @@ def _check_values(s: Scenario) -> None:
             ok = np.isfinite(v) and (rule == "any" or (v > 0 if rule == ">0" else v >= 0))
             if not ok:
                 raise ValueError(f"Scenario.{group}.{name}: must be finite and {rule}, got {v}")
+    b = np.asarray(s.arm.friction)
+    if not np.all(np.isfinite(b) & (b >= 0)):
+        raise ValueError(f"Scenario.arm.friction: joint friction must be finite and >= 0, "
+                         f"got {b.tolist()}")
     mx0 = np.asarray(s.Mx0)
     if not np.all(np.isfinite(mx0) & (mx0 > 0)):
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")
