@@ -35,6 +35,12 @@ SCENARIOS = {
         arm=u.table1_arm(payload=0.8, friction=(0.3, 0.15)), wall=u.paper_wall(position=0.85),
         t_final=1.0,
     ),
+    # The computed-torque baseline (issue 7) with a wrong model: Table I for
+    # an arm that carries a payload and has joint friction.
+    "computed_torque_wrong_model": dict(
+        controller="computed_torque", arm=u.table1_arm(payload=0.8, friction=(0.3, 0.15)),
+        wall=u.paper_wall(position=0.85), t_final=1.0,
+    ),
 }
 
 
@@ -51,7 +57,7 @@ def test_fast_path_matches_reference_path(name):
     for field in ("f", "F", "tau"):
         a, b = np.asarray(getattr(fast, field)), np.asarray(getattr(ref, field))
         assert np.abs(a - b).max() <= 1e-9 * max(1.0, np.abs(b).max()), field
-    if name in ("paper", "payload_and_joint_friction") or name.startswith("friction"):
+    if name != "butterworth_zero_start" and name != "output_feedback":
         assert np.abs(np.asarray(fast.f)).max() > 0.1  # the comparison includes contact
 
 
@@ -77,6 +83,30 @@ def test_rhs_matches_closed_loop_at_random_states(arm):
         np.testing.assert_allclose(got[4:], np.asarray(want.z).reshape(-1), rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(F, out["F"], rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(f, out["f"], rtol=1e-12, atol=1e-12)
+
+
+def test_computed_torque_rhs_matches_closed_loop_at_random_states():
+    arm = u.table1_arm(payload=0.6, friction=(0.2, 0.1))
+    model = u.table1_arm(m2=1.1, l2=0.78, I1=0.4, friction=(0.05, 0.3))  # wrong in every way
+    s = u.paper_scenario(controller="computed_torque", arm=arm, model=model,
+                         wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3])
+    blocks = _simulate.controller_blocks(s)
+    assert blocks.A.shape == (0, 0)
+    k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks, s.model)
+    time_terms, layout = _simulate._time_terms_fn(s)
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        t = rng.uniform(0, 16)
+        q = jnp.asarray([rng.uniform(-2, 2), rng.uniform(0.3, 2.8) * rng.choice([-1, 1])])
+        y = u.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
+        want, out = _simulate.closed_loop(s, blocks, t, y)
+        packed = jnp.concatenate([y.q, y.qdot])
+        terms = _simulate._rows(layout, *(None if g is None else g[0]
+                                          for g in time_terms(jnp.array([t]))))
+        got, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, packed, _kernel.sincos(packed))
+        scale = max(1.0, float(np.abs(np.asarray(out["F"])).max()))
+        np.testing.assert_allclose(F, out["F"], rtol=0, atol=1e-12 * scale)
+        np.testing.assert_allclose(got[2:4], want.qdot, rtol=1e-11, atol=1e-11 * scale)
 
 
 def test_shifted_sincos_is_exact_to_rounding_within_the_step_limit():

@@ -16,6 +16,8 @@ if "JAX_ENABLE_X64" not in _os.environ:
 import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
 
 from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
+from ._baseline import computed_torque as computed_torque  # noqa: E402
+from ._baseline import impedance_acceleration as impedance_acceleration  # noqa: E402
 from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
 from ._controller import impedance as impedance  # noqa: E402
 from ._contact_model import ContactStability as ContactStability  # noqa: E402
@@ -60,6 +62,7 @@ from ._reference import circle as circle  # noqa: E402
 from ._reference import reference_derivatives as reference_derivatives  # noqa: E402
 from ._scenario import Scenario as Scenario, check_scenario as check_scenario  # noqa: E402
 from ._scenario import paper_scenario as paper_scenario  # noqa: E402
+from ._scenario import CONTROLLERS as CONTROLLERS  # noqa: E402
 from ._schedules import Constant as Constant, FromFunction as FromFunction  # noqa: E402
 from ._schedules import Sampled as Sampled, Schedule as Schedule  # noqa: E402
 from ._schedules import Sinusoid as Sinusoid, constant as constant  # noqa: E402

@@ -58,19 +58,30 @@ class Constants(NamedTuple):
     B: tuple  # B[i][k]
     C: tuple  # C[i]
     D: tuple  # D[k]
+    # The computed-torque baseline's nominal arm, as ArmConstants; None for
+    # the UDE, which has no model.
+    model: object = None
 
 
-def constants(arm, wall, mx0, blocks) -> Constants:
-    """The numbers the step needs.
+class ArmConstants(NamedTuple):
+    """An arm's loop-invariant numbers (see Constants for their meaning)."""
 
-    ``arm`` and ``wall`` are the scenario's (leaves ``()`` or ``(B,)``);
-    ``mx0`` is the pair (M_x0,1, M_x0,2); ``blocks`` the controller's
-    StateSpace, with any batch axis last (A: (n, n[, B]), ...).
-    """
+    l1: object
+    l2: object
+    m11_0: object
+    m22: object
+    h0: object
+    g1: object
+    g2: object
+    b: tuple
+
+
+def arm_constants(arm) -> ArmConstants:
+    """The numbers of M, C q̇, G and B q̇ of (1) for ``arm`` (leaves ``()`` or
+    ``(B,)``; friction ``(2[, B])``)."""
     lc1 = arm.l1 / 2
     mass2, moment2, m22 = link2_moments(arm)
-    n, m = blocks.B.shape[:2]
-    return Constants(
+    return ArmConstants(
         l1=arm.l1,
         l2=arm.l2,
         m11_0=arm.m1 * lc1**2 + arm.I1 + mass2 * arm.l1**2 + m22,
@@ -78,13 +89,28 @@ def constants(arm, wall, mx0, blocks) -> Constants:
         h0=arm.l1 * moment2,
         g1=(arm.m1 * lc1 + mass2 * arm.l1) * arm.g,
         g2=moment2 * arm.g,
-        b=(arm.friction[0], arm.friction[1]),  # friction: (2,) or (2, B)
+        b=(arm.friction[0], arm.friction[1]),
+    )
+
+
+def constants(arm, wall, mx0, blocks, model=None) -> Constants:
+    """The numbers the step needs.
+
+    ``arm`` and ``wall`` are the scenario's (leaves ``()`` or ``(B,)``);
+    ``mx0`` is the pair (M_x0,1, M_x0,2); ``blocks`` the controller's
+    StateSpace, with any batch axis last (A: (n, n[, B]), ...); ``model``
+    the computed-torque baseline's nominal Arm, or None for the UDE.
+    """
+    n, m = blocks.B.shape[:2]
+    return Constants(
+        *arm_constants(arm),
         wall=(wall.position, wall.stiffness, wall.damping, wall.friction, 1 / wall.slip_velocity),
         mx0=tuple(mx0),
         A=tuple(tuple(blocks.A[i, j] for j in range(n)) for i in range(n)),
         B=tuple(tuple(blocks.B[i, k] for k in range(m)) for i in range(n)),
         C=tuple(blocks.C[i] for i in range(n)),
         D=tuple(blocks.D[k] for k in range(m)),
+        model=None if model is None else arm_constants(model),
     )
 
 
@@ -218,7 +244,7 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
     # Controller (_controller.py), per axis: the inputs of (16) or (17),
     # then the MISO filter ż = A z + B u, y = C z + D u, F = M_x0 / M_d · y.
     F, zdot = [], []
-    for a in range(2):
+    for a in range(2 if k.model is None else 0):
         e = x[a] - ref[a]
         if len(k.D) == 2:  # (16)
             u = (f[a] + md[a] * ref[4 + a] - cd[a] * (xdot[a] - ref[2 + a]) - kd[a] * e,
@@ -227,21 +253,102 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
             u = (f[a] + md[a] * ref[4 + a] - kd[a] * e, cd[a] * e, md[a] * x[a])
         zdot.extend(_dot(k.A[i], z[a]) + _dot(k.B[i], u) for i in range(n))
         F.append(k.mx0[a] * inv_md[a] * (_dot(k.C, z[a]) + _dot(k.D, u)))
+    if k.model is not None:
+        F = list(_computed_torque(k.model, ref, inv_md, cd, kd, (s1, c1, s2, c2, s12, c12),
+                                  w1, w2, x, xdot, f))
     F1, F2, *zdot = _materialise((F[0], F[1], *zdot), split)
     F = (F1, F2)
-    # Plant (1): M q̈ = Jᵀ(F + f) - C q̇ - G - B q̇, with M inverted by Cramer's rule.
+    # Plant (1): M q̈ = Jᵀ(F + f) - C q̇ - G - B q̇.
     p1, p2 = F[0] + f[0], F[1] + f[1]
     tau = (-x[1] * F[0] + x[0] * F[1], j12 * F[0] + j22 * F[1])
+    qdd1, qdd2 = _joint_accel(k, (c1, s2, c2, c12), w1, w2,
+                              -x[1] * p1 + x[0] * p2, j12 * p1 + j22 * p2)
+    ydot = (w1, w2, qdd1, qdd2, *zdot)
+    return ydot, (x, xdot, f, (F[0], F[1]), tau)
+
+
+def _joint_accel(k, trig, w1, w2, t1, t2):
+    """``(q̈1, q̈2)`` of (1) under the total joint torque (t1, t2) [N m]:
+    M q̈ = t - C q̇ - G - B q̇, with M inverted by Cramer's rule."""
+    c1, s2, c2, c12 = trig
     h = k.h0 * s2
-    r1 = -x[1] * p1 + x[0] * p2 + h * w2 * (2 * w1 + w2) - k.g1 * c1 - k.g2 * c12 - k.b[0] * w1
-    r2 = j12 * p1 + j22 * p2 - h * w1 * w1 - k.g2 * c12 - k.b[1] * w2
+    r1 = t1 + h * w2 * (2 * w1 + w2) - k.g1 * c1 - k.g2 * c12 - k.b[0] * w1
+    r2 = t2 - h * w1 * w1 - k.g2 * c12 - k.b[1] * w2
     m12 = k.m22 + k.h0 * c2
     m11 = k.m11_0 + 2 * k.h0 * c2
     det = m11 * k.m22 - m12 * m12
-    qdd1 = (k.m22 * r1 - m12 * r2) / det
-    qdd2 = (m11 * r2 - m12 * r1) / det
-    ydot = (w1, w2, qdd1, qdd2, *zdot)
-    return ydot, (x, xdot, f, (F[0], F[1]), tau)
+    return (k.m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+def plant_rhs(k: Constants, y, trig, tau):
+    """``(ẏ, (x, ẋ, f))`` of the plant alone under a held joint torque.
+
+    For sampled-data control (``_sampled.py``): the controller's torque
+    ``tau = (τ1, τ2)`` [N m] is constant between samples (zero-order hold),
+    while the wall's force follows the state. ``y: (4, ...)`` is (q, q̇);
+    ``trig`` as in ``rhs``.
+    """
+    w1, w2 = y[2], y[3]
+    s1, c1, s2, c2 = trig
+    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+    a12, b12 = k.l2 * c12, k.l2 * s12
+    x = (k.l1 * c1 + a12, k.l1 * s1 + b12)
+    j12, j22 = -b12, a12
+    xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
+    position, k_w, b_w, mu, inv_slip = k.wall
+    depth = x[0] - position
+    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
+    f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
+    qdd1, qdd2 = _joint_accel(k, (c1, s2, c2, c12), w1, w2,
+                              tau[0] - x[1] * f[0] + x[0] * f[1], tau[1] + j12 * f[0] + j22 * f[1])
+    return (w1, w2, qdd1, qdd2), (x, xdot, f)
+
+
+def plant_rk4_step(k: Constants, y, dt, tau):
+    """One RK4 step of the plant alone, ``y: (4, ...)``, under the held torque ``tau``."""
+    half = 0.5 * dt
+    trig = sincos(y)
+
+    def f(v, trig_v):
+        return _stacked(plant_rhs(k, v, trig_v, tau)[0], y)
+
+    def shifted(d, kv):
+        return _sincos_shift(trig, d * kv[0], d * kv[1])
+
+    k1 = f(y, trig)
+    k2 = f(y + half * k1, shifted(half, k1))
+    k3 = f(y + half * k2, shifted(half, k2))
+    k4 = f(y + dt * k3, shifted(dt, k3))
+    return y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+def _computed_torque(km: ArmConstants, ref, inv_md, cd, kd, trig, w1, w2, x, xdot, f):
+    """``(F1, F2)`` of the computed-torque baseline (``_baseline.computed_torque``).
+
+    Scalar form of F = Ĵ⁻ᵀ [M̂ Ĵ⁻¹ (a - J̇̂ q̇) + Ĉ q̇ + Ĝ + B̂ q̇] - f, which
+    equals M̂_x a + Ĉ_x Ĵ q̇ + Ĝ_x - f of (2), with a the acceleration that
+    (4) prescribes; hats are the nominal arm ``km``.
+    """
+    s1, c1, s2, c2, s12, c12 = trig
+    a = [ref[4 + i] + inv_md[i] * (f[i] - cd[i] * (xdot[i] - ref[2 + i]) - kd[i] * (x[i] - ref[i]))
+         for i in range(2)]  # (4) solved for ẍ
+    # The model's kinematics: Ĵ = [[j11, j12], [j21, j22]] and J̇̂ q̇.
+    a12, b12 = km.l2 * c12, km.l2 * s12
+    j11, j12, j21, j22 = -km.l1 * s1 - b12, -b12, km.l1 * c1 + a12, a12
+    w12sq = (w1 + w2) * (w1 + w2)
+    bias = (-km.l1 * c1 * w1 * w1 - a12 * w12sq, -km.l1 * s1 * w1 * w1 - b12 * w12sq)
+    det_j = j11 * j22 - j12 * j21  # l1 l2 sin q2
+    r = (a[0] - bias[0], a[1] - bias[1])
+    v1, v2 = (j22 * r[0] - j12 * r[1]) / det_j, (j11 * r[1] - j21 * r[0]) / det_j  # q̈ wanted
+    # Joint torque of the model (1): M̂ v + Ĉ q̇ + Ĝ + B̂ q̇.
+    m12 = km.m22 + km.h0 * c2
+    m11 = km.m11_0 + 2 * km.h0 * c2
+    h = km.h0 * s2
+    t1 = m11 * v1 + m12 * v2 - h * w2 * (2 * w1 + w2) + km.g1 * c1 + km.g2 * c12 + km.b[0] * w1
+    t2 = m12 * v1 + km.m22 * v2 + h * w1 * w1 + km.g2 * c12 + km.b[1] * w2
+    # F + f = Ĵ⁻ᵀ τ̂: solve Ĵᵀ (F + f) = τ̂.
+    p1, p2 = (j22 * t1 - j21 * t2) / det_j, (j11 * t2 - j12 * t1) / det_j
+    return p1 - f[0], p2 - f[1]
 
 
 # π/2 split in two: the first 33 bits, so that k · _PIO2_HI is exact for

@@ -17,7 +17,8 @@ Plant uncertainty beyond Table I (issue 7), both zero by default:
   M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f with B = diag(b), and the energy
   obeys dE/dt = q̇ᵀ(τ + Jᵀ f) - q̇ᵀ B q̇.
 
-The controller never sees any of this (design/model.md): it knows only M_x0.
+The UDE controller never sees any of this (design/model.md): it knows only M_x0.
+The computed-torque baseline (_baseline.py) sees a nominal Arm, its `model`.
 
 Shapes: ``q, qdot: (2,)`` [rad, rad/s]; ``x: (2,)`` end-effector position [m].
 """

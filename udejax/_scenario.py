@@ -21,6 +21,9 @@ from ._schedules import Schedule, sinusoid
 from ._wall import Wall, paper_wall
 
 FEEDBACK_MODES = ("full", "output")
+# "ude": the UDE law (16)/(17), which knows only M_x0; "computed_torque": the
+# model-based baseline of _baseline.py, which inverts (2) with ``model``.
+CONTROLLERS = ("ude", "computed_torque")
 START_MODES = ("rest", "zero")
 
 
@@ -33,11 +36,15 @@ class Scenario:
       wall: the compliant wall.
       reference: x_d(t), a pytree callable returning (2,) [m].
       filter: the UDE filter G_f(s).
-      Mx0: (2,) nominal Cartesian inertia [kg], the controller's only model.
+      Mx0: (2,) nominal Cartesian inertia [kg], the UDE controller's only model.
       Md, Cd, Kd: impedance schedules of (4), scalar or per-axis (2,).
       q0, qdot0: (2,) initial joint angles [rad] and rates [rad/s].
       tau_d: roll-off time [s] of H3/(τ_d s + 1) in (17); unused by (16).
+      model: the nominal Arm of the computed-torque baseline (Table I by
+        default, without payload or friction); unused by the UDE.
       feedback: "full" for (16) or "output" for (17) (static).
+      controller: "ude" (the paper's law) or "computed_torque" (the
+        model-based baseline, full state only) (static).
       start: "rest" starts every non-integrating controller mode at its
         equilibrium for the initial measurements (a bumpless start);
         "zero" starts all controller states at zero, the literal
@@ -57,7 +64,9 @@ class Scenario:
     q0: jax.Array
     qdot0: jax.Array
     tau_d: jax.Array
+    model: Arm
     feedback: str = static_field(default="full")
+    controller: str = static_field(default="ude")
     start: str = static_field(default="rest")
     t_final: float = static_field(default=16.0)
     dt: float = static_field(default=1e-4)
@@ -152,7 +161,8 @@ def paper_scenario(**overrides) -> Scenario:
     rest; the circle (28); the wall x1 = 1.16 m (k_w = 1000 N/m, b_w = 1 N s/m,
     frictionless); first-order filter T = 0.01 s; M_x0 = diag(0.15, 0.15);
     schedules (29)–(31); full-state law (16); 16 s at dt = 1e-4 s, recorded
-    every 10 steps (1 ms).
+    every 10 steps (1 ms). ``controller="computed_torque"`` swaps in the
+    model-based baseline, whose nominal model is ``model`` (Table I).
 
     Example: ``paper_scenario(Kd=constant(10.0), filter=butterworth(0.001),
     feedback="output", x0=(0.9, 0.6))``.
@@ -170,6 +180,7 @@ def paper_scenario(**overrides) -> Scenario:
         q0=as_float([np.pi / 2, -np.pi / 2]),
         qdot0=as_float([0.0, 0.0]),
         tau_d=as_float(1e-4),
+        model=table1_arm(),
     )
     scenario = base.replace(**overrides)
     check_scenario(scenario, numeric=False)
@@ -221,9 +232,11 @@ def _check_structure(s: Scenario) -> None:
         raise ValueError(f"Scenario.Mx0: expected shape () or (2,), got {_shape_of(s.Mx0)}")
     if _shape_of(s.tau_d) != ():
         raise ValueError(f"Scenario.tau_d: expected a scalar, got shape {_shape_of(s.tau_d)}")
-    for group in ("arm", "wall"):
+    if not isinstance(s.model, Arm):
+        raise ValueError(f"Scenario.model: expected an Arm, got {type(s.model).__name__}")
+    for group in ("arm", "wall", "model"):
         for f in dataclasses.fields(getattr(s, group)):
-            want = (2,) if (group, f.name) == ("arm", "friction") else ()
+            want = (2,) if f.name == "friction" and group != "wall" else ()
             if _shape_of(getattr(getattr(s, group), f.name)) != want:
                 raise ValueError(
                     f"Scenario.{group}.{f.name}: expected "
@@ -235,6 +248,13 @@ def _check_structure(s: Scenario) -> None:
         raise ValueError(f"Scenario.reference: must return shape (2,), returns {ref_shape}")
     if s.feedback not in FEEDBACK_MODES:
         raise ValueError(f"Scenario.feedback: must be one of {FEEDBACK_MODES}, got {s.feedback!r}")
+    if s.controller not in CONTROLLERS:
+        raise ValueError(f"Scenario.controller: must be one of {CONTROLLERS}, got {s.controller!r}")
+    if s.controller == "computed_torque" and s.feedback != "full":
+        raise ValueError(
+            "Scenario.feedback: the computed-torque baseline measures the full state; "
+            f"feedback must be 'full', got {s.feedback!r}"
+        )
     if s.start not in START_MODES:
         raise ValueError(f"Scenario.start: must be one of {START_MODES}, got {s.start!r}")
     if s.feedback == "output" and s.filter.relative_degree < 2:
@@ -260,9 +280,10 @@ def _check_structure(s: Scenario) -> None:
 
 
 def _check_values(s: Scenario) -> None:
+    arm_rules = dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0", payload=">=0")
     for group, rules in (
-        ("arm", dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0",
-                     payload=">=0")),
+        ("arm", arm_rules),
+        ("model", arm_rules),
         ("wall", dict(position="any", stiffness=">=0", damping=">=0", friction=">=0", slip_velocity=">0")),
     ):
         obj = getattr(s, group)
@@ -271,10 +292,11 @@ def _check_values(s: Scenario) -> None:
             ok = np.isfinite(v) and (rule == "any" or (v > 0 if rule == ">0" else v >= 0))
             if not ok:
                 raise ValueError(f"Scenario.{group}.{name}: must be finite and {rule}, got {v}")
-    b = np.asarray(s.arm.friction)
-    if not np.all(np.isfinite(b) & (b >= 0)):
-        raise ValueError(f"Scenario.arm.friction: joint friction must be finite and >= 0, "
-                         f"got {b.tolist()}")
+    for group in ("arm", "model"):
+        b = np.asarray(getattr(s, group).friction)
+        if not np.all(np.isfinite(b) & (b >= 0)):
+            raise ValueError(f"Scenario.{group}.friction: joint friction must be finite and >= 0, "
+                             f"got {b.tolist()}")
     mx0 = np.asarray(s.Mx0)
     if not np.all(np.isfinite(mx0) & (mx0 > 0)):
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")

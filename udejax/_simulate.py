@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _kernel
+from ._baseline import computed_torque
 from ._controller import control, control_inputs
 from ._filters import StateSpace, ude_blocks
 from ._plant import forward_dynamics, forward_kinematics, jacobian
@@ -72,7 +73,13 @@ class Trajectory:
 
 
 def controller_blocks(s: Scenario) -> StateSpace:
-    """The scenario's UDE filter realized for its feedback mode."""
+    """The scenario's UDE filter realized for its feedback mode; for the
+    computed-torque baseline, which has no controller state, an empty system
+    (n = 0, with the two inputs of (16))."""
+    if s.controller == "computed_torque":
+        dtype = jnp.result_type(s.q0)
+        return StateSpace(jnp.zeros((0, 0), dtype), jnp.zeros((0, 2), dtype), jnp.zeros((0,), dtype),
+                          jnp.zeros((2,), dtype))
     return ude_blocks(s.filter, s.feedback, s.tau_d)
 
 
@@ -89,7 +96,12 @@ def closed_loop(s: Scenario, blocks: StateSpace, t, y: State):
     ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,).
     """
     x, xdot, J, f = _measure(s, y)
-    F, zdot = control(s, blocks, t, y.z, x, xdot, f)
+    if s.controller == "ude":
+        F, zdot = control(s, blocks, t, y.z, x, xdot, f)
+    elif s.controller == "computed_torque":
+        F, zdot = computed_torque(s, t, y.q, y.qdot, x, xdot, f), jnp.zeros_like(y.z)
+    else:
+        raise NotImplementedError(f"Scenario.controller {s.controller!r}")
     tau = J.T @ F
     qddot = forward_dynamics(s.arm, y.q, y.qdot, tau + J.T @ f)
     return State(y.qdot, qddot, zdot), dict(x=x, xdot=xdot, f=f, F=F, tau=tau)
@@ -99,7 +111,7 @@ def initial_state(s: Scenario, blocks: StateSpace) -> State:
     """State at t = 0: the scenario's q0, qdot0 and the controller's start."""
     n = blocks.A.shape[0]
     dtype = jnp.result_type(s.q0)
-    if s.start == "zero":
+    if s.start == "zero" or n == 0:
         z0 = jnp.zeros((2, n), dtype)
     else:
         y = State(s.q0, s.qdot0, jnp.zeros((2, n), dtype))
@@ -248,10 +260,16 @@ def _pair(value, batched: bool):
     return v[0], v[1]
 
 
+def _model(s: Scenario, model):
+    """The nominal arm the fast path's controller uses: ``model`` for the
+    computed-torque baseline, None for the UDE (which has no model)."""
+    return model if s.controller == "computed_torque" else None
+
+
 def _rollout(s: Scenario, checkpoint: bool = True) -> Trajectory:
     """One rollout of ``s`` through ``_kernel`` (the fast path); traceable."""
     blocks = controller_blocks(s)
-    k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks)
+    k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks, _model(s, s.model))
     recs, bad = _integrate(
         k, _packed_initial_state(s), _time_terms_fn(s), s.dt, s.n_steps // s.record_every,
         s.record_every, checkpoint=checkpoint,
@@ -278,7 +296,8 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
         blocks = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), blocks)
     else:
         blocks = controller_blocks(s)
-    k = _kernel.constants(last.arm, last.wall, _pair(s.Mx0, batched.Mx0), blocks)
+    k = _kernel.constants(last.arm, last.wall, _pair(s.Mx0, batched.Mx0), blocks,
+                          _model(s, last.model))
     y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = _integrate(
         k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,

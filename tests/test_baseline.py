@@ -1,0 +1,90 @@
+"""The computed-torque impedance baseline (issue 7) against the target impedance (4).
+
+Mirrors ``tests/test_simulate.py::test_impedance_model_holds_with_true_inertia_and_wide_filter``:
+there the UDE approaches (4) as its filter widens; here an exact model gives
+(4) at every instant, contact included, and a wrong model does not.
+"""
+
+import jax
+import numpy as np
+import pytest
+
+import udejax as u
+
+# An arm that Table I does not describe: a payload and joint friction.
+TRUE_ARM = u.table1_arm(payload=0.8, friction=(0.3, 0.15))
+
+
+def _impedance_residual(s, tr):
+    """|M_d(ẍ - ẍ_d) + C_d ė + K_d e - f| along a trajectory, (N, 2) [N],
+    with ẍ from the true plant (1) at the recorded torques."""
+
+    def accel(q, qd, tau, f):
+        J = u.jacobian(s.arm, q)
+        qdd = u.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
+        return J @ qdd + u.jacobian_dot(s.arm, q, qd) @ qd
+
+    xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
+    _, vd, ad = jax.vmap(lambda t: u.reference_derivatives(s.reference, t))(tr.t)
+    md, cd, kd = jax.vmap(lambda t: u.impedance(s, t))(tr.t)
+    return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))
+
+
+@pytest.fixture(scope="module")
+def runs():
+    base = u.paper_scenario(controller="computed_torque", arm=TRUE_ARM,
+                            wall=u.paper_wall(position=0.85), t_final=1.5)
+    exact = base.replace(model=TRUE_ARM)
+    wrong = base  # model: Table I, no payload, no friction
+    return {name: (s, u.simulate(s)) for name, s in (("exact", exact), ("wrong", wrong))}
+
+
+def test_exact_model_realizes_the_impedance_model_at_every_instant(runs):
+    s, tr = runs["exact"]
+    assert not bool(tr.diverged)
+    touching = np.asarray(tr.f[:, 0]) != 0
+    assert touching.any() and not touching.all()  # free motion and contact both
+    r = _impedance_residual(s, tr)
+    # The terms of (4) reach hundreds of N here (M_d ẍ at the start); no
+    # window is excluded, not even the contact events.
+    scale = np.abs(np.asarray(tr.F)).max()
+    assert scale > 10
+    assert r.max() < 1e-9 * scale
+
+
+def test_wrong_model_breaks_the_impedance_model_and_tracking(runs):
+    s_ok, tr_ok = runs["exact"]
+    s_bad, tr_bad = runs["wrong"]
+    assert not bool(tr_bad.diverged)
+    t = np.asarray(tr_bad.t)
+    r = _impedance_residual(s_bad, tr_bad)[t > 0.02]
+    # The residual of (4) is M_d (ẍ - a) = M_d M_x⁻¹ (what the model
+    # misses): the unmodelled payload's weight, 0.8 kg · 9.81 m/s² ≈ 7.8 N,
+    # times M_d / M_x ≈ 0.001 / 0.4 gives about 0.02 N on the vertical axis
+    # throughout, against rounding for the exact model.
+    assert r[:, 1].min() > 5e-3
+    assert r.max() > 1e6 * _impedance_residual(s_ok, tr_ok).max()
+    err_ok = np.asarray(u.noncontact_rms_error(tr_ok))
+    err_bad = np.asarray(u.noncontact_rms_error(tr_bad))
+    assert np.all(err_bad > 3 * err_ok), (err_ok, err_bad)
+
+
+def test_with_an_exact_model_the_error_follows_the_impedance_model_alone():
+    """(4) with f = 0 is linear in e and does not involve the arm, so with an
+    exact model two very different arms give the same noncontact error."""
+    base = u.paper_scenario(controller="computed_torque", t_final=0.5)
+    heavy = u.table1_arm(payload=2.0, friction=(0.5, 0.5))
+    a = u.simulate(base)  # exact: arm = model = Table I
+    b = u.simulate(base.replace(arm=heavy, model=heavy))
+    np.testing.assert_allclose(a.e, b.e, atol=1e-10)
+    assert np.abs(np.asarray(a.F - b.F)).max() > 1.0  # with very different forces
+
+
+def test_the_ude_needs_no_model_the_baseline_does():
+    """The UDE rollout ignores ``model``; the baseline's depends on it."""
+    base = u.paper_scenario(t_final=0.3, arm=TRUE_ARM)
+    other = u.table1_arm(m2=1.5)
+    ude = [u.simulate(base.replace(model=m)) for m in (TRUE_ARM, other)]
+    np.testing.assert_array_equal(ude[0].x, ude[1].x)
+    ct = [u.simulate(base.replace(controller="computed_torque", model=m)) for m in (TRUE_ARM, other)]
+    assert np.abs(np.asarray(ct[0].x - ct[1].x)).max() > 1e-6
