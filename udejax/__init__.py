@@ -63,6 +63,8 @@ from ._reference import reference_derivatives as reference_derivatives  # noqa: 
 from ._scenario import Scenario as Scenario, check_scenario as check_scenario  # noqa: E402
 from ._scenario import paper_scenario as paper_scenario  # noqa: E402
 from ._scenario import CONTROLLERS as CONTROLLERS  # noqa: E402
+from ._sampled import Sampling as Sampling, sampled_control as sampled_control  # noqa: E402
+from ._sampled import filter_bandwidth as filter_bandwidth  # noqa: E402
 from ._schedules import Constant as Constant, FromFunction as FromFunction  # noqa: E402
 from ._schedules import Sampled as Sampled, Schedule as Schedule  # noqa: E402
 from ._schedules import Sinusoid as Sinusoid, constant as constant  # noqa: E402

@@ -17,6 +17,7 @@ from ._filters import Filter, _check_filter, first_order
 from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
 from ._pytree import _is_plain_number, as_float, is_concrete, pytree_dataclass, static_field
 from ._reference import Circle, circle
+from ._sampled import Sampling, check_sampling_structure, check_sampling_values
 from ._schedules import Schedule, sinusoid
 from ._wall import Wall, paper_wall
 
@@ -42,6 +43,9 @@ class Scenario:
       tau_d: roll-off time [s] of H3/(τ_d s + 1) in (17); unused by (16).
       model: the nominal Arm of the computed-torque baseline (Table I by
         default, without payload or friction); unused by the UDE.
+      sampling: None for continuous-time control (the default), or a
+        ``Sampling`` (``udejax.sampled_control(...)``): controller rate with ZOH,
+        measurement noise and delay, torque saturation (_sampled.py).
       feedback: "full" for (16) or "output" for (17) (static).
       controller: "ude" (the paper's law) or "computed_torque" (the
         model-based baseline, full state only) (static).
@@ -65,6 +69,7 @@ class Scenario:
     qdot0: jax.Array
     tau_d: jax.Array
     model: Arm
+    sampling: Sampling | None = None
     feedback: str = static_field(default="full")
     controller: str = static_field(default="ude")
     start: str = static_field(default="rest")
@@ -255,6 +260,8 @@ def _check_structure(s: Scenario) -> None:
             "Scenario.feedback: the computed-torque baseline measures the full state; "
             f"feedback must be 'full', got {s.feedback!r}"
         )
+    if s.sampling is not None:
+        check_sampling_structure(s)
     if s.start not in START_MODES:
         raise ValueError(f"Scenario.start: must be one of {START_MODES}, got {s.start!r}")
     if s.feedback == "output" and s.filter.relative_degree < 2:
@@ -297,6 +304,8 @@ def _check_values(s: Scenario) -> None:
         if not np.all(np.isfinite(b) & (b >= 0)):
             raise ValueError(f"Scenario.{group}.friction: joint friction must be finite and >= 0, "
                              f"got {b.tolist()}")
+    if s.sampling is not None:
+        check_sampling_values(s)
     mx0 = np.asarray(s.Mx0)
     if not np.all(np.isfinite(mx0) & (mx0 > 0)):
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")

@@ -267,7 +267,14 @@ def _model(s: Scenario, model):
 
 
 def _rollout(s: Scenario, checkpoint: bool = True) -> Trajectory:
-    """One rollout of ``s`` through ``_kernel`` (the fast path); traceable."""
+    """One rollout of ``s`` through ``_kernel`` (the fast path); traceable.
+
+    A sampled-data scenario (``s.sampling`` set) goes to ``_sampled.rollout``.
+    """
+    if s.sampling is not None:
+        from ._sampled import rollout  # here: _sampled imports this module
+
+        return rollout(s)
     blocks = controller_blocks(s)
     k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks, _model(s, s.model))
     recs, bad = _integrate(
@@ -286,6 +293,10 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
     realization, time terms) is computed once, not per member.
     """
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
+    if s.sampling is not None:
+        from ._sampled import rollout
+
+        return jax.vmap(rollout, in_axes=(axes,))(s)
     last = jax.tree_util.tree_map(lambda v, b: jnp.moveaxis(v, 0, -1) if b else v, s, batched)
 
     def any_batched(tree):

@@ -1,0 +1,107 @@
+"""Sampled-data control (issue 7): ZOH at the controller's rate, noise, delay, saturation."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import udejax as u
+from udejax import _sampled
+
+# In contact from t ≈ 0.46 s, so the comparisons include the wall.
+BASE = u.paper_scenario(wall=u.paper_wall(position=0.85), t_final=0.8)
+
+
+def test_continuous_time_is_the_default():
+    assert u.paper_scenario().sampling is None
+
+
+def test_zoh_discretisation_is_exact_for_a_held_input():
+    """Φ, Γ against a fine RK4 integration of ż = A z + B u over one period."""
+    blocks = u.ude_blocks(u.butterworth(0.01))
+    period = 1e-3
+    phi, gamma = _sampled.zoh(blocks, period)
+    z0, uu = jnp.array([0.3, -0.2, 0.1])[: blocks.A.shape[0]], jnp.array([1.5, -0.7])
+    f = lambda z: blocks.A @ z + blocks.B @ uu  # noqa: E731
+    z, h = z0, period / 1000
+    for _ in range(1000):
+        k1 = f(z); k2 = f(z + h / 2 * k1); k3 = f(z + h / 2 * k2); k4 = f(z + h * k3)  # noqa: E702
+        z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    np.testing.assert_allclose(phi @ z0 + gamma @ uu, z, rtol=1e-10, atol=1e-12)
+    assert np.abs(np.asarray(phi - jnp.eye(phi.shape[0]))).max() > 1e-3  # not the identity
+
+
+def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
+    cont = u.simulate(BASE)
+    err = {}
+    for period in (1e-3, 1e-4):  # 1 kHz; 10 kHz, the plant's own step
+        tr = u.simulate(BASE.replace(sampling=u.sampled_control(period=period)))
+        assert not bool(tr.diverged)
+        err[period] = float(np.abs(np.asarray(tr.x - cont.x)).max())
+    assert np.abs(np.asarray(cont.f)).max() > 1.0  # the runs include contact
+    # The hold costs O(period): ten times the rate, about a tenth of the error
+    # (measured: 4.0e-4 m at 1 kHz, 3.5e-5 m at 10 kHz on the 2 s paper run).
+    assert err[1e-4] < err[1e-3] / 5
+    assert err[1e-4] < 1e-4
+
+
+def test_noise_is_reproducible_from_its_key_and_vmaps():
+    noisy = lambda key: BASE.replace(  # noqa: E731
+        t_final=0.3, sampling=u.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
+    a, b, c = (u.simulate(noisy(key)) for key in (7, 7, 8))
+    np.testing.assert_array_equal(a.x, b.x)
+    assert np.abs(np.asarray(a.x - c.x)).max() > 1e-7
+    clean = u.simulate(BASE.replace(t_final=0.3, sampling=u.sampled_control()))
+    assert np.abs(np.asarray(a.F - clean.F)).max() > 0.1  # the noise reaches the control
+    batch = u.simulate_batch([noisy(7), noisy(8)])
+    np.testing.assert_allclose(batch.x[0], a.x, atol=1e-12)
+    np.testing.assert_allclose(batch.x[1], c.x, atol=1e-12)
+
+
+def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
+    """Baseline (stateless): F at sample k is the law at the state of sample k - d.
+
+    M_d = 0.05 kg: with the paper's M_d = 0.001, the baseline's target
+    impedance has a pole at C_d / M_d = 500 rad/s, which 3 ms of delay
+    destabilise (the run diverges by t = 0.05 s)."""
+    d, period = 3, 1e-3
+    s = BASE.replace(controller="computed_torque", t_final=0.3, Md=u.constant(0.05),
+                     sampling=u.sampled_control(period=period, delay=d * period))
+    tr = u.simulate(s)  # records every 1 ms = every sample
+    assert not bool(tr.diverged)
+    ks = np.arange(d, 200, 17)
+    want = jax.vmap(lambda t, q, qd, x, xd, f: u.computed_torque(s, t, q, qd, x, xd, f))(
+        tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d], tr.xdot[ks - d], tr.f[ks - d])
+    np.testing.assert_allclose(tr.F[ks], want, rtol=1e-10, atol=1e-9)
+    undelayed = u.simulate(s.replace(sampling=u.sampled_control(period=period)))
+    assert np.abs(np.asarray(tr.x - undelayed.x)).max() > 1e-6
+
+
+def test_joint_torque_saturates_at_its_limit():
+    s = BASE.replace(t_final=0.3, sampling=u.sampled_control(torque_limit=(25.0, 8.0)))
+    tr = u.simulate(s)
+    tau = np.abs(np.asarray(tr.tau))
+    assert tau[:, 0].max() <= 25.0 and tau[:, 1].max() <= 8.0
+    assert tau[:, 0].max() == 25.0  # the limit binds
+    free = u.simulate(s.replace(sampling=u.sampled_control()))
+    assert np.abs(np.asarray(free.tau[:, 0])).max() > 25.0
+
+
+BAD = [
+    (dict(filter=u.first_order(1e-4)), r"Scenario\.sampling\.period.*below the filter bandwidth"),
+    (dict(sampling=u.sampled_control(delay=1.5e-3)), r"Scenario\.sampling\.delay.*whole number"),
+    (dict(sampling=u.sampled_control(period=1.5e-4)), r"Scenario\.sampling\.period.*whole number"),
+    (dict(sampling=u.sampled_control(period=2e-3)), r"Scenario\.record_every.*controller periods"),
+    (dict(sampling=u.sampled_control(noise_f=-1.0)), r"Scenario\.sampling\.noise_f"),
+    (dict(sampling=u.sampled_control(torque_limit=0.0)), r"Scenario\.sampling\.torque_limit"),
+    (dict(arm=u.table1_arm(m2=-0.85)), r"Scenario\.arm\.m2"),
+    (dict(sampling=3.0), r"Scenario\.sampling.*Sampling"),
+]
+
+
+@pytest.mark.parametrize("overrides, message", BAD, ids=[m.split("\\.")[-1][:20] for _, m in BAD])
+def test_bad_sampling_input_names_the_field(overrides, message):
+    overrides = dict(overrides)
+    overrides.setdefault("sampling", u.sampled_control())
+    with pytest.raises(ValueError, match=message):
+        u.simulate(BASE.replace(**overrides))
