@@ -169,6 +169,7 @@ def rollout(s):
     from ._reference import reference_derivatives
     from ._wall import contact_force
 
+    check_sampling_structure(s)  # static: runs at trace time, even unchecked
     smp = s.sampling
     blocks = controller_blocks(s)
     n = blocks.A.shape[0]

@@ -1,0 +1,205 @@
+"""Robustness: the UDE law (16) against a computed-torque baseline under plant uncertainty.
+
+    python examples/robustness.py [--samples N] [--quick] [--out DIR] [--figures DIR]
+
+Three studies on the paper's scenario (Section IV-B), each a batched rollout:
+
+1. Payload sweep: the noncontact tracking error (RMS of |e| before first
+   contact, t < 1.5 s) of the UDE (which knows only M_x0 = 0.15 kg) and of the
+   computed-torque baseline (whose model is Table I, without the payload),
+   against a payload at the end-effector. Reports the payload at which each
+   controller's error doubles from its payload-free value.
+2. Monte Carlo over link masses (m1, m2 each × U[0.8, 1.2]), payload
+   (U[0, 1] kg) and wall stiffness (log-uniform 300 to 3000 N/m), through one
+   contact phase (3 s): tracking error, peak force, wall deformation and
+   divergence, per controller, as a table.
+3. Divergence map of the sampled-data UDE (``udejax.sampled_control``):
+   first-order filter T against the controller rate, through first contact
+   (2 s). Cells whose rate is below the filter bandwidth are run anyway
+   (``check=False``): the map shows where that rule of thumb is too strict
+   or too loose.
+
+Writes ``FIGURES/robustness.png`` (default examples/figures) and, into OUT
+(default out/robustness), ``summary.json`` and ``monte_carlo.csv``.
+``--quick`` shrinks every study. ``main(...)`` does the same from Python.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import time
+import warnings
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import jax  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+import udejax as u  # noqa: E402
+
+CONTROLLERS = ("ude", "computed_torque")
+LABELS = {"ude": "UDE (16), M_x0 only", "computed_torque": "computed torque, Table I model"}
+
+
+def _norm_rms(traj):
+    """[m]: |noncontact RMS error| over both axes, per member."""
+    return np.array([float(np.linalg.norm(np.asarray(u.noncontact_rms_error(m)))) for m in u.unstack(traj)])
+
+
+def doubling_point(xs, ys):
+    """The smallest x at which ys reaches 2 ys[0] (linear interpolation); None if never."""
+    target = 2 * ys[0]
+    for i in range(1, len(xs)):
+        if ys[i] >= target:
+            return float(xs[i - 1] + (target - ys[i - 1]) * (xs[i] - xs[i - 1]) / (ys[i] - ys[i - 1]))
+    return None
+
+
+def payload_sweep(payloads, t_final=1.5):
+    """Noncontact error [m] per controller against ``payloads`` [kg]."""
+    base = u.paper_scenario(t_final=t_final)
+    out = {}
+    for c in CONTROLLERS:
+        scs = [base.replace(controller=c, arm=u.table1_arm(payload=p)) for p in payloads]
+        out[c] = _norm_rms(u.simulate_batch(scs))
+    return out
+
+
+def monte_carlo(n, seed=0, t_final=3.0):
+    """Samples and per-controller metrics of ``n`` random plants and walls."""
+    rng = np.random.default_rng(seed)
+    draws = dict(
+        m1_scale=rng.uniform(0.8, 1.2, n), m2_scale=rng.uniform(0.8, 1.2, n),
+        payload=rng.uniform(0.0, 1.0, n), stiffness=10 ** rng.uniform(np.log10(300), np.log10(3000), n),
+    )
+    base = u.paper_scenario(t_final=t_final)
+    rows = [dict((k, float(v[i])) for k, v in draws.items()) for i in range(n)]
+    for c in CONTROLLERS:
+        scs = [
+            base.replace(
+                controller=c,
+                arm=u.table1_arm(m1=2.0 * r["m1_scale"], m2=0.85 * r["m2_scale"], payload=r["payload"]),
+                wall=u.paper_wall(stiffness=r["stiffness"]),
+            )
+            for r in rows
+        ]
+        traj = u.simulate_batch(scs)
+        for r, m, s in zip(rows, u.unstack(traj), scs):
+            r[f"{c}_rms"] = float(np.linalg.norm(np.asarray(u.noncontact_rms_error(m))))
+            r[f"{c}_peak_force"] = float(u.peak_contact_force(m))
+            r[f"{c}_deformation"] = float(u.max_wall_deformation(m, s.wall))
+            r[f"{c}_diverged"] = bool(m.diverged)
+    return rows
+
+
+def divergence_map(Ts, periods, t_final=2.0):
+    """``(len(periods), len(Ts))`` bool: the sampled UDE diverged; and which
+    cells the bandwidth check would refuse."""
+    base = u.paper_scenario(t_final=t_final, record_every=50)  # records every 5 ms
+    diverged = np.zeros((len(periods), len(Ts)), bool)
+    refused = np.zeros_like(diverged)
+    for i, period in enumerate(periods):
+        scs = [base.replace(filter=u.first_order(T), sampling=u.sampled_control(period=period)) for T in Ts]
+        for j, s in enumerate(scs):
+            try:
+                u.check_scenario(s)
+            except ValueError:
+                refused[i, j] = True
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            traj = u.simulate_batch(scs, check=False)
+        diverged[i] = np.asarray(traj.diverged)
+    return diverged, refused
+
+
+def _table(rows):
+    out = {}
+    for c in CONTROLLERS:
+        ok = [r for r in rows if not r[f"{c}_diverged"]]
+        pick = lambda k: np.array([r[f"{c}_{k}"] for r in ok])  # noqa: E731
+        out[c] = dict(
+            members=len(rows), diverged=len(rows) - len(ok),
+            rms_median_mm=float(np.median(pick("rms")) * 1e3) if ok else None,
+            rms_p95_mm=float(np.percentile(pick("rms"), 95) * 1e3) if ok else None,
+            peak_force_median_N=float(np.median(pick("peak_force"))) if ok else None,
+            deformation_max_mm=float(pick("deformation").max() * 1e3) if ok else None,
+        )
+    return out
+
+
+def main(samples=64, quick=False, out="out/robustness", figures="examples/figures"):
+    """Run the three studies; returns the summary dict (also written to OUT)."""
+    t0 = time.time()
+    payloads = np.linspace(0.0, 2.0, 5 if quick else 11)
+    sweep = payload_sweep(payloads)
+    t_sweep = time.time() - t0
+    rows = monte_carlo(8 if quick else samples, t_final=2.5 if quick else 3.0)
+    t_mc = time.time() - t0 - t_sweep
+    Ts = np.geomspace(1e-4, 1e-1, 4 if quick else 7)
+    periods = np.array([1e-4, 5e-4, 1e-3, 2.5e-3, 5e-3] if not quick else [1e-4, 1e-3, 5e-3])
+    diverged, refused = divergence_map(Ts, periods, t_final=1.0 if quick else 2.0)
+    t_map = time.time() - t0 - t_sweep - t_mc
+
+    summary = dict(
+        payload_kg=payloads.tolist(),
+        noncontact_rms_m={c: sweep[c].tolist() for c in CONTROLLERS},
+        payload_doubling_kg={c: doubling_point(payloads, sweep[c]) for c in CONTROLLERS},
+        monte_carlo=_table(rows),
+        divergence_map=dict(T_s=Ts.tolist(), period_s=periods.tolist(),
+                            diverged=diverged.tolist(), refused_by_check=refused.tolist()),
+        seconds=dict(payload_sweep=t_sweep, monte_carlo=t_mc, divergence_map=t_map),
+        device=str(jax.devices()[0]),
+    )
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(summary, fh, indent=2)
+    with open(os.path.join(out, "monte_carlo.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    for c in CONTROLLERS:
+        ax[0].plot(payloads, sweep[c] * 1e3, "o-", label=LABELS[c])
+    ax[0].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
+              title="payload sweep (t < 1.5 s)")
+    ax[0].legend()
+    for c, mk in zip(CONTROLLERS, ("o", "s")):
+        ok = [r for r in rows if not r[f"{c}_diverged"]]
+        ax[1].scatter([r["payload"] for r in ok], [r[f"{c}_rms"] * 1e3 for r in ok], marker=mk,
+                      label=LABELS[c], s=14)
+    ax[1].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
+              title=f"Monte Carlo, {len(rows)} plants and walls")
+    ax[1].legend()
+    img = diverged.astype(float) + 0.0
+    ax[2].imshow(img, origin="lower", cmap="Reds", vmin=0, vmax=1.5, aspect="auto")
+    for i in range(len(periods)):
+        for j in range(len(Ts)):
+            ax[2].text(j, i, ("✗" if diverged[i, j] else "✓") + ("*" if refused[i, j] else ""),
+                       ha="center", va="center")
+    ax[2].set_xticks(range(len(Ts)), [f"{T:.0e}" for T in Ts], rotation=45)
+    ax[2].set_yticks(range(len(periods)), [f"{1 / p:.0f}" for p in periods])
+    ax[2].set(xlabel="filter T [s]", ylabel="controller rate [Hz]",
+              title="sampled UDE: ✗ diverged, * refused by the check")
+    fig.tight_layout()
+    os.makedirs(figures, exist_ok=True)
+    fig.savefig(os.path.join(figures if not quick else out, "robustness.png"), dpi=100)
+    plt.close(fig)
+    return summary
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--samples", type=int, default=64)
+    p.add_argument("--quick", action="store_true")
+    p.add_argument("--out", default="out/robustness")
+    p.add_argument("--figures", default="examples/figures")
+    a = p.parse_args()
+    res = main(samples=a.samples, quick=a.quick, out=a.out, figures=a.figures)
+    print(json.dumps({k: res[k] for k in ("payload_doubling_kg", "monte_carlo", "seconds")}, indent=2))
