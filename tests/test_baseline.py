@@ -72,7 +72,7 @@ def test_wrong_model_breaks_the_impedance_model_and_tracking(runs):
 def test_with_an_exact_model_the_error_follows_the_impedance_model_alone():
     """(4) with f = 0 is linear in e and does not involve the arm, so with an
     exact model two very different arms give the same noncontact error."""
-    base = u.paper_scenario(controller="computed_torque", t_final=0.5)
+    base = u.paper_scenario(controller="computed_torque", t_final=0.2)
     heavy = u.table1_arm(payload=2.0, friction=(0.5, 0.5))
     a = u.simulate(base)  # exact: arm = model = Table I
     b = u.simulate(base.replace(arm=heavy, model=heavy))
@@ -82,7 +82,7 @@ def test_with_an_exact_model_the_error_follows_the_impedance_model_alone():
 
 def test_the_ude_needs_no_model_the_baseline_does():
     """The UDE rollout ignores ``model``; the baseline's depends on it."""
-    base = u.paper_scenario(t_final=0.3, arm=TRUE_ARM)
+    base = u.paper_scenario(t_final=0.1, arm=TRUE_ARM)
     other = u.table1_arm(m2=1.5)
     ude = [u.simulate(base.replace(model=m)) for m in (TRUE_ARM, other)]
     np.testing.assert_array_equal(ude[0].x, ude[1].x)

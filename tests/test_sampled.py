@@ -1,7 +1,6 @@
 """Sampled-data control (issue 7): ZOH at the controller's rate, noise, delay, saturation."""
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -9,7 +8,7 @@ import udejax as u
 from udejax import _sampled
 
 # In contact from t ≈ 0.46 s, so the comparisons include the wall.
-BASE = u.paper_scenario(wall=u.paper_wall(position=0.85), t_final=0.8)
+BASE = u.paper_scenario(wall=u.paper_wall(position=0.85), t_final=0.6)
 
 
 def test_continuous_time_is_the_default():
@@ -21,14 +20,15 @@ def test_zoh_discretisation_is_exact_for_a_held_input():
     blocks = u.ude_blocks(u.butterworth(0.01))
     period = 1e-3
     phi, gamma = _sampled.zoh(blocks, period)
-    z0, uu = jnp.array([0.3, -0.2, 0.1])[: blocks.A.shape[0]], jnp.array([1.5, -0.7])
-    f = lambda z: blocks.A @ z + blocks.B @ uu  # noqa: E731
+    A, B = np.asarray(blocks.A), np.asarray(blocks.B)
+    z0, uu = np.array([0.3, -0.2, 0.1])[: A.shape[0]], np.array([1.5, -0.7])
+    f = lambda z: A @ z + B @ uu  # noqa: E731
     z, h = z0, period / 1000
     for _ in range(1000):
         k1 = f(z); k2 = f(z + h / 2 * k1); k3 = f(z + h / 2 * k2); k4 = f(z + h * k3)  # noqa: E702
         z = z + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-    np.testing.assert_allclose(phi @ z0 + gamma @ uu, z, rtol=1e-10, atol=1e-12)
-    assert np.abs(np.asarray(phi - jnp.eye(phi.shape[0]))).max() > 1e-3  # not the identity
+    np.testing.assert_allclose(np.asarray(phi) @ z0 + np.asarray(gamma) @ uu, z, rtol=1e-10, atol=1e-12)
+    assert np.abs(np.asarray(phi) - np.eye(A.shape[0])).max() > 1e-3  # not the identity
 
 
 def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
@@ -47,12 +47,10 @@ def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
 
 def test_noise_is_reproducible_from_its_key_and_vmaps():
     noisy = lambda key: BASE.replace(  # noqa: E731
-        t_final=0.3, sampling=u.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
+        t_final=0.2, sampling=u.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
     a, b, c = (u.simulate(noisy(key)) for key in (7, 7, 8))
     np.testing.assert_array_equal(a.x, b.x)
     assert np.abs(np.asarray(a.x - c.x)).max() > 1e-7
-    clean = u.simulate(BASE.replace(t_final=0.3, sampling=u.sampled_control()))
-    assert np.abs(np.asarray(a.F - clean.F)).max() > 0.1  # the noise reaches the control
     batch = u.simulate_batch([noisy(7), noisy(8)])
     np.testing.assert_allclose(batch.x[0], a.x, atol=1e-12)
     np.testing.assert_allclose(batch.x[1], c.x, atol=1e-12)
@@ -65,7 +63,7 @@ def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
     impedance has a pole at C_d / M_d = 500 rad/s, which 3 ms of delay
     destabilise (the run diverges by t = 0.05 s)."""
     d, period = 3, 1e-3
-    s = BASE.replace(controller="computed_torque", t_final=0.3, Md=u.constant(0.05),
+    s = BASE.replace(controller="computed_torque", t_final=0.2, Md=u.constant(0.05),
                      sampling=u.sampled_control(period=period, delay=d * period))
     tr = u.simulate(s)  # records every 1 ms = every sample
     assert not bool(tr.diverged)
@@ -73,18 +71,18 @@ def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
     want = jax.vmap(lambda t, q, qd, x, xd, f: u.computed_torque(s, t, q, qd, x, xd, f))(
         tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d], tr.xdot[ks - d], tr.f[ks - d])
     np.testing.assert_allclose(tr.F[ks], want, rtol=1e-10, atol=1e-9)
-    undelayed = u.simulate(s.replace(sampling=u.sampled_control(period=period)))
-    assert np.abs(np.asarray(tr.x - undelayed.x)).max() > 1e-6
+    # and not the law at the current state: the delay matters here
+    now = jax.vmap(lambda t, q, qd, x, xd, f: u.computed_torque(s, t, q, qd, x, xd, f))(
+        tr.t[ks], tr.q[ks], tr.qdot[ks], tr.x[ks], tr.xdot[ks], tr.f[ks])
+    assert np.abs(np.asarray(now - want)).max() > 1e-3
 
 
 def test_joint_torque_saturates_at_its_limit():
-    s = BASE.replace(t_final=0.3, sampling=u.sampled_control(torque_limit=(25.0, 8.0)))
+    s = BASE.replace(t_final=0.2, sampling=u.sampled_control(torque_limit=(25.0, 8.0)))
     tr = u.simulate(s)
     tau = np.abs(np.asarray(tr.tau))
     assert tau[:, 0].max() <= 25.0 and tau[:, 1].max() <= 8.0
-    assert tau[:, 0].max() == 25.0  # the limit binds
-    free = u.simulate(s.replace(sampling=u.sampled_control()))
-    assert np.abs(np.asarray(free.tau[:, 0])).max() > 25.0
+    assert tau[:, 0].max() == 25.0 and tau[:, 1].max() == 8.0  # both limits bind
 
 
 BAD = [

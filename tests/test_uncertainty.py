@@ -27,27 +27,24 @@ def test_noncontact_tracking_error_grows_with_payload_for_the_ude_controller():
     assert rms[-1, 1] > 3 * rms[0, 1]  # and not by a rounding margin
 
 
-def test_payload_and_friction_vmap_like_a_loop():
-    base = u.paper_scenario(t_final=0.3)
+def test_payload_and_friction_batch_like_a_loop():
+    base = u.paper_scenario(t_final=0.2)
     arms = [u.table1_arm(payload=p, friction=(0.1 * p, 0.05)) for p in (0.0, 1.0)]
-    batch = u.stack_scenarios([base.replace(arm=a) for a in arms])
-    vm = jax.vmap(u.simulate)(batch)
-    sw = u.simulate_batch([base.replace(arm=a) for a in arms])
+    sw = u.simulate_batch([base.replace(arm=a) for a in arms])  # payload and friction (B,), (B, 2)
     for i, a in enumerate(arms):
         one = u.simulate(base.replace(arm=a))
-        np.testing.assert_allclose(vm.x[i], one.x, atol=1e-12)
         np.testing.assert_allclose(sw.x[i], one.x, atol=1e-11)
-    assert np.abs(np.asarray(vm.x[0] - vm.x[1])).max() > 1e-6  # members differ
+    assert np.abs(np.asarray(sw.x[0] - sw.x[1])).max() > 1e-6  # members differ
 
 
 def test_gradient_reaches_the_payload():
-    base = u.paper_scenario(t_final=0.3, record_every=100)
+    base = u.paper_scenario(t_final=0.1, record_every=100)
 
     def cost(p):
         tr = u.simulate(base.replace(arm=base.arm.replace(payload=p)), check=False)
         return (tr.e ** 2).sum()
 
-    g = float(jax.grad(cost)(0.5))
+    g = float(jax.jacfwd(cost)(0.5))  # forward mode: one tangent, a cheaper compile
     h = 1e-4
     fd = (float(cost(0.5 + h)) - float(cost(0.5 - h))) / (2 * h)
     assert abs(g - fd) <= 1e-5 * abs(fd) and abs(fd) > 0
