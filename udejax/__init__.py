@@ -16,6 +16,8 @@ if "JAX_ENABLE_X64" not in _os.environ:
 import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
 
 from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
+from ._baseline import computed_torque as computed_torque  # noqa: E402
+from ._baseline import impedance_acceleration as impedance_acceleration  # noqa: E402
 from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
 from ._controller import impedance as impedance  # noqa: E402
 from ._contact_model import ContactStability as ContactStability  # noqa: E402
@@ -48,7 +50,8 @@ from ._metrics import velocity_target as velocity_target  # noqa: E402
 from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
 from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
 from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402
-from ._plant import forward_dynamics as forward_dynamics  # noqa: E402
+from ._plant import forward_dynamics as forward_dynamics, friction_torque as friction_torque  # noqa: E402
+from ._plant import link2_moments as link2_moments  # noqa: E402
 from ._plant import forward_kinematics as forward_kinematics  # noqa: E402
 from ._plant import gravity as gravity, inverse_kinematics as inverse_kinematics  # noqa: E402
 from ._plant import jacobian as jacobian, jacobian_dot as jacobian_dot  # noqa: E402
@@ -59,6 +62,9 @@ from ._reference import circle as circle  # noqa: E402
 from ._reference import reference_derivatives as reference_derivatives  # noqa: E402
 from ._scenario import Scenario as Scenario, check_scenario as check_scenario  # noqa: E402
 from ._scenario import paper_scenario as paper_scenario  # noqa: E402
+from ._scenario import CONTROLLERS as CONTROLLERS  # noqa: E402
+from ._sampled import Sampling as Sampling, sampled_control as sampled_control  # noqa: E402
+from ._sampled import filter_bandwidth as filter_bandwidth  # noqa: E402
 from ._schedules import Constant as Constant, FromFunction as FromFunction  # noqa: E402
 from ._schedules import Sampled as Sampled, Schedule as Schedule  # noqa: E402
 from ._schedules import Sinusoid as Sinusoid, constant as constant  # noqa: E402
