@@ -164,7 +164,8 @@ def main(samples=64, quick=False, out="out/robustness", figures="examples/figure
         w.writeheader()
         w.writerows(rows)
 
-    fig, ax = plt.subplots(1, 3, figsize=(15, 4.2))
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.4))
+    ax = [axes[0, 0], axes[0, 1], axes[1, 1], axes[1, 0]]
     for c in CONTROLLERS:
         ax[0].plot(payloads, sweep[c] * 1e3, "o-", label=LABELS[c])
     ax[0].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
@@ -177,6 +178,13 @@ def main(samples=64, quick=False, out="out/robustness", figures="examples/figure
     ax[1].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
               title=f"Monte Carlo, {len(rows)} plants and walls")
     ax[1].legend()
+    for c, mk in zip(CONTROLLERS, ("o", "s")):
+        ok = [r for r in rows if not r[f"{c}_diverged"]]
+        ax[3].scatter([r["payload"] for r in ok], [r[f"{c}_peak_force"] for r in ok], marker=mk,
+                      label=LABELS[c], s=14)
+    ax[3].set(xlabel="payload [kg]", ylabel="peak contact force [N]", yscale="log",
+              title=f"Monte Carlo, {len(rows)} plants and walls: contact")
+    ax[3].legend()
     img = diverged.astype(float) + 0.0
     ax[2].imshow(img, origin="lower", cmap="Reds", vmin=0, vmax=1.5, aspect="auto")
     for i in range(len(periods)):
