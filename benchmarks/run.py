@@ -3,8 +3,9 @@
     python benchmarks/run.py [--quick | --full] [--json PATH]
 
 One process measures, in the same run so that ratios are fair on a shared
-and noisy machine (every timing is the median of several runs after a
-warm-up; compile time is reported apart):
+and noisy machine (every rollout timing is the median of several runs after
+a warm-up, each gradient mode one run after its compiling one; compile time
+is reported apart):
 
 - rollout throughput, in env-steps per second (one RK4 step, dt = 1e-4 s, of
   one rollout), of the paper scenario swept over its stiffness offset, at
@@ -70,7 +71,9 @@ MODES = {
         f32_batches=[1, 1024],
         check_horizon=4.0, check_batch=3,
         ivp_horizon=1.0, ivp_repeats=3,
-        grad_horizons=[16.0], grad_repeats=2,
+        # One timed run after the compiling one: the reverse modes take
+        # 10-30 s each, and a second run would push the whole past 5 min.
+        grad_horizons=[16.0], grad_repeats=1,
     ),
     "quick": dict(
         batches=[1, 16, 256, 1024],
