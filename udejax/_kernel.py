@@ -219,6 +219,27 @@ def _materialise(values, split: bool):
     return tuple(out[i] for i in range(len(values)))
 
 
+def _measure(k: Constants, trig, w1, w2):
+    """What the arm's state gives at the end-effector, from its sin/cos.
+
+    Returns ``(s12, c12, J12, J22, x, ẋ, f)``: sin and cos of q1 + q2, the
+    Jacobian's second column (its first is (-x2, x1)), and the pairs x [m],
+    ẋ [m/s] and the wall's force f [N] (_wall.py: push-only Kelvin-Voigt
+    along x1, tanh friction along x2).
+    """
+    s1, c1, s2, c2 = trig
+    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
+    a12, b12 = k.l2 * c12, k.l2 * s12
+    x = (k.l1 * c1 + a12, k.l1 * s1 + b12)
+    j12, j22 = -b12, a12
+    xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
+    position, k_w, b_w, mu, inv_slip = k.wall
+    depth = x[0] - position
+    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
+    f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
+    return s12, c12, j12, j22, x, xdot, f
+
+
 def rhs(k: Constants, terms, y, trig, split: bool = False):
     """``(ẏ, outputs)`` of the closed loop at the state ``y``.
 
@@ -234,17 +255,7 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
     w1, w2 = y[2], y[3]
     z = (tuple(y[4 + i] for i in range(n)), tuple(y[4 + n + i] for i in range(n)))
     s1, c1, s2, c2 = trig
-    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
-    # Kinematics: x, and J = [[-x2, -l2 s12], [x1, l2 c12]].
-    a12, b12 = k.l2 * c12, k.l2 * s12
-    x = (k.l1 * c1 + a12, k.l1 * s1 + b12)
-    j12, j22 = -b12, a12
-    xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
-    # Wall (_wall.py): push-only Kelvin-Voigt along x1, tanh friction along x2.
-    position, k_w, b_w, mu, inv_slip = k.wall
-    depth = x[0] - position
-    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
-    f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
+    s12, c12, j12, j22, x, xdot, f = _measure(k, trig, w1, w2)
     x1, x2, xdot1, xdot2, f1, f2 = _materialise((*x, *xdot, *f), split)
     x, xdot, f = (x1, x2), (xdot1, xdot2), (f1, f2)
     # Controller (_controller.py), per axis: the inputs of (16) or (17),
@@ -295,16 +306,8 @@ def plant_rhs(k: Constants, y, trig, tau):
     ``trig`` as in ``rhs``.
     """
     w1, w2 = y[2], y[3]
-    s1, c1, s2, c2 = trig
-    s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
-    a12, b12 = k.l2 * c12, k.l2 * s12
-    x = (k.l1 * c1 + a12, k.l1 * s1 + b12)
-    j12, j22 = -b12, a12
-    xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
-    position, k_w, b_w, mu, inv_slip = k.wall
-    depth = x[0] - position
-    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
-    f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
+    _, c1, s2, c2 = trig
+    _, c12, j12, j22, x, xdot, f = _measure(k, trig, w1, w2)
     qdd1, qdd2 = _joint_accel(k, (c1, s2, c2, c12), w1, w2,
                               tau[0] - x[1] * f[0] + x[0] * f[1], tau[1] + j12 * f[0] + j22 * f[1])
     return (w1, w2, qdd1, qdd2), (x, xdot, f)
