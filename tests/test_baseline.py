@@ -10,24 +10,12 @@ import numpy as np
 import pytest
 
 import udejax as u
+from impedance import impedance_residual
 
 # An arm that Table I does not describe: a payload and joint friction.
 TRUE_ARM = u.table1_arm(payload=0.8, friction=(0.3, 0.15))
 
 
-def _impedance_residual(s, tr):
-    """|M_d(ẍ - ẍ_d) + C_d ė + K_d e - f| along a trajectory, (N, 2) [N],
-    with ẍ from the true plant (1) at the recorded torques."""
-
-    def accel(q, qd, tau, f):
-        J = u.jacobian(s.arm, q)
-        qdd = u.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
-        return J @ qdd + u.jacobian_dot(s.arm, q, qd) @ qd
-
-    xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
-    _, vd, ad = jax.vmap(lambda t: u.reference_derivatives(s.reference, t))(tr.t)
-    md, cd, kd = jax.vmap(lambda t: u.impedance(s, t))(tr.t)
-    return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +32,7 @@ def test_exact_model_realizes_the_impedance_model_at_every_instant(runs):
     assert not bool(tr.diverged)
     touching = np.asarray(tr.f[:, 0]) != 0
     assert touching.any() and not touching.all()  # free motion and contact both
-    r = _impedance_residual(s, tr)
+    r = impedance_residual(s, tr)
     # The terms of (4) reach hundreds of N here (M_d ẍ at the start); no
     # window is excluded, not even the contact events.
     scale = np.abs(np.asarray(tr.F)).max()
@@ -57,13 +45,13 @@ def test_wrong_model_breaks_the_impedance_model_and_tracking(runs):
     s_bad, tr_bad = runs["wrong"]
     assert not bool(tr_bad.diverged)
     t = np.asarray(tr_bad.t)
-    r = _impedance_residual(s_bad, tr_bad)[t > 0.02]
+    r = impedance_residual(s_bad, tr_bad)[t > 0.02]
     # The residual of (4) is M_d (ẍ - a) = M_d M_x⁻¹ (what the model
     # misses): the unmodelled payload's weight, 0.8 kg · 9.81 m/s² ≈ 7.8 N,
     # times M_d / M_x ≈ 0.001 / 0.4 gives about 0.02 N on the vertical axis
     # throughout, against rounding for the exact model.
     assert r[:, 1].min() > 5e-3
-    assert r.max() > 1e6 * _impedance_residual(s_ok, tr_ok).max()
+    assert r.max() > 1e6 * impedance_residual(s_ok, tr_ok).max()
     err_ok = np.asarray(u.noncontact_rms_error(tr_ok))
     err_bad = np.asarray(u.noncontact_rms_error(tr_bad))
     assert np.all(err_bad > 3 * err_ok), (err_ok, err_bad)

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import udejax as u
+from impedance import impedance_residual
 
 
 @pytest.fixture(scope="module")
@@ -50,18 +51,6 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
     assert diff > 0  # the two runs really differ in step
 
 
-def _impedance_residual(s, tr):
-    """|M_d(ẍ - ẍ_d) + C_d ė + K_d e - f| along a trajectory, (N, 2) [N]."""
-
-    def accel(q, qd, tau, f):
-        J = u.jacobian(s.arm, q)
-        qdd = u.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
-        return J @ qdd + u.jacobian_dot(s.arm, q, qd) @ qd
-
-    xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
-    _, vd, ad = jax.vmap(lambda t: u.reference_derivatives(s.reference, t))(tr.t)
-    md, cd, kd = jax.vmap(lambda t: u.impedance(s, t))(tr.t)
-    return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))
 
 
 def test_impedance_model_holds_with_true_inertia_and_wide_filter():
@@ -81,7 +70,7 @@ def test_impedance_model_holds_with_true_inertia_and_wide_filter():
             t_final=3.0, dt=2e-5, record_every=10,
         )
         tr = u.simulate(s)
-        r = _impedance_residual(s, tr)
+        r = impedance_residual(s, tr)
         t = np.asarray(tr.t)
         touching = np.asarray(tr.f[:, 0]) != 0
         events = t[1:][touching[1:] != touching[:-1]]
