@@ -67,7 +67,7 @@ def test_rhs_matches_closed_loop_at_random_states(arm):
     s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm)
     blocks = _simulate.controller_blocks(s)
     k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks)
-    time_terms, layout = _simulate._time_terms_fn(s)
+    time_terms, layout, _ = _simulate._time_terms_fn(s)
     rng = np.random.default_rng(0)
     n = blocks.A.shape[0]
     for _ in range(20):
@@ -93,7 +93,7 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
     blocks = _simulate.controller_blocks(s)
     assert blocks.A.shape == (0, 0)
     k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks, s.model)
-    time_terms, layout = _simulate._time_terms_fn(s)
+    time_terms, layout, _ = _simulate._time_terms_fn(s)
     rng = np.random.default_rng(2)
     for _ in range(20):
         t = rng.uniform(0, 16)
@@ -133,7 +133,7 @@ def test_sweep_shares_what_members_agree_on():
     assert batched.Kd.offset and not batched.Kd.amplitude and not batched.arm.m1
     assert batch.Kd.offset.shape == (3,) and batch.arm.m1.shape == ()
     # With shared time terms, the reference is one (n_t, 6) array for all.
-    time_terms, layout = _simulate._time_terms_fn(batch, batched)
+    time_terms, layout, _ = _simulate._time_terms_fn(batch, batched)
     shared, per_member = time_terms(jnp.linspace(0.0, 0.1, 5))
     assert shared.shape == (5, 12) and per_member.shape == (5, 2, 3)
 
@@ -226,7 +226,11 @@ def test_sharded_sweep_matches_unsharded_on_four_host_devices():
     for n in ("8", "6"):
         assert res[n]["shape"] == [int(n), 501, 2]
         assert res[n]["max_f"] > 0.1  # members are in contact with walls of 4 stiffnesses
-        assert res[n]["max_diff"] == 0.0  # each member computes exactly as unsplit
+        # Each member computes as unsplit, to rounding: a block that some
+        # member of a shard takes across a contact switch is redone for the
+        # whole shard (_events.py), with time terms evaluated by terms_at
+        # instead of the block's table, which moves the last digits only.
+        assert res[n]["max_diff"] < 1e-12
 
 
 def test_stacked_batch_still_vmaps_simulate():

@@ -35,6 +35,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from . import _events
 from ._plant import link2_moments
 from ._reference import reference_derivatives
 
@@ -219,13 +220,17 @@ def _materialise(values, split: bool):
     return tuple(out[i] for i in range(len(values)))
 
 
-def _measure(k: Constants, trig, w1, w2):
+def _measure(k: Constants, trig, w1, w2, mode=None):
     """What the arm's state gives at the end-effector, from its sin/cos.
 
-    Returns ``(s12, c12, J12, J22, x, ẋ, f)``: sin and cos of q1 + q2, the
-    Jacobian's second column (its first is (-x2, x1)), and the pairs x [m],
-    ẋ [m/s] and the wall's force f [N] (_wall.py: push-only Kelvin-Voigt
-    along x1, tanh friction along x2).
+    Returns ``(s12, c12, J12, J22, x, ẋ, f, (δ, push))``: sin and cos of
+    q1 + q2, the Jacobian's second column (its first is (-x2, x1)), the
+    pairs x [m], ẋ [m/s] and the wall's force f [N] (_wall.py: push-only
+    Kelvin-Voigt along x1, tanh friction along x2), and the penetration
+    δ [m] with push = k_w δ + b_w δ̇ [N] and the contact mode used.
+    ``mode``: None (or -1) for the wall law as written, else the contact mode
+    held through a step (_events.py: 1 or True in contact, 0 out of it), in
+    which f_n = push in contact and 0 out of it.
     """
     s1, c1, s2, c2 = trig
     s12, c12 = s1 * c2 + c1 * s2, c1 * c2 - s1 * s2
@@ -235,12 +240,16 @@ def _measure(k: Constants, trig, w1, w2):
     xdot = (-x[1] * w1 + j12 * w2, x[0] * w1 + j22 * w2)
     position, k_w, b_w, mu, inv_slip = k.wall
     depth = x[0] - position
-    fn = jnp.where(depth > 0, jnp.maximum(k_w * depth + b_w * xdot[0], 0.0), 0.0)
+    push = k_w * depth + b_w * xdot[0]
+    contact = _events.in_contact(depth, push)
+    if mode is not None:  # -1: the law's; else the mode given
+        contact = jnp.where(mode < 0, contact, mode > 0)
+    fn = jnp.where(contact, push, 0.0)
     f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
-    return s12, c12, j12, j22, x, xdot, f
+    return s12, c12, j12, j22, x, xdot, f, (depth, push, contact)
 
 
-def rhs(k: Constants, terms, y, trig, split: bool = False):
+def rhs(k: Constants, terms, y, trig, split: bool = False, mode=None):
     """``(ẏ, outputs)`` of the closed loop at the state ``y``.
 
     ``y`` is ``(d, ...)``: q1, q2, q̇1, q̇2, then the controller state of
@@ -248,14 +257,20 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
     time, and ``trig`` is (sin q1, cos q1, sin q2, cos q2).
     Trailing axes broadcast. Returns ẏ as a tuple of d arrays and ``outputs
     = (x, ẋ, f, F, τ)``, each a pair [m, m/s, N, N, N m]. ``split``: see
-    ``rk4_step``.
+    ``rk4_step``. ``mode``: the contact mode, as in ``_measure``.
     """
+    ydot, outputs, _ = _rhs(k, terms, y, trig, split, mode)
+    return ydot, outputs
+
+
+def _rhs(k: Constants, terms, y, trig, split, mode):
+    """``rhs``, and ``(δ, δ̇, push, mode)`` for the contact switches (_events.py)."""
     n = len(k.C)
     ref, md, inv_md, cd, kd = terms[0:6], terms[6:8], terms[8:10], terms[10:12], terms[12:14]
     w1, w2 = y[2], y[3]
     z = (tuple(y[4 + i] for i in range(n)), tuple(y[4 + n + i] for i in range(n)))
     s1, c1, s2, c2 = trig
-    s12, c12, j12, j22, x, xdot, f = _measure(k, trig, w1, w2)
+    s12, c12, j12, j22, x, xdot, f, (depth, push, contact) = _measure(k, trig, w1, w2, mode)
     x1, x2, xdot1, xdot2, f1, f2 = _materialise((*x, *xdot, *f), split)
     x, xdot, f = (x1, x2), (xdot1, xdot2), (f1, f2)
     # Controller (_controller.py), per axis: the inputs of (16) or (17),
@@ -281,7 +296,7 @@ def rhs(k: Constants, terms, y, trig, split: bool = False):
     qdd1, qdd2 = _joint_accel(k, (c1, s2, c2, c12), w1, w2,
                               -x[1] * p1 + x[0] * p2, j12 * p1 + j22 * p2)
     ydot = (w1, w2, qdd1, qdd2, *zdot)
-    return ydot, (x, xdot, f, (F[0], F[1]), tau)
+    return ydot, (x, xdot, f, (F[0], F[1]), tau), (depth, xdot[0], push, contact)
 
 
 def _joint_accel(k, trig, w1, w2, t1, t2):
@@ -307,7 +322,7 @@ def plant_rhs(k: Constants, y, trig, tau):
     """
     w1, w2 = y[2], y[3]
     _, c1, s2, c2 = trig
-    _, c12, j12, j22, x, xdot, f = _measure(k, trig, w1, w2)
+    _, c12, j12, j22, x, xdot, f, _ = _measure(k, trig, w1, w2)
     qdd1, qdd2 = _joint_accel(k, (c1, s2, c2, c12), w1, w2,
                               tau[0] - x[1] * f[0] + x[0] * f[1], tau[1] + j12 * f[0] + j22 * f[1])
     return (w1, w2, qdd1, qdd2), (x, xdot, f)
@@ -413,10 +428,51 @@ def _stacked(values, like):
     return jnp.stack([jnp.broadcast_to(v, like.shape[1:]) for v in values])
 
 
+def _rk4(k: Constants, terms, y, trig, dt, split, mode):
+    """One classic RK4 step with the contact mode held (_events.py).
+
+    ``mode``: None or -1 for the wall law's mode at ``y``, else 0/1 (one per
+    member). Returns ``(y_end, (trig, k1, k2, k3, k4), mode, stages)``, with
+    the mode held and ``stages`` the four ``(δ, δ̇, push)`` of
+    ``_events.suspect``.
+    """
+    half = 0.5 * dt
+
+    def f(i, v, trig_v, m):
+        ydot, _, contact = _rhs(k, terms[i], v, trig_v, split, m)
+        # Materialise each stage: XLA would otherwise fuse it into the next
+        # stage's kernel and recompute it there for every row.
+        return jax.lax.optimization_barrier(_stacked(ydot, y)), contact
+
+    def shifted(d, kv):
+        return _materialise(_sincos_shift(trig, d * kv[0], d * kv[1]), split)
+
+    k1, c1 = f(0, y, trig, mode)
+    held = c1[3]
+    k2, c2 = f(1, y + half * k1, shifted(half, k1), held)
+    k3, c3 = f(1, y + half * k2, shifted(half, k2), held)
+    k4, c4 = f(2, y + dt * k3, shifted(dt, k3), held)
+    y_end = y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y_end, (trig, k1, k2, k3, k4), held, tuple(c[:3] for c in (c1, c2, c3, c4))
+
+
+def _probe(k: Constants, y, stages_k, dt, theta):
+    """``(δ, push)`` at θ along a step, on RK4's continuous extension."""
+    trig, *ks = stages_k
+    b = _events.dense_weights(theta)
+    dy = [dt * sum(bi * ki[r] for bi, ki in zip(b, ks)) for r in range(4)]
+    trig_t = _sincos_shift(trig, dy[0], dy[1])
+    *_, (depth, push, _) = _measure(k, trig_t, y[2] + dy[2], y[3] + dy[3])
+    return depth, push
+
+
 def rk4_step(k: Constants, terms, y, dt, split: bool = False):
-    """One classic RK4 step from state ``y: (d, ...)`` over dt [s].
+    """One RK4 step from state ``y: (d, ...)`` over dt [s], in one contact mode.
 
     ``terms``: the TERM_ROWS at t, t + dt/2 and t + dt, three tuples.
+    Returns ``(y_end, suspect)``: the step with the wall law's mode at ``y``
+    held throughout, and, per member, whether it may have crossed a contact
+    switch (``_events.suspect``); such a step is redone by ``split_step``.
 
     XLA builds one kernel per row of ẏ and evaluates in it everything that
     row needs, so the quantities that several rows share are computed
@@ -425,19 +481,18 @@ def rk4_step(k: Constants, terms, y, dt, split: bool = False):
     sin/cos, the kinematics and wall, and the controller in kernels of their
     own.
     """
-    half = 0.5 * dt
-    trig = sincos(y)
+    y_end, _, held, stages = _rk4(k, terms, y, sincos(y), dt, split, None)
+    return y_end, _events.suspect(held, stages, dt)
 
-    def f(i, v, trig_v):
-        # Materialise each stage: XLA would otherwise fuse it into the next
-        # stage's kernel and recompute it there for every row.
-        return jax.lax.optimization_barrier(_stacked(rhs(k, terms[i], v, trig_v, split)[0], y))
 
-    def shifted(d, kv):
-        return _materialise(_sincos_shift(trig, d * kv[0], d * kv[1]), split)
+def split_step(k: Constants, terms_at, y, t, dt, split: bool = False):
+    """The RK4 step of ``rk4_step`` split at each contact switch it crosses.
 
-    k1 = f(0, y, trig)
-    k2 = f(1, y + half * k1, shifted(half, k1))
-    k3 = f(1, y + half * k2, shifted(half, k2))
-    k4 = f(2, y + dt * k3, shifted(dt, k3))
-    return y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    ``terms_at(t)`` gives the TERM_ROWS at any time ``t`` [s] (a scalar or one
+    per member), since the sub-steps start where the switches are.
+    """
+    def rk4(v, t_v, h, mode):
+        terms = (terms_at(t_v), terms_at(t_v + 0.5 * h), terms_at(t_v + h))
+        return _rk4(k, terms, v, sincos(v), h, split, mode)
+
+    return _events.resolve(rk4, lambda v, ks, h, th: _probe(k, v, ks, h, th), y, t, dt)

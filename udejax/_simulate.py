@@ -34,7 +34,8 @@ from ._plant import forward_dynamics, forward_kinematics, jacobian
 from ._pytree import is_concrete, pytree_dataclass
 from ._reference import reference_derivatives
 from ._scenario import Scenario, check_scenario
-from ._wall import contact_force
+from ._events import dense_weights, event_step, in_contact
+from ._wall import contact_force, penetration
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
 MAX_JOINT_RATE = 1e3
@@ -90,19 +91,20 @@ def controller_blocks(s: Scenario) -> StateSpace:
     return ude_blocks(s.filter, s.feedback, s.tau_d)
 
 
-def _measure(s: Scenario, y: State):
+def _measure(s: Scenario, y: State, mode=None):
     x = forward_kinematics(s.arm, y.q)
     J = jacobian(s.arm, y.q)
     xdot = J @ y.qdot
-    return x, xdot, J, contact_force(s.wall, x, xdot)
+    return x, xdot, J, contact_force(s.wall, x, xdot, mode)
 
 
-def closed_loop(s: Scenario, blocks: StateSpace, t, y: State):
+def closed_loop(s: Scenario, blocks: StateSpace, t, y: State, mode=None):
     """Right-hand side of the closed loop: ``(ẏ, outputs)``.
 
-    ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,).
+    ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,). ``mode``: the
+    wall's contact mode (``_wall.normal_force``); None for the law as written.
     """
-    x, xdot, J, f = _measure(s, y)
+    x, xdot, J, f = _measure(s, y, mode)
     if s.controller == "ude":
         F, zdot = control(s, blocks, t, y.z, x, xdot, f)
     elif s.controller == "computed_torque":
@@ -151,7 +153,7 @@ def _integrate(
 ):
     """RK4 from the packed state ``y0: (d, ...)``, one record per ``stride`` steps.
 
-    ``k``: the loop Constants. ``time_terms``: the pair that
+    ``k``: the loop Constants. ``time_terms``: the triple that
     ``_time_terms_fn`` returns. Trailing axes of the state are the batch:
     each state component is one contiguous vector over the members.
 
@@ -167,7 +169,7 @@ def _integrate(
     dt_value = dt
     dt = jnp.asarray(dt, y0.dtype)
 
-    time_terms, layout = time_terms
+    time_terms, layout, terms_at = time_terms
 
     def sample(t, y, bad, terms):
         _, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, y, _kernel.sincos(y))
@@ -183,13 +185,17 @@ def _integrate(
         rec["t"] = t
         return rec
 
-    def step(y, groups):
+    def step(y, inputs):
         # groups: (shared, per_member), each (3, rows[, B]): the time terms
         # at t, t + dt/2 and t + dt.
+        _, groups = inputs
         terms = tuple(
             _rows(layout, *(None if g is None else g[i] for g in groups)) for i in range(3)
         )
-        return _kernel.rk4_step(k, terms, y, dt, split), None
+        return _kernel.rk4_step(k, terms, y, dt, split)
+
+    def split_step(y, inputs):
+        return _kernel.split_step(k, terms_at, y, inputs[0], dt, split), None
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
@@ -201,7 +207,14 @@ def _integrate(
         rec = sample(ts[0], y, bad, _rows(layout, *(None if g is None else g[0] for g in groups)))
         per_step = tuple(None if g is None else jnp.stack([g[0:-1:2], g[1::2], g[2::2]], axis=1)
                          for g in groups)
-        y_new, _ = jax.lax.scan(step, y, per_step)
+        inputs = (ts[0:-1:2], per_step)
+        y_new, suspect = jax.lax.scan(step, y, inputs)
+        # A block in which some step may have crossed a contact switch is
+        # redone with those steps split at the switch (_events.py). Few
+        # blocks are, so the common path pays one branch per block, not per
+        # step.
+        y_new = jax.lax.cond(jnp.any(suspect), lambda v: jax.lax.scan(split_step, v, inputs)[0],
+                             lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
         # or inf anywhere in the block reaches its end. The last healthy
         # state is held, so no inf/NaN feeds later blocks.
@@ -226,8 +239,10 @@ def _time_terms_fn(s: Scenario, batched=None):
     of the times ``ts: (n_t,)`` that gives ``(shared, per_member)``: the
     groups of ``_kernel.TERM_GROUPS`` that every member shares, stacked as
     ``(n_t, rows)``, and the others as ``(n_t, rows, B)`` (either can be
-    None), and the static ``layout``: for each of ``_kernel.TERM_ROWS``, in
-    which of the two arrays and at which row it lies.
+    None); the static ``layout``: for each of ``_kernel.TERM_ROWS``, in
+    which of the two arrays and at which row it lies; and ``terms_at``, a
+    function of one time per member (``()`` or ``(B,)``) that gives the
+    TERM_ROWS there, as a tuple, for steps split at a contact switch.
     """
     shared, per_member, layout = [], [], []
     for field, fn, rows in _kernel.TERM_GROUPS:
@@ -252,7 +267,21 @@ def _time_terms_fn(s: Scenario, batched=None):
 
         return stack(shared, None), stack(per_member, axes)
 
-    return time_terms, tuple(layout)
+    def terms_at(t):
+        rows = []
+        for field, fn, n_rows in _kernel.TERM_GROUPS:
+            flags = () if batched is None else jax.tree_util.tree_leaves(getattr(batched, field))
+            t_axis = 0 if jnp.ndim(t) else None
+            if any(flags):
+                v = jax.vmap(fn, in_axes=(axes, t_axis), out_axes=-1)(s, t)
+            elif t_axis is None:
+                v = fn(s, t)
+            else:
+                v = jax.vmap(lambda tt: fn(s, tt), out_axes=-1)(t)
+            rows.extend(v[i] for i in range(n_rows))
+        return tuple(rows)
+
+    return time_terms, tuple(layout), terms_at
 
 
 def _rows(layout, shared, per_member):
@@ -343,24 +372,39 @@ def _trajectory(recs, bad) -> Trajectory:
 # The closed loop exactly as _controller and _plant state it, in vectors and
 # matrices, with RK4 as a scan over its four stages. It is slower and exists
 # to check the fast path (tests/test_kernel.py) and for readers.
-_RK4_C = (0.0, 0.5, 0.5, 1.0)
-_RK4_W = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+def _rk4(s, blocks, t, y, dt, mode):
+    """One RK4 step of ``closed_loop`` with the contact mode held, in the
+    form ``_events.resolve`` takes: ``(y_end, stages_k, mode, stages)``."""
+    def contact(v):
+        x = forward_kinematics(s.arm, v.q)
+        xdot = jacobian(s.arm, v.q) @ v.qdot
+        depth, push = penetration(s.wall, x, xdot)
+        return depth, xdot[0], push
+
+    def add(v, c, kv):
+        return jax.tree_util.tree_map(lambda a, b: a + c * b, v, kv)
+
+    depth, _, push = first = contact(y)
+    law = in_contact(depth, push)
+    held = law if mode is None else jnp.where(mode < 0, law, mode > 0)
+    k1 = closed_loop(s, blocks, t, y, held)[0]
+    y2 = add(y, 0.5 * dt, k1)
+    k2 = closed_loop(s, blocks, t + 0.5 * dt, y2, held)[0]
+    y3 = add(y, 0.5 * dt, k2)
+    k3 = closed_loop(s, blocks, t + 0.5 * dt, y3, held)[0]
+    y4 = add(y, dt, k3)
+    k4 = closed_loop(s, blocks, t + dt, y4, held)[0]
+    y_end = jax.tree_util.tree_map(
+        lambda a, b1, b2, b3, b4: a + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4), y, k1, k2, k3, k4)
+    return y_end, (k1, k2, k3, k4), held, (first, contact(y2), contact(y3), contact(y4))
 
 
-def _rk4(s, blocks, t, y, dt):
-    coeffs = jnp.asarray([_RK4_C, _RK4_W], dtype=dt.dtype).T
-
-    def stage(carry, cw):
-        k_prev, acc = carry
-        c, w = cw[0], cw[1]
-        y_i = jax.tree_util.tree_map(lambda a, k: a + c * dt * k, y, k_prev)
-        k = closed_loop(s, blocks, t + c * dt, y_i)[0]
-        acc = jax.tree_util.tree_map(lambda a, kk: a + w * dt * kk, acc, k)
-        return (k, acc), None
-
-    zero = jax.tree_util.tree_map(jnp.zeros_like, y)
-    (_, y_next), _ = jax.lax.scan(stage, (zero, y), coeffs)
-    return y_next
+def _probe(s, y, ks, dt, theta):
+    """``(δ, push)`` at θ along an RK4 step of the reference path."""
+    b = dense_weights(theta)
+    q = y.q + dt * sum(bi * ki.q for bi, ki in zip(b, ks))
+    qdot = y.qdot + dt * sum(bi * ki.qdot for bi, ki in zip(b, ks))
+    return penetration(s.wall, forward_kinematics(s.arm, q), jacobian(s.arm, q) @ qdot)
 
 
 def _reference_rollout(s: Scenario) -> Trajectory:
@@ -382,7 +426,8 @@ def _reference_rollout(s: Scenario) -> Trajectory:
 
     def step(carry, _):
         i, y, bad = carry
-        y_new = _rk4(s, blocks, i * dt, y, dt)
+        y_new = event_step(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m),
+                           lambda v, ks, h, th: _probe(s, v, ks, h, th), y, i * dt, dt)
         bad = bad | ~healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
         return (i + 1, y, bad), None

@@ -40,14 +40,29 @@ def paper_wall(**overrides) -> Wall:
     return Wall(**{k: as_float(v) for k, v in values.items()})
 
 
-def normal_force(wall: Wall, x, xdot) -> jax.Array:
-    """Normal force f_n ≥ 0 [N] that the wall exerts; ``x, xdot: (2,)``."""
+def penetration(wall: Wall, x, xdot):
+    """``(δ, push)``: the depth δ = x1 - position [m] and k_w δ + b_w δ̇ [N]."""
     depth = x[0] - wall.position
-    push = wall.stiffness * depth + wall.damping * xdot[0]
-    return jnp.where(depth > 0, jnp.maximum(push, 0.0), 0.0)
+    return depth, wall.stiffness * depth + wall.damping * xdot[0]
 
 
-def contact_force(wall: Wall, x, xdot) -> jax.Array:
-    """Force ``f: (2,)`` [N] that the wall exerts on the end-effector."""
-    fn = normal_force(wall, x, xdot)
+def normal_force(wall: Wall, x, xdot, mode=None) -> jax.Array:
+    """Normal force f_n [N] that the wall exerts; ``x, xdot: (2,)``.
+
+    ``mode=None`` (or -1): the law as written, f_n = max(0, push) while
+    δ > 0, else 0. Otherwise the contact mode held through an integration
+    step (1 or True: f_n = push, 0: f_n = 0), which keeps the force smooth
+    within the step; the rollout splits steps where the mode changes.
+    """
+    depth, push = penetration(wall, x, xdot)
+    contact = (depth > 0) & (push > 0)
+    if mode is not None:
+        contact = jnp.where(mode < 0, contact, mode > 0)
+    return jnp.where(contact, push, 0.0)
+
+
+def contact_force(wall: Wall, x, xdot, mode=None) -> jax.Array:
+    """Force ``f: (2,)`` [N] that the wall exerts on the end-effector; ``mode``
+    as in ``normal_force``."""
+    fn = normal_force(wall, x, xdot, mode)
     return jnp.stack([-fn, -wall.friction * fn * jnp.tanh(xdot[1] / wall.slip_velocity)])

@@ -1,0 +1,226 @@
+"""Contact switches inside a fixed RK4 step: find them and split the step there.
+
+The wall's normal force f_n = max(0, k_w δ + b_w δ̇) for δ > 0 is not smooth
+where contact starts or ends: on entry through δ = 0 it even jumps, by
+b_w δ̇. Fixed-step RK4 that steps through such a point loses its order (it
+converges at below first order where the arm chatters). So every rollout
+integrates each step in one contact *mode*, with a right-hand side that is
+smooth in it, and splits the step where the mode changes:
+
+1. The mode at the step's start is the wall law's: in contact iff
+   g = min(δ, k_w δ + b_w δ̇) > 0. A trial RK4 step holds it fixed
+   (f_n = k_w δ + b_w δ̇ in contact, 0 out of it) through all four stages.
+2. A switch is *suspected* if a stage's state lies on the other side of
+   g = 0, or if the cubic Hermite curve of δ between the first and last
+   stage (from δ and δ̇ there, both already computed) crosses δ = 0: that
+   catches grazes, contacts entered and left within one step. The test
+   costs a few multiplications; a step with no suspect member costs
+   nothing more (``lax.cond`` on the whole batch).
+3. Where a switch is suspected, g is probed along the step's continuous
+   extension (RK4's third-order dense output, from the four stages; no new
+   right-hand sides) at ``PROBES`` points. The first sign change is refined
+   by ``REFINE`` Illinois (regula falsi) steps on the same curve.
+4. The step is redone as RK4 up to the switch in the old mode, and RK4
+   from it to the step's end in the new one. The remainder is checked in
+   turn, up to ``MAX_SWITCHES`` switches per step.
+
+The step count and the record grid are unchanged, and every branch is a
+select, so the rollout stays a ``lax.scan`` that vmaps and differentiates:
+the switching time is a smooth function of the state wherever the crossing
+is transversal.
+
+This module holds the control flow only. The two rollout paths supply
+their own RK4 stages and probes: the scalar kernel (``_kernel``) and the
+matrix reference path (``_simulate``); ``tests/test_kernel.py`` holds them
+together and ``tests/test_reference.py`` checks both against an
+independent event-located integration.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+# Points at which g is probed along a suspect step, as fractions of it.
+PROBES = 8
+# Illinois steps that refine the first sign change found by the probes.
+REFINE = 6
+# Switches resolved within one step; a further one is stepped through.
+MAX_SWITCHES = 2
+
+
+def in_contact(depth, push):
+    """The wall law's mode: ``depth`` δ > 0 [m] and ``push`` k_w δ + b_w δ̇ > 0 [N]."""
+    return (depth > 0) & (push > 0)
+
+
+def switching_value(depth, push):
+    """g = min(δ, k_w δ + b_w δ̇): contact iff g > 0; the root that is bracketed."""
+    return jnp.minimum(depth, push)
+
+
+def dense_weights(theta):
+    """Weights (b1, b2, b3, b4) of RK4's continuous extension of order 3.
+
+    y(t + θh) ≈ y(t) + h Σ b_i(θ) k_i, with the classic stages k_i; at θ = 1
+    they are RK4's own (1/6, 1/3, 1/3, 1/6).
+    """
+    t2, t3 = theta * theta, theta * theta * theta
+    b1 = theta - 1.5 * t2 + (2.0 / 3.0) * t3
+    b23 = t2 - (2.0 / 3.0) * t3
+    b4 = -0.5 * t2 + (2.0 / 3.0) * t3
+    return b1, b23, b23, b4
+
+
+def _cubic_extremes(d0, s0, d1, s1):
+    """Lowest and highest value on θ ∈ [0, 1] of the cubic Hermite curve with
+    p(0) = d0, p'(0) = s0, p(1) = d1, p'(1) = s1."""
+    a = 2 * d0 - 2 * d1 + s0 + s1
+    b = -3 * d0 + 3 * d1 - 2 * s0 - s1
+    c = s0
+    lo, hi = jnp.minimum(d0, d1), jnp.maximum(d0, d1)
+    # p'(θ) = 3a θ² + 2b θ + c; its roots, or the quadratic case's one root.
+    disc = b * b - 3 * a * c
+    root = jnp.where(disc > 0, jnp.sqrt(jnp.where(disc > 0, disc, 1.0)), 0.0)
+    small = jnp.abs(a) < 1e-12 * (jnp.abs(b) + jnp.abs(c) + 1e-300)
+    safe_a = jnp.where(small, 1.0, a)
+    safe_b = jnp.where(jnp.abs(b) > 0, b, 1.0)
+    candidates = (
+        jnp.where(small, -c / (2 * safe_b), (-b + root) / (3 * safe_a)),
+        jnp.where(small, -c / (2 * safe_b), (-b - root) / (3 * safe_a)),
+    )
+    for th in candidates:
+        th = jnp.clip(jnp.where(disc >= 0, th, 0.0), 0.0, 1.0)
+        p = ((a * th + b) * th + c) * th + d0
+        lo, hi = jnp.minimum(lo, p), jnp.maximum(hi, p)
+    return lo, hi
+
+
+def suspect(mode, stages, h):
+    """Per member: may the trial step in ``mode`` have crossed g = 0?
+
+    ``stages``: the four ``(δ, δ̇, push)`` triples at the stage states (the
+    first at the step's start, the last at y + h k3, near its end); ``h``
+    the step [s].
+    """
+    flip = False
+    for depth, _, push in stages[1:]:
+        flip = flip | (in_contact(depth, push) != mode)
+    (d0, v0, _), (d3, v3, _) = stages[0], stages[3]
+    lo, hi = _cubic_extremes(d0, h * v0, d3, h * v3)
+    # Out of contact from δ ≤ 0, entry needs δ to rise through 0; in
+    # contact, δ falling to 0 is an exit.
+    graze = jnp.where(mode, lo <= 0, (hi > 0) & (d0 <= 0))
+    return flip | graze
+
+
+def locate(probe, mode, g0):
+    """First switch of ``mode`` along a step, as a fraction θ of it.
+
+    ``probe(θ)`` gives ``(δ, push)`` on the step's continuous extension;
+    ``g0`` is g at θ = 0. Returns ``(θ, found)``; θ = 1 where none is found.
+    """
+    def scan_grid(j, carry):
+        theta_a, g_a, theta_b, g_b, found, prev_t, prev_g = carry
+        th = jnp.full_like(g0, 1.0) * (j + 1) / PROBES
+        depth, push = probe(th)
+        g = switching_value(depth, push)
+        # A bracket needs its left end on the mode's side: a remainder that
+        # starts a rounding error short of the switch it follows is not one.
+        take = (in_contact(depth, push) != mode) & ~found & ((prev_g > 0) == mode)
+        return (jnp.where(take, prev_t, theta_a), jnp.where(take, prev_g, g_a),
+                jnp.where(take, th, theta_b), jnp.where(take, g, g_b), found | take, th, g)
+
+    # Loops, not unrolled: the probes would otherwise multiply the code
+    # that XLA compiles for every rollout.
+    zero, one = jnp.zeros_like(g0), jnp.ones_like(g0)
+    start = (zero, g0, one, g0, jnp.zeros(jnp.shape(g0), bool), zero, g0)
+    theta_a, g_a, theta_b, g_b, found, _, _ = jax.lax.fori_loop(0, PROBES, scan_grid, start)
+
+    def illinois(_, carry):
+        # Regula falsi that halves the value kept at an end that survived
+        # the last step too, so that neither end sticks.
+        theta_a, g_a, theta_b, g_b, last = carry
+        th = _secant(theta_a, g_a, theta_b, g_b)
+        depth, push = probe(th)
+        g = switching_value(depth, push)
+        before = in_contact(depth, push) == mode  # the switch lies after th
+        g_a_new, g_b_new = jnp.where(before, g, g_a), jnp.where(before, g_b, g)
+        return (jnp.where(before, th, theta_a),
+                jnp.where(~before & (last < 0), 0.5 * g_a_new, g_a_new),
+                jnp.where(before, theta_b, th),
+                jnp.where(before & (last > 0), 0.5 * g_b_new, g_b_new),
+                jnp.where(before, 1.0, -1.0) * one)
+
+    theta_a, g_a, theta_b, g_b, _ = jax.lax.fori_loop(
+        0, REFINE, illinois, (theta_a, g_a, theta_b, g_b, zero))
+    return jnp.where(found, _secant(theta_a, g_a, theta_b, g_b), 1.0), found
+
+
+def _secant(theta_a, g_a, theta_b, g_b):
+    """The root of the chord through (θa, ga) and (θb, gb), kept in [θa, θb]
+    (the midpoint where the chord is flat)."""
+    denom = g_b - g_a
+    flat = denom == 0
+    th = theta_a - g_a * (theta_b - theta_a) / jnp.where(flat, 1.0, denom)
+    return jnp.clip(jnp.where(flat, 0.5 * (theta_a + theta_b), th), theta_a, theta_b)
+
+
+def _select(cond, a, b):
+    return jax.tree_util.tree_map(lambda u, v: jnp.where(cond, u, v), a, b)
+
+
+def resolve(rk4, probe, y, t, h):
+    """One step of size h [s] from ``y`` at time ``t``, split at contact switches.
+
+    ``rk4(y, t, h, mode)`` takes one RK4 step with the contact mode held and
+    returns ``(y_end, stages_k, mode, stages)``: the stage derivatives
+    (opaque, for ``probe``), the mode it held (a bool per member) and the
+    four ``(δ, δ̇, push)`` triples of ``suspect``. ``mode`` is an int per
+    member: 1 in contact, 0 out of it, -1 the wall law's mode at ``y``.
+    ``probe(y, stages_k, h, θ)`` gives ``(δ, push)`` at θ along that step.
+    ``y`` is a pytree whose leaves end in the batch's shape (or are
+    unbatched); ``t`` and ``h`` broadcast against it.
+
+    The step is a fixed sequence of 2 MAX_SWITCHES + 1 RK4 steps, written
+    once: a *trial* of what is left of the step, in its mode, then, if the
+    trial switches, a step *to* the switch, after which the mode flips and
+    the next trial starts. A member whose step is done idles (h = 0).
+    """
+    def stage(_, carry):
+        y, t, h_rest, h_to, mode, trial, left = carry
+        h_now = jnp.where(trial, h_rest, h_to)
+        y_end, ks, held, stages = rk4(y, t, h_now, mode)
+        g0 = switching_value(stages[0][0], stages[0][2])
+        theta, found = locate(lambda th: probe(y, ks, h_now, th), held, g0)
+        found = found & trial & (left > 0) & suspect(held, stages, h_now)
+        # A trial that does not switch finishes the step (later trials of
+        # the h = 0 left idle); one that does is thrown away for a step to
+        # the switch. A step to the switch advances to it, flips the mode
+        # and asks for a new trial.
+        advance = ~(trial & found)
+        y = _select(advance, y_end, y)
+        t = jnp.where(advance, t + h_now, t)
+        h_rest = jnp.where(advance, h_rest - h_now, h_rest)
+        h_to = jnp.where(trial & found, theta * h_rest, h_to)
+        mode = jnp.where(trial, held.astype(mode.dtype), 1 - held.astype(mode.dtype))
+        left = jnp.where(trial, left, left - 1)
+        return y, t, h_rest, h_to, mode, advance, left
+
+    # The batch's shape: the first leaf's axes after its component axis.
+    leaf = jax.tree_util.tree_leaves(y)[0]
+    batch = jnp.shape(leaf)[1:]
+    h = jnp.broadcast_to(jnp.asarray(h, leaf.dtype), batch)
+    count = jnp.zeros(batch, jnp.int32)
+    start = (y, jnp.broadcast_to(jnp.asarray(t, leaf.dtype), batch), h, jnp.zeros_like(h),
+             count - 1, jnp.ones(batch, bool), count + MAX_SWITCHES)
+    y, *_ = jax.lax.fori_loop(0, 2 * MAX_SWITCHES + 1, stage, start)
+    return y
+
+
+def event_step(rk4, probe, y, t, h):
+    """``resolve``, behind a trial step in the wall law's mode: the split
+    step is taken only if some member's trial is ``suspect``."""
+    y_try, _, held, stages = rk4(y, t, h, -jnp.ones((), jnp.int32))
+    hit = suspect(held, stages, h)
+    return jax.lax.cond(jnp.any(hit), lambda v: resolve(rk4, probe, v, t, h), lambda _: y_try, y)
