@@ -18,6 +18,9 @@ FILTERS = {
     "internal_model_exact": u.internal_model(1000.0, exact=True),
     "third_order": u.rational([2.0, 3.0], [1.0, 4.0, 5.0, 3.0]),
     "third_order_rd3": u.rational([6.0], [1.0, 6.0, 11.0, 6.0]),
+    # (33)'s denominator with another numerator: D - N = s² + 5s + 0.467, two
+    # stable real modes and no integrator (DC gain 0.81).
+    "no_integrator": u.rational([5.0, 2.0], [1.0, 10.0, 0.25 * np.pi**2]),
 }
 
 
@@ -76,7 +79,7 @@ def test_internal_model_literal_dc_gain_and_exact_variant():
     np.testing.assert_allclose(roots.imag, 0.0)
 
 
-@pytest.mark.parametrize("name", ["butterworth", "internal_model", "third_order"])
+@pytest.mark.parametrize("name", ["butterworth", "no_integrator", "third_order"])
 def test_rest_state_is_an_equilibrium_of_non_integrating_modes(name):
     b = u.ude_blocks(FILTERS[name], "full")
     u0 = jnp.array([[0.7, -1.3], [2.0, 0.4]])
@@ -86,6 +89,50 @@ def test_rest_state_is_an_equilibrium_of_non_integrating_modes(name):
     np.testing.assert_allclose(zdot[:, :m], 0.0, atol=1e-9 * np.abs(z0).max())
     np.testing.assert_allclose(z0[:, m:], 0.0)
     assert np.abs(z0).max() > 0
+
+
+def test_rest_state_of_an_unstable_controller_mode_is_nan_even_under_vmap():
+    """Literal (33): D - N = s² - 0.033 has a mode at +0.18 1/s, so there is no
+    rest to start from; the state comes back NaN, traced or not, per member."""
+    u0 = jnp.array([[0.7, -1.3], [2.0, 0.4]])
+    lit = u.ude_blocks(FILTERS["internal_model"], "full")
+    np.testing.assert_allclose(np.sort(lit.non_integrating_modes().real), [-0.1806, 0.1806], atol=1e-4)
+    assert np.isnan(np.asarray(lit.rest_state(u0))).all()
+    den = FILTERS["internal_model"].den
+    nums = jnp.array([[10.0, 2.5], [5.0, 2.0]])  # literal (33); "no_integrator"
+
+    def rest(num):
+        return u.ude_blocks(u.Filter(num, den, 0), "full").rest_state(u0)
+
+    z = jax.jit(jax.vmap(rest))(nums)
+    assert np.isnan(np.asarray(z[0])).all()
+    np.testing.assert_allclose(z[1], u.ude_blocks(FILTERS["no_integrator"]).rest_state(u0), rtol=1e-12)
+
+
+def _random_polynomial(rng, n):
+    """Real monic polynomial of degree n from random real roots and conjugate pairs."""
+    pairs = rng.normal(size=n // 3) + 1j * rng.normal(size=n // 3)
+    roots = np.concatenate([rng.normal(size=n - 2 * pairs.size), pairs, pairs.conj()])
+    return np.real(np.poly(roots * rng.choice([0.1, 1.0, 100.0])))
+
+
+def test_routh_hurwitz_agrees_with_the_roots():
+    from udejax._filters import characteristic_polynomial, is_hurwitz
+
+    rng = np.random.default_rng(0)
+    seen = set()
+    for n in range(1, 6):
+        for _ in range(60):
+            p = _random_polynomial(rng, n)
+            want = bool(np.roots(p).real.max() < 0)
+            seen.add(want)
+            assert bool(jax.jit(is_hurwitz)(jnp.asarray(p))) == want, p
+    assert seen == {True, False}
+    # Marginal: roots on the imaginary axis are not Hurwitz.
+    assert not bool(is_hurwitz(jnp.array([1.0, 0.0, 1.0])))
+    assert not bool(is_hurwitz(jnp.array([1.0, 1.0, 4.0, 4.0])))  # (s + 1)(s² + 4)
+    A = rng.normal(size=(4, 4))
+    np.testing.assert_allclose(characteristic_polynomial(jnp.asarray(A)), np.poly(A), rtol=1e-12)
 
 
 def test_realization_vmaps_and_differentiates_over_filter_constant():

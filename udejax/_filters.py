@@ -204,11 +204,23 @@ class StateSpace:
         X = jnp.linalg.solve(s * jnp.eye(n) - self.A, self.B.astype(complex))
         return self.C @ X + self.D
 
+    def non_integrating_modes(self) -> np.ndarray:
+        """Eigenvalues [1/s] of the non-integrating block A11, ``(n - k,)``
+        complex; concrete values only."""
+        m = self.A.shape[0] - self.n_integrators
+        return np.linalg.eigvals(np.asarray(self.A[:m, :m], dtype=float))
+
     def rest_state(self, u0):
         """State at rest under constant inputs ``u0: (..., m)``: ``(..., n)``.
 
         Each non-integrating mode sits at its equilibrium (A z + B u0 = 0 on
-        that block); each integrator starts at zero.
+        that block); each integrator starts at zero. That equilibrium is the
+        state a constant input history from t = -∞ leads to only when every
+        non-integrating mode is stable; otherwise no history reaches it, and
+        the state comes back NaN (so a rollout from it is flagged diverged).
+        The test is Routh–Hurwitz on A11's characteristic polynomial, which
+        works under jit/vmap/grad; ``check_scenario`` refuses such a start
+        with concrete values before it gets here.
         """
         n, k = self.A.shape[0], self.n_integrators
         z = jnp.zeros(u0.shape[:-1] + (n,), u0.dtype)
@@ -217,7 +229,46 @@ class StateSpace:
         A11, B1 = self.A[: n - k, : n - k], self.B[: n - k]
         rhs = u0.reshape(-1, u0.shape[-1]) @ B1.T  # (batch, n - k)
         z1 = -jnp.linalg.solve(A11, rhs.T).T
+        z1 = jnp.where(is_hurwitz(characteristic_polynomial(A11)), z1, jnp.nan)
         return z.at[..., : n - k].set(z1.reshape(u0.shape[:-1] + (n - k,)))
+
+
+def characteristic_polynomial(A):
+    """det(sI - A) for ``A: (n, n)``: ``(n + 1,)`` coefficients, highest power
+    first, leading 1. Faddeev–LeVerrier: traceable and exact in n matrix
+    products, which is all the small controller orders here need."""
+    n = A.shape[0]
+    coef = [jnp.ones((), A.dtype)]
+    M = jnp.zeros_like(A)
+    eye = jnp.eye(n, dtype=A.dtype)
+    for j in range(1, n + 1):
+        M = A @ M + coef[-1] * eye
+        coef.append(-jnp.trace(A @ M) / j)
+    return jnp.stack(coef)
+
+
+def is_hurwitz(p):
+    """True iff every root of ``p: (n + 1,)`` (highest power first, p[0] > 0)
+    has Re < 0: the Routh–Hurwitz test, every entry of the Routh array's first
+    column > 0. A zero pivot (a root on the imaginary axis, or a mirrored
+    pair) counts as not Hurwitz. Traceable; returns a () bool."""
+    n = p.shape[0] - 1
+    width = n // 2 + 1
+    rows = [_pad_right(p[0::2], width), _pad_right(p[1::2], width)]
+    ok = p[0] > 0
+    for _ in range(n - 1):
+        above, pivot_row = rows[-2], rows[-1]
+        pivot = pivot_row[0]
+        ok = ok & (pivot > 0)
+        # Past a bad pivot the rest is not needed; divide by 1 to stay finite.
+        safe = jnp.where(pivot > 0, pivot, 1.0)
+        nxt = (pivot * above[1:] - above[0] * pivot_row[1:]) / safe
+        rows.append(_pad_right(nxt, width))
+    return ok & (rows[-1][0] > 0) if n >= 1 else ok
+
+
+def _pad_right(v, n):
+    return jnp.concatenate([v, jnp.zeros((n - v.shape[0],), v.dtype)])
 
 
 def _pad_left(p, n):

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._filters import Filter, _check_filter, first_order
+from ._filters import Filter, _check_filter, first_order, ude_blocks
 from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
 from ._pytree import _is_plain_number, as_float, is_concrete, pytree_dataclass, static_field
 from ._reference import Circle, circle
@@ -286,6 +286,35 @@ def _check_structure(s: Scenario) -> None:
         )
 
 
+def _check_rest_start(s: Scenario) -> None:
+    """Refuse start="rest" when a non-integrating controller mode has Re >= 0.
+
+    The rest start puts those modes at the equilibrium of constant inputs,
+    the state a constant history from t = -inf would leave them in; an
+    unstable or marginal mode has no such history, and starting there puts
+    the arm on a diverging branch (literal (33): D - N = s² - 0.033).
+    """
+    modes = ude_blocks(s.filter, s.feedback, s.tau_d).non_integrating_modes()
+    bad = modes[modes.real >= 0]
+    if bad.size == 0:
+        return
+    lam = bad[np.argmax(bad.real)]
+    num, den = np.asarray(s.filter.num), np.asarray(s.filter.den)
+    # The form of (33): (T2 s + c)/(s² + T2 s + 0.25π²), for which exact=True
+    # gives unit DC gain and integrators in place of the bad mode.
+    is_33 = (num.shape == (2,) and den.shape == (3,) and den[0] == 1.0 and num[0] == den[1]
+             and np.isclose(den[2], 0.25 * np.pi**2, rtol=1e-12))
+    instead = 'start="zero"' + (
+        f", or internal_model({num[0]:g}, exact=True), whose controller has integrators instead"
+        if is_33 else "")
+    raise ValueError(
+        f'Scenario.start: start="rest" needs every non-integrating controller mode stable, but '
+        f"this filter's controller (roots of D - N other than s = 0) has a mode at "
+        f"s = {lam.real:.6g}{lam.imag:+.6g}j 1/s (Re >= 0), which no input history brings to "
+        f"rest. Use {instead}"
+    )
+
+
 def _check_values(s: Scenario) -> None:
     arm_rules = dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0", payload=">=0")
     for group, rules in (
@@ -315,6 +344,8 @@ def _check_values(s: Scenario) -> None:
         if not np.all(np.isfinite(np.asarray(arr))):
             raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
     _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
+    if s.start == "rest" and s.controller == "ude":
+        _check_rest_start(s)
     for name in ("Md", "Cd", "Kd"):
         low, t_at = getattr(s, name).minimum(s.t_final)
         if not (np.isfinite(low) and low > 0):
