@@ -70,8 +70,10 @@ def paper_settings(t_final):
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.1), x0=(0.9, 0.6))),
         ("IV-D: Butterworth T1 = 0.001, x(0) = (0.9, 0.6)",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), x0=(0.9, 0.6))),
+        # From rest, as section_iv_cases' case E (which says why).
         ("IV-E: output feedback (17), Butterworth T1 = 0.001",
-         u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), feedback="output")),
+         u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), feedback="output",
+                          start="rest")),
     ]
 
 

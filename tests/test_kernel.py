@@ -26,7 +26,9 @@ SCENARIOS = {
     "paper": dict(t_final=2.0),
     "butterworth_zero_start": dict(filter=u.butterworth(0.01), start="zero", x0=(0.9, 0.6),
                                    t_final=1.0),
-    "output_feedback": dict(filter=u.butterworth(0.01), feedback="output", t_final=1.0),
+    # From rest, so that the comparison covers the rest start too.
+    "output_feedback": dict(filter=u.butterworth(0.01), feedback="output", start="rest",
+                            t_final=1.0),
     "friction_and_axis_inertias": dict(
         wall=u.paper_wall(position=1.0, friction=0.3), Mx0=[0.15, 0.4], t_final=1.0
     ),

@@ -140,11 +140,13 @@ def test_D_wider_butterworth_tracks_better_before_contact(runs):
 def test_D_internal_model_bandwidth_follows_T2_not_the_papers_labels(runs):
     """The paper labels T2 = 0.1, 10, 1000 as bandwidths of about 1000, 10 and
     0.1, but for (33) the bandwidth grows with T2: G_f ≈ T2/(s + T2) for
-    s ≫ 0.0025. T2 = 1000 tracks best; T2 = 0.1 and 10 throw the arm into the
-    wall within 11 ms of the start, from x(0) = (0.9, 0.6)."""
+    s ≫ 0.0025. T2 = 1000 tracks best. From the zero start no member
+    reaches the wall before t = 1.5 s, from x(0) = (0.9, 0.6), although (33)
+    as printed gives each controller a mode at +0.18 1/s (a rest start there
+    is refused; it threw T2 = 0.1 and 10 into the wall within 11 ms)."""
     m = {k: v[3:] for k, v in runs["D"].items()}
     assert np.all(np.diff(m["rms_error"][:, 0]) < 0)
-    assert (m["first_contact"][:2] < 0.05).all()
+    assert np.isinf(m["first_contact"]).all() and not m["diverged"].any()
 
 
 def test_E_output_feedback_converges_quickly(runs):

@@ -1,5 +1,7 @@
 """Scenario construction, overrides, and every bad input's error."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -13,7 +15,7 @@ def test_paper_scenario_defaults():
     np.testing.assert_allclose(s.x0, [0.8, 1.0], atol=1e-15)
     np.testing.assert_allclose(s.q0, [np.pi / 2, -np.pi / 2])
     np.testing.assert_allclose(s.reference(0.0), s.x0, atol=1e-15)  # x(0) = x_d(0)
-    assert (s.feedback, s.start, s.t_final, s.dt, s.record_every) == ("full", "rest", 16.0, 1e-4, 10)
+    assert (s.feedback, s.start, s.t_final, s.dt, s.record_every) == ("full", "zero", 16.0, 1e-4, 10)
     np.testing.assert_allclose(s.Mx0, [0.15, 0.15])
     # (29)-(31) at t = 1 s, where sin(π/2) = 1.
     for sched, peak in ((s.Md, 0.0015), (s.Cd, 1.5), (s.Kd, 30.0)):
@@ -126,3 +128,93 @@ def test_batches_need_one_structure_and_name_a_bad_member():
     batch = u.simulate_batch([a, a.replace(Kd=u.sinusoid(5.0, 1.0, 20.0))])
     assert batch.x.shape == (2, a.n_records, 2)
     np.testing.assert_allclose(batch.x[0], u.simulate(a).x, atol=1e-12)
+
+
+# ------------------------------------------------------------ controller start
+
+
+def test_zero_start_is_the_default():
+    """(16)/(17) read in the Laplace domain: every controller state is zero at t = 0."""
+    default = {f.name: f.default for f in dataclasses.fields(u.Scenario)}["start"]
+    assert default == "zero" and u.paper_scenario().start == "zero"
+    s = u.paper_scenario(filter=u.butterworth(0.01), x0=(0.9, 0.6))
+    z0 = np.asarray(u.initial_state(s, u.ude_blocks(s.filter)).z)
+    rest = np.asarray(u.initial_state(s.replace(start="rest"), u.ude_blocks(s.filter)).z)
+    assert np.all(z0 == 0.0) and np.abs(rest).max() > 0  # the two starts differ here
+
+
+def test_rest_start_of_an_unstable_controller_mode_is_refused():
+    """Literal (33): D - N = s² - 0.033 puts a controller mode at +0.18 1/s."""
+    s = u.paper_scenario(filter=u.internal_model(10.0), x0=(0.9, 0.6), t_final=0.1, start="rest")
+    with pytest.raises(ValueError, match=r"Scenario\.start") as err:
+        u.simulate(s)
+    msg = str(err.value)
+    assert "s = 0.180552" in msg and "1/s" in msg
+    assert 'start="zero"' in msg and "internal_model(10, exact=True)" in msg
+    # A rational filter with a marginal mode (D - N = s² + 0.5, roots ±0.71j):
+    # refused too, and without the internal-model advice.
+    marginal = u.rational([1.0, 0.5], [1.0, 1.0, 1.0])
+    with pytest.raises(ValueError, match=r"Scenario\.start.*s = 0\+0\.707107j 1/s") as err:
+        u.check_scenario(u.paper_scenario(filter=marginal, start="rest"))
+    assert "exact=True" not in str(err.value)
+    # The refusal is the rest start's alone; the stable Butterworth passes.
+    u.check_scenario(s.replace(start="zero"))
+    u.check_scenario(u.paper_scenario(filter=u.butterworth(0.01), start="rest"))
+
+
+def test_traced_rest_start_flags_the_unstable_member_and_spares_the_others():
+    """Under vmap the value checks are skipped: the member whose controller
+    has a mode at Re >= 0 starts from a NaN state and is flagged diverged;
+    the other member, (33)'s denominator with N = 5s + 2 (D - N = s² + 5s +
+    0.467, stable), runs normally from rest."""
+    base = u.paper_scenario(filter=u.internal_model(10.0), x0=(0.9, 0.6), t_final=0.1, start="rest")
+    nums = jnp.array([[10.0, 2.5], [5.0, 2.0]])
+
+    def run(num):
+        return u.simulate(base.replace(filter=u.Filter(num, base.filter.den, 0)))
+
+    tr = jax.vmap(run)(nums)
+    np.testing.assert_array_equal(np.asarray(tr.diverged), [True, False])
+    assert np.isnan(np.asarray(tr.x[0])).all()
+    good = u.simulate(base.replace(filter=u.rational([5.0, 2.0], np.asarray(base.filter.den))))
+    np.testing.assert_allclose(tr.x[1], good.x, rtol=0, atol=1e-12)
+    assert np.abs(np.asarray(good.z[0])).max() > 0  # it did start from rest, not zero
+
+
+def test_rest_and_zero_starts_coincide_for_the_first_order_filter():
+    """Its controller, H1 = 1 + 1/(Ts) and H2 = 1/T, is one integrator and no
+    other mode, which both starts set to zero. From x(0) = (0.9, 0.6), off
+    the reference, so the inputs at t = 0 are not zero."""
+    s = u.paper_scenario(x0=(0.9, 0.6), t_final=0.5)
+    zero, rest = u.simulate(s), u.simulate(s.replace(start="rest"))
+    for field in ("x", "F", "z"):
+        np.testing.assert_array_equal(np.asarray(getattr(zero, field)), np.asarray(getattr(rest, field)))
+    assert np.abs(np.asarray(zero.F[0])).max() > 100.0  # e(0) = (0.1, -0.4) drives it
+
+
+def test_rest_start_holds_a_loop_at_rest_where_the_zero_start_kicks_it():
+    """Butterworth (32), T1 = 0.001, output feedback (17), on a loop that is at
+    rest: no gravity, the arm still at a constant reference x_d = x(0), constant
+    M_d, C_d, K_d, away from the wall. Every measured signal is then constant:
+    e = 0, so u1' = C_d e = 0, and M_d x = M_d x(0). A controller that had run
+    like that before t = 0 would hold H4 = s²N/(D - N)'s fast mode (at
+    -√2/T1) at its equilibrium, where H4's s² gives zero output for the
+    constant M_d x: F = 0 and the arm stays put. That is the rest start. The
+    zero start instead treats M_d x as a step from 0 at t = 0, and H4's direct
+    term 1/T1² turns it into F(0) = -M_x0 x(0)/T1², over 10⁵ N."""
+    x0 = np.array([0.8, 1.0])
+    s = u.paper_scenario(
+        arm=u.table1_arm(g=0.0), reference=u.FunctionReference(lambda t: jnp.asarray(x0) + 0.0 * t),
+        Md=u.constant(0.001), Cd=u.constant(1.0), Kd=u.constant(20.0), filter=u.butterworth(0.001),
+        feedback="output", t_final=0.02, record_every=1, start="rest",
+    )
+    rest, zero = u.simulate(s), u.simulate(s.replace(start="zero"))
+    # Rest: F stays at its quasi-static value 0 and the controller state at its
+    # equilibrium (round-off on y = C z + D u, two terms of ~800 that cancel).
+    assert np.abs(np.asarray(rest.F)).max() < 1e-8
+    assert np.abs(np.asarray(rest.x) - x0).max() < 1e-12
+    z = np.asarray(rest.z)
+    assert np.abs(z - z[0]).max() < 1e-12 * np.abs(z).max()
+    # Zero: the kick of H4's direct term, and the arm is thrown off x(0).
+    np.testing.assert_allclose(zero.F[0], -0.15 * x0 / 0.001**2, rtol=1e-9)
+    assert np.abs(np.asarray(zero.x) - x0).max() > 0.05

@@ -97,6 +97,9 @@ def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
     base = dict(
         reference=ref, filter=u.butterworth(0.01), Md=u.constant(0.001), Cd=u.constant(1.0),
         t_final=2.5, dt=1e-5, record_every=100,
+        # From rest: both controllers as if x had been constant before t = 0.
+        # From zero, (17) alone would see the step of M_d x through H4.
+        start="rest",
     )
     full = u.simulate(u.paper_scenario(**base))
     assert 1.55 < float(u.first_contact_time(full)) < 1.65  # the comparison covers contact
@@ -113,8 +116,8 @@ def test_rest_start_avoids_the_zero_start_kick_of_output_feedback():
     M_d x0 at t = 0: F(0) ≈ M_x0/M_d · M_d x0/T1² is huge. The rest start
     treats the measurements as constant before t = 0."""
     s = u.paper_scenario(filter=u.butterworth(0.001), feedback="output", t_final=0.2)
-    rest = u.simulate(s)
-    zero = u.simulate(s.replace(start="zero"))
+    rest = u.simulate(s.replace(start="rest"))
+    zero = u.simulate(s)  # the default start
     assert np.abs(np.asarray(zero.F[0])).max() > 1e4
     assert np.abs(np.asarray(rest.F[0])).max() < 100.0
     assert not bool(rest.diverged)

@@ -4,7 +4,8 @@ A case is a list of scenarios that differ only in numbers (one vmapped
 batch). Constant schedules are written ``sinusoid(0, π/2, value)`` so that
 they share the structure of the sinusoidal ones. Case D holds two batches,
 since the Butterworth (32) and internal-model (33) filters differ in
-structure.
+structure. Every member takes the default zero start except case E's, which
+starts at rest (see there).
 """
 
 from __future__ import annotations
@@ -90,8 +91,20 @@ def section_iv_cases(t_final: float = 16.0, **overrides) -> dict:
             tuple((f"internal model T2 = {T:g}", make(filter=internal_model(T), x0=(0.9, 0.6)))
                   for T in (0.1, 10.0, 1000.0)),
         )),
+        # E starts at rest, the only case that leaves the default zero start.
+        # From zero, H4's direct term 1/T1² meets the step of M_d x from 0 to
+        # M_d x(0) at t = 0. Measured over the first 0.1 s (dt = 1e-4 s, every
+        # step recorded): zero start, peak |F| = 1.5e5 N (at t = 0) and peak
+        # |e| = 285 mm (at 3 ms), |e| above 1 mm until 0.16 s and above 0.1 mm
+        # until 0.25 s; rest start, 52 N and 1.3 mm, |e| under 1 mm from 10 ms
+        # and under 0.1 mm from 0.12 s. The two differ by under 1 µm from
+        # 0.47 s on. Fig. 11's "some oscillations for 0 < t < 0.1, but the
+        # tracking errors can converge to small values quickly" is the rest
+        # start's transient; a 0.3 m swing is not. (32)'s controller modes
+        # are stable, so the rest start is allowed.
         Case("E", 11, "output feedback (17), Butterworth T1 = 0.001", ((
-            ("output feedback (17)", make(filter=butterworth(0.001), feedback="output")),
+            ("output feedback (17)",
+             make(filter=butterworth(0.001), feedback="output", start="rest")),
         ),)),
     ]
     return {c.name: c for c in cases}

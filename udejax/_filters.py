@@ -17,9 +17,14 @@ one by one; the first-order filter gives H1 = 1 + 1/(Ts), H2 = 1/T here too).
 
 D - N usually has roots at s = 0 (a filter with unit DC gain gives
 D(0) = N(0)): the controller holds integrators. The realization keeps them
-apart from the other modes (``StateSpace.n_integrators``) so that a controller
-can start at rest: every non-integrating mode at its equilibrium for the
-initial inputs, every integrator at zero.
+apart from the other modes (``StateSpace.n_integrators``). A rollout starts
+every controller state at zero by default, the laws read in the Laplace
+domain; the split lets it start at rest instead (``Scenario.start="rest"``):
+every non-integrating mode at its equilibrium for the initial inputs, every
+integrator at zero. That needs the non-integrating modes stable (the
+non-integrating factor of D - N Hurwitz). Literal (33) fails it: D - N =
+s² - 0.033 has a root at +0.18 1/s, and the scenario checks refuse that
+start; traced, ``StateSpace.rest_state`` returns NaN for it.
 
 H3 has relative degree -1 for every G_f, so (17) as printed is not realizable.
 We realize H3/(τ_d s + 1) instead, with the roll-off time τ_d a field of the

@@ -25,7 +25,7 @@ FEEDBACK_MODES = ("full", "output")
 # "ude": the UDE law (16)/(17), which knows only M_x0; "computed_torque": the
 # model-based baseline of _baseline.py, which inverts (2) with ``model``.
 CONTROLLERS = ("ude", "computed_torque")
-START_MODES = ("rest", "zero")
+START_MODES = ("zero", "rest")
 
 
 @pytree_dataclass
@@ -49,10 +49,17 @@ class Scenario:
       feedback: "full" for (16) or "output" for (17) (static).
       controller: "ude" (the paper's law) or "computed_torque" (the
         model-based baseline, full state only) (static).
-      start: "rest" starts every non-integrating controller mode at its
-        equilibrium for the initial measurements (a bumpless start);
-        "zero" starts all controller states at zero, the literal
-        zero-initial-condition convolution (static).
+      start: "zero" (the default) starts every controller state at zero:
+        (16) and (17) read in the Laplace domain, the zero-initial-condition
+        convolution of each block from t = 0. "rest" is a bumpless option:
+        every non-integrating controller mode starts at its equilibrium for
+        the measurements at t = 0, as if they had been constant before, and
+        every integrator at zero. It needs those modes stable, and
+        ``check_scenario`` refuses a controller with a mode at Re >= 0
+        (literal (33)); under jit/vmap/grad such a member starts from a NaN
+        controller state instead and comes back ``diverged``. For the
+        first-order filter, whose controller is one integrator, the two
+        starts coincide (static).
       t_final: horizon [s] (static). dt: fixed RK4 step [s] (static).
       record_every: keep every k-th step in the Trajectory (static).
     """
@@ -72,7 +79,7 @@ class Scenario:
     sampling: Sampling | None = None
     feedback: str = static_field(default="full")
     controller: str = static_field(default="ude")
-    start: str = static_field(default="rest")
+    start: str = static_field(default="zero")
     t_final: float = static_field(default=16.0)
     dt: float = static_field(default=1e-4)
     record_every: int = static_field(default=10)
@@ -165,8 +172,9 @@ def paper_scenario(**overrides) -> Scenario:
     Defaults: Table I arm from q(0) = (π/2, -π/2), i.e. x(0) = (0.8, 1.0) m at
     rest; the circle (28); the wall x1 = 1.16 m (k_w = 1000 N/m, b_w = 1 N s/m,
     frictionless); first-order filter T = 0.01 s; M_x0 = diag(0.15, 0.15);
-    schedules (29)–(31); full-state law (16); 16 s at dt = 1e-4 s, recorded
-    every 10 steps (1 ms). ``controller="computed_torque"`` swaps in the
+    schedules (29)–(31); full-state law (16); every controller state zero at
+    t = 0 (``start="zero"``); 16 s at dt = 1e-4 s, recorded every 10 steps
+    (1 ms). ``controller="computed_torque"`` swaps in the
     model-based baseline, whose nominal model is ``model`` (Table I).
 
     Example: ``paper_scenario(Kd=constant(10.0), filter=butterworth(0.001),
@@ -205,9 +213,11 @@ def check_scenario(s: Scenario, numeric: bool = True) -> None:
     Shapes and static settings are always checked. With ``numeric=True`` and
     concrete values, so are the values: positive masses, schedules that stay
     > 0 over the horizon, a stable strictly proper filter, a reachable
-    reference. Under jit/vmap/grad the value checks are skipped; the rollout's
-    ``diverged`` flag covers them there. The step-size check lives in
-    ``check_step_size``.
+    reference, and for ``start="rest"`` a controller whose non-integrating
+    modes are all stable. Under jit/vmap/grad the value checks are skipped;
+    the rollout's ``diverged`` flag covers them there (a rest start with an
+    unstable controller mode starts from NaN, see ``StateSpace.rest_state``).
+    The step-size check lives in ``check_step_size``.
     """
     _check_structure(s)
     if numeric and is_concrete(s):
@@ -295,10 +305,14 @@ def _check_rest_start(s: Scenario) -> None:
     the arm on a diverging branch (literal (33): D - N = s² - 0.033).
     """
     modes = ude_blocks(s.filter, s.feedback, s.tau_d).non_integrating_modes()
-    bad = modes[modes.real >= 0]
+    # A mode on the imaginary axis comes out of eigvals with Re ~ ±1e-17:
+    # count it as marginal (Re = 0), as the traced Routh test does.
+    tol = 1e-9 * (1.0 + np.abs(modes))
+    bad = modes[modes.real >= -tol]
     if bad.size == 0:
         return
     lam = bad[np.argmax(bad.real)]
+    lam = complex(0.0 if abs(lam.real) < 1e-9 * (1 + abs(lam)) else lam.real, lam.imag)
     num, den = np.asarray(s.filter.num), np.asarray(s.filter.den)
     # The form of (33): (T2 s + c)/(s² + T2 s + 0.25π²), for which exact=True
     # gives unit DC gain and integrators in place of the bad mode.
