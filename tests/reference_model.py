@@ -1,7 +1,7 @@
 """An independent NumPy/SciPy reference for udejax's closed loop.
 
 Written from the paper (eqs (1), (2), (16), (17), (28)-(33), Table I) and from
-``shared/design/model.md`` only; it imports nothing from udejax and uses no JAX.
+the project's design notes only; it imports nothing from udejax and uses no JAX.
 
 Plant: the 2-link arm of Table I, joint-space dynamics (1)
     M(q) q'' + C(q, q') q' + G(q) = J^T(q) F + J^T(q) f,
@@ -79,6 +79,17 @@ def first_order(T: float):
 def butterworth(T1: float):
     """G_f = 1/((T1 s)^2 + sqrt(2) T1 s + 1), eq. (32)."""
     return np.array([1.0]), np.array([T1 * T1, math.sqrt(2.0) * T1, 1.0])
+
+
+def internal_model(T2: float, exact: bool = False):
+    """G_f = (T2 s + 2.5)/(s^2 + T2 s + 0.25 pi^2), eq. (33) as printed.
+
+    D - N = s^2 + (0.25 pi^2 - 2.5) has no root at s = 0 (roots +-0.18), so
+    ``cancel_s`` leaves every block whole. ``exact=True`` writes 0.25 pi^2 in
+    place of 2.5 (unit DC gain; D - N = s^2, cancelled against sN in H2).
+    """
+    w2 = 0.25 * math.pi ** 2
+    return np.array([T2, w2 if exact else 2.5]), np.array([1.0, T2, w2])
 
 
 # --------------------------------------------------------------------------

@@ -158,6 +158,17 @@ def test_reference_model_self_checks():
     # paper pose, and the fast right-hand side equals the plain one
     np.testing.assert_allclose(R.forward_kinematics(R.Q0), [0.8, 1.0], atol=1e-15)
     rng = np.random.default_rng(0)
+    # (33) as printed: D - N = s^2 - 0.033, no power of s to cancel, order 2 each
+    b = R.ude_blocks(*R.internal_model(10.0))
+    assert b["H1"].order == 2 and b["H2"].order == 2
+    np.testing.assert_allclose(np.sort(np.linalg.eigvals(b["H1"].A).real), [-0.18055, 0.18055], atol=1e-5)
+    for w in (0.3, 10.0, 700.0):
+        sj = 1j * w
+        G = (10.0 * sj + 2.5) / (sj**2 + 10.0 * sj + 0.25 * math.pi**2)
+        for k, want in (("H1", 1 / (1 - G)), ("H2", sj * G / (1 - G))):
+            blk = b[k]
+            got = blk.C @ np.linalg.solve(sj * np.eye(blk.order) - blk.A, blk.B) + blk.D
+            assert got == pytest.approx(want, rel=1e-10), k
     for loop in (R.ReferenceLoop(), R.ReferenceLoop(filter=R.butterworth(0.01), feedback="output")):
         for mode in (False, True):
             st = rng.normal(size=loop.initial_state().size)
@@ -194,6 +205,34 @@ def test_butterworth_zero_start_matches_reference():
     # F starts at ~1.2 kN: e(0) = (0.1, -0.4) enters H1's direct term.
     # measured: dx 7.2e-7 (7.8e-11 before contact), df 6.9e-4 N, dF 0.077 N = 6e-5 max|F|
     _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
+
+
+def test_internal_model_filter_default_start_matches_reference():
+    """Internal-model filter (33) as printed, T2 = 10, from Section IV-D's
+    x(0) = (0.9, 0.6), with the default start: all controller states zero,
+    as the reference starts every block. D - N = s^2 - 0.033 has a root at
+    +0.18 1/s and none at 0, so the reference's blocks keep their full order;
+    over 3 s that mode grows by e^0.54 and is harmless from zero. (A rest
+    start would solve for its equilibrium and throw the arm into the wall
+    within 11 ms; udejax refuses it.) 3 s covers first contact at ~1.59 s."""
+    x0 = (0.9, 0.6)
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.internal_model(10.0), x0=x0)
+    assert s.start == "zero"
+    q0 = R.inverse_kinematics(x0, elbow_sign=-1.0)
+    loop = R.ReferenceLoop(filter=R.internal_model(10.0), q0=tuple(q0))
+    assert loop.blocks["H1"].order == 2 and loop.blocks["H2"].order == 2  # nothing cancelled
+    ud, ref = _run(s, loop)
+    _report("internal model T2=10, x0=(0.9,0.6), 3 s", ud, ref)
+    _check_recorded_consistency(ud, loop)
+    # measured: dx 6.7e-7 (7.0e-11 before contact), df 6.9e-4 N, dF 0.090 N = 7e-5 max|F|
+    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
+    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
+    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    assert abs(tc_u - tc_r) <= 1.5e-3 and 1.55 < tc_r < 1.65
+    peak_u, peak_r = np.abs(ud["f"][:, 0]).max(), np.abs(ref["f"][:, 0]).max()
+    print(f"  first contact {tc_u:.4g} s (reference {tc_r:.4g} s, switch at "
+          f"{ref['switches'][0][0]:.5g} s), peak |f1| {peak_u:.4g} N (reference {peak_r:.4g} N)")
+    assert 0.5 < peak_r < 2.0 and abs(peak_u - peak_r) < 2e-3
 
 
 def test_butterworth_fast_filter_noncontact_matches_reference():
