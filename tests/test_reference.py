@@ -132,6 +132,20 @@ def _first_contact(t, x, x_w):
     return float(t[np.argmax(inside)])
 
 
+def _first_contacts(ud, ref, loop):
+    """First sample inside the wall [s]: (udejax, reference)."""
+    return tuple(_first_contact(d["t"], d["x"], loop.wall["position"]) for d in (ud, ref))
+
+
+def _from_iv_d_start(filt, ref_filter, **overrides):
+    """A 3 s udejax scenario and the reference loop, both from Section IV-D's
+    x(0) = (0.9, 0.6) on the elbow branch of the paper's q(0)."""
+    x0 = (0.9, 0.6)
+    s = u.paper_scenario(t_final=T_SHORT, filter=filt, x0=x0, **overrides)
+    q0 = R.inverse_kinematics(x0, elbow_sign=-1.0)
+    return s, R.ReferenceLoop(filter=ref_filter, q0=tuple(q0))
+
+
 # --------------------------------------------------------------------------
 
 
@@ -187,18 +201,14 @@ def test_paper_scenario_matches_reference():
     # measured: dx 9.3e-7 (2.0e-12 before contact), df 7.6e-4 N, dF 0.11 N = 1.2e-3 max|F|
     _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-8)
     # first contact near 1.6 s (x_d1 reaches 1.16 at t = 1.590 s), the same sample in both
-    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
-    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_r - 1.6) < 0.02 and abs(tc_u - tc_r) <= 1.5e-3
     assert ref["switches"][0][0] == pytest.approx(1.5903, abs=1e-3)
 
 
 def test_butterworth_zero_start_matches_reference():
     """Butterworth (32), T1 = 0.01, zero start, from Section IV-D's x(0) = (0.9, 0.6)."""
-    x0 = (0.9, 0.6)
-    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.01), start="zero", x0=x0)
-    q0 = R.inverse_kinematics(x0, elbow_sign=-1.0)  # the elbow branch of the paper's q(0)
-    loop = R.ReferenceLoop(filter=R.butterworth(0.01), q0=tuple(q0))
+    s, loop = _from_iv_d_start(u.butterworth(0.01), R.butterworth(0.01), start="zero")
     ud, ref = _run(s, loop)
     _report("butterworth T1=0.01, x0=(0.9,0.6), 3 s", ud, ref)
     _check_recorded_consistency(ud, loop)
@@ -215,19 +225,15 @@ def test_internal_model_filter_default_start_matches_reference():
     over 3 s that mode grows by e^0.54 and is harmless from zero. (A rest
     start would solve for its equilibrium and throw the arm into the wall
     within 11 ms; udejax refuses it.) 3 s covers first contact at ~1.59 s."""
-    x0 = (0.9, 0.6)
-    s = u.paper_scenario(t_final=T_SHORT, filter=u.internal_model(10.0), x0=x0)
+    s, loop = _from_iv_d_start(u.internal_model(10.0), R.internal_model(10.0))
     assert s.start == "zero"
-    q0 = R.inverse_kinematics(x0, elbow_sign=-1.0)
-    loop = R.ReferenceLoop(filter=R.internal_model(10.0), q0=tuple(q0))
     assert loop.blocks["H1"].order == 2 and loop.blocks["H2"].order == 2  # nothing cancelled
     ud, ref = _run(s, loop)
     _report("internal model T2=10, x0=(0.9,0.6), 3 s", ud, ref)
     _check_recorded_consistency(ud, loop)
     # measured: dx 6.7e-7 (7.0e-11 before contact), df 6.9e-4 N, dF 0.090 N = 7e-5 max|F|
     _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
-    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
-    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_u - tc_r) <= 1.5e-3 and 1.55 < tc_r < 1.65
     peak_u, peak_r = np.abs(ud["f"][:, 0]).max(), np.abs(ref["f"][:, 0]).max()
     print(f"  first contact {tc_u:.4g} s (reference {tc_r:.4g} s, switch at "
@@ -272,8 +278,7 @@ def test_output_feedback_matches_reference():
     np.testing.assert_allclose(ud["F"][0], ref["F"][0], rtol=1e-9)
     # measured: dx 2.6e-7 (2.8e-10 before contact), df 2.7e-4 N, dF 0.035 N = 2.3e-5 max|F|
     _assert_agreement(ud, ref, pre_x=1e-8, pre_F_rel=1e-4)
-    tc_u = _first_contact(ud["t"], ud["x"], loop.wall["position"])
-    tc_r = _first_contact(ref["t"], ref["x"], loop.wall["position"])
+    tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_u - tc_r) <= 1.5e-3
 
 
