@@ -8,16 +8,14 @@ closed loop, and the trajectories are compared sample by sample.
 
 The reference integrates with tight tolerances and locates every contact
 switch (event on min(delta, k_w delta + b_w x1')), so it is not limited by the
-wall law's kinks. udejax steps RK4 at a fixed dt through them; the remaining
-differences start at the contact switches (before first contact the two agree
-to 1e-10 m or better) and are what that stepping costs.
+wall law's kinks. udejax steps RK4 at a fixed dt and splits each step at the
+switches it locates inside it.
 
-Set UDEJAX_SLOW_TESTS=1 to also run the dt-convergence study of the stiff
-Butterworth T1 = 1e-3 contact phase (about 30 s more).
+The chattering contact phase of Butterworth T1 = 1e-3 checks that the
+switches are located: there a step through the kink would cost 1e-4 m.
 """
 
 import math
-import os
 
 import numpy as np
 import pytest
@@ -112,10 +110,10 @@ def _before_contact(ud, ref):
 def _assert_agreement(ud, ref, pre_x, pre_F_rel, F_rel=3e-3):
     """x to TOL_X everywhere; tighter before the first contact, where the loop is smooth.
 
-    After contact the differences come from udejax stepping RK4 over the wall
-    law's kinks (f_n jumps by b_w x1' on entry): f then inherits
-    k_w |dx| + b_w |dxdot| (~1e-3 + 2e-4 N), and F, which carries
-    (M_x0/M_d)(C_d + ...) |dxdot|, stays within F_rel of max|F|.
+    After contact the differences come from where udejax locates each switch
+    inside its step (RK4's dense output; _events.py); f inherits
+    k_w |dx| + b_w |dxdot|, and F, which carries (M_x0/M_d)(C_d + ...)
+    |dxdot|, stays within F_rel of max|F|.
     """
     pre = _before_contact(ud, ref)
     Fmax = np.abs(ref["F"]).max()
@@ -245,10 +243,8 @@ def test_butterworth_fast_filter_noncontact_matches_reference():
     """Butterworth T1 = 1e-3 (Section IV-E's filter), zero start, up to just before contact.
 
     In contact this filter makes the arm chatter on the wall (dozens of
-    switches in a second, x1' up to ~8 m/s); there udejax's fixed-step RK4 is
-    off by ~2.6e-4 m at dt = 1e-4 and 1.6e-4 m at dt = 5e-5, converging to
-    the reference at roughly first order in dt (see the slow test below). Before contact the loop is smooth
-    and the two agree to round-off.
+    switches in a second, x1' up to ~8 m/s; see the convergence test below).
+    Before contact the loop is smooth and the two agree to round-off.
     """
     s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero")
     loop = R.ReferenceLoop(filter=R.butterworth(0.001))
@@ -282,17 +278,24 @@ def test_output_feedback_matches_reference():
     assert abs(tc_u - tc_r) <= 1.5e-3
 
 
-@pytest.mark.skipif(not os.environ.get("UDEJAX_SLOW_TESTS"), reason="set UDEJAX_SLOW_TESTS=1")
 def test_butterworth_fast_filter_contact_converges_in_dt():
-    """In the chattering contact phase of T1 = 1e-3, udejax's error shrinks ~linearly with dt."""
+    """The chattering contact phase of T1 = 1e-3 (dozens of switches in 3 s).
+
+    Stepping RK4 through the wall's kink left udejax 2.6e-4 m from the
+    reference at dt = 1e-4 and 1.6e-4 m at 5e-5 (below first order). Split
+    at each located switch (_events.py), the step keeps its order: measured
+    2.4e-9 m and 1.7e-10 m.
+    """
     loop = R.ReferenceLoop(filter=R.butterworth(0.001))
     s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero")
     ud, ref = _run(s, loop)
+    assert len(ref["switches"]) > 40
     errs = [_maxdiff(ud, ref, "x")]
-    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero", dt=5e-5, record_every=20)
+    s = u.paper_scenario(t_final=T_SHORT, filter=u.butterworth(0.001), start="zero", dt=5e-5,
+                         record_every=20)
     tr = u.simulate(s)
     np.testing.assert_allclose(np.asarray(tr.t), ref["t"], rtol=0, atol=1e-12)
     errs.append(float(np.abs(np.asarray(tr.x) - ref["x"]).max()))
     print(f"\n[T1=1e-3 contact] max|dx| at dt=1e-4: {errs[0]:.3e}, at dt=5e-5: {errs[1]:.3e}")
-    assert errs[1] < 0.75 * errs[0]
-
+    assert errs[0] < 2e-8 and errs[1] < 1e-9
+    assert errs[1] < errs[0] / 4  # at least second order between the two

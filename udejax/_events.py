@@ -11,11 +11,13 @@ smooth in it, and splits the step where the mode changes:
    g = min(δ, k_w δ + b_w δ̇) > 0. A trial RK4 step holds it fixed
    (f_n = k_w δ + b_w δ̇ in contact, 0 out of it) through all four stages.
 2. A switch is *suspected* if a stage's state lies on the other side of
-   g = 0, or if the cubic Hermite curve of δ between the first and last
-   stage (from δ and δ̇ there, both already computed) crosses δ = 0: that
-   catches grazes, contacts entered and left within one step. The test
-   costs a few multiplications; a step with no suspect member costs
-   nothing more (``lax.cond`` on the whole batch).
+   g = 0, or if the hull of the cubic Hermite curve of δ between the first
+   and last stage (from δ and δ̇ there, both already computed) reaches
+   across δ = 0: that catches grazes, contacts entered and left within one
+   step. The test costs a few multiplications. A block of steps with no
+   suspect step in any member costs nothing more; one with a suspect step
+   is redone with the steps below (``lax.cond`` once per block, in
+   ``_simulate._integrate``).
 3. Where a switch is suspected, g is probed along the step's continuous
    extension (RK4's third-order dense output, from the four stages; no new
    right-hand sides) at ``PROBES`` points. The first sign change is refined
@@ -72,27 +74,14 @@ def dense_weights(theta):
     return b1, b23, b23, b4
 
 
-def _cubic_extremes(d0, s0, d1, s1):
-    """Lowest and highest value on θ ∈ [0, 1] of the cubic Hermite curve with
-    p(0) = d0, p'(0) = s0, p(1) = d1, p'(1) = s1."""
-    a = 2 * d0 - 2 * d1 + s0 + s1
-    b = -3 * d0 + 3 * d1 - 2 * s0 - s1
-    c = s0
-    lo, hi = jnp.minimum(d0, d1), jnp.maximum(d0, d1)
-    # p'(θ) = 3a θ² + 2b θ + c; its roots, or the quadratic case's one root.
-    disc = b * b - 3 * a * c
-    root = jnp.where(disc > 0, jnp.sqrt(jnp.where(disc > 0, disc, 1.0)), 0.0)
-    small = jnp.abs(a) < 1e-12 * (jnp.abs(b) + jnp.abs(c) + 1e-300)
-    safe_a = jnp.where(small, 1.0, a)
-    safe_b = jnp.where(jnp.abs(b) > 0, b, 1.0)
-    candidates = (
-        jnp.where(small, -c / (2 * safe_b), (-b + root) / (3 * safe_a)),
-        jnp.where(small, -c / (2 * safe_b), (-b - root) / (3 * safe_a)),
-    )
-    for th in candidates:
-        th = jnp.clip(jnp.where(disc >= 0, th, 0.0), 0.0, 1.0)
-        p = ((a * th + b) * th + c) * th + d0
-        lo, hi = jnp.minimum(lo, p), jnp.maximum(hi, p)
+def _cubic_bounds(d0, s0, d1, s1):
+    """Bounds on θ ∈ [0, 1] of the cubic Hermite curve with p(0) = d0,
+    p'(0) = s0, p(1) = d1, p'(1) = s1: its Bernstein control points are
+    d0, d0 + s0/3, d1 - s1/3, d1, and the curve lies in their hull (no
+    division and no root: this runs on every step)."""
+    c1, c2 = d0 + s0 / 3, d1 - s1 / 3
+    lo = jnp.minimum(jnp.minimum(d0, d1), jnp.minimum(c1, c2))
+    hi = jnp.maximum(jnp.maximum(d0, d1), jnp.maximum(c1, c2))
     return lo, hi
 
 
@@ -107,7 +96,7 @@ def suspect(mode, stages, h):
     for depth, _, push in stages[1:]:
         flip = flip | (in_contact(depth, push) != mode)
     (d0, v0, _), (d3, v3, _) = stages[0], stages[3]
-    lo, hi = _cubic_extremes(d0, h * v0, d3, h * v3)
+    lo, hi = _cubic_bounds(d0, h * v0, d3, h * v3)
     # Out of contact from δ ≤ 0, entry needs δ to rise through 0; in
     # contact, δ falling to 0 is an exit.
     graze = jnp.where(mode, lo <= 0, (hi > 0) & (d0 <= 0))

@@ -149,7 +149,8 @@ def _packed_initial_state(s: Scenario):
 
 
 def _integrate(
-    k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = False, checkpoint: bool = True
+    k, y0, time_terms, dt, n_blocks: int, stride: int, split: bool = False, checkpoint: bool = True,
+    events: bool = True,
 ):
     """RK4 from the packed state ``y0: (d, ...)``, one record per ``stride`` steps.
 
@@ -160,7 +161,9 @@ def _integrate(
     ``split``: see ``_kernel.rk4_step``. ``checkpoint``: each block of
     ``stride`` steps is ``jax.checkpoint``-ed, so that reverse mode stores one
     state per block and recomputes the steps inside it (turned off only to
-    measure what it saves).
+    measure what it saves). ``events``: blocks that may cross a contact
+    switch are redone with the steps split there (turned off only to measure
+    what that costs: each step then holds its start's contact mode).
 
     Returns the records (component-major, batch last, stacked over the
     n_blocks + 1 sample times) and the per-member ``diverged`` flag.
@@ -213,8 +216,10 @@ def _integrate(
         # redone with those steps split at the switch (_events.py). Few
         # blocks are, so the common path pays one branch per block, not per
         # step.
-        y_new = jax.lax.cond(jnp.any(suspect), lambda v: jax.lax.scan(split_step, v, inputs)[0],
-                             lambda _: y_new, y)
+        if events:
+            y_new = jax.lax.cond(jnp.any(suspect),
+                                 lambda v: jax.lax.scan(split_step, v, inputs)[0],
+                                 lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
         # or inf anywhere in the block reaches its end. The last healthy
         # state is held, so no inf/NaN feeds later blocks.
@@ -305,7 +310,7 @@ def _model(s: Scenario, model):
     return model if s.controller == "computed_torque" else None
 
 
-def _rollout(s: Scenario, checkpoint: bool = True) -> Trajectory:
+def _rollout(s: Scenario, checkpoint: bool = True, events: bool = True) -> Trajectory:
     """One rollout of ``s`` through ``_kernel`` (the fast path); traceable.
 
     A sampled-data scenario (``s.sampling`` set) goes to ``_sampled.rollout``.
@@ -318,7 +323,7 @@ def _rollout(s: Scenario, checkpoint: bool = True) -> Trajectory:
     k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks, _model(s, s.model))
     recs, bad = _integrate(
         k, _packed_initial_state(s), _time_terms_fn(s), s.dt, s.n_steps // s.record_every,
-        s.record_every, checkpoint=checkpoint,
+        s.record_every, checkpoint=checkpoint, events=events,
     )
     return _trajectory(recs, bad)
 
