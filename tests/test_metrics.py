@@ -2,8 +2,10 @@
 
 from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import udejax as u
 
@@ -78,3 +80,87 @@ def test_summary_marks_a_diverged_run_nan():
 
 def test_summary_keys_are_listed_in_order():
     assert tuple(u.summary(_traj(), u.paper_wall())) == u.SUMMARY_KEYS
+
+
+def _member(i):
+    """Member i of a batch: contact shifted by 10 ms per member, forces and
+    errors scaled, a second, one-sample contact at 0.8 s in odd members, and
+    member 4 diverged, so that no two agree."""
+    tr = _traj()
+    shift = 1 + i
+    scale = 1.0 + 0.5 * i
+    fields = dict(vars(tr))
+    fields["f"] = jnp.roll(tr.f, shift, axis=0) * scale
+    if i % 2:
+        fields["f"] = fields["f"].at[80, 0].set(-1.0)
+    fields["x"] = jnp.roll(tr.x, shift, axis=0) + 1e-4 * i
+    fields["e"] = tr.e * scale
+    fields["F"] = tr.F * scale
+    fields["xdot"] = jnp.roll(tr.xdot, -shift, axis=0)
+    fields["diverged"] = jnp.array(i == 4)
+    return fields
+
+
+def _stack(members, shape):
+    return {k: jnp.stack([m[k] for m in members]).reshape(shape + jnp.shape(members[0][k]))
+            for k in members[0]}
+
+
+def _as_trajectory(fields):
+    """A real ``Trajectory`` (a pytree dataclass) from the hand-built fields."""
+    n = fields["t"].shape[-1]
+    lead = fields["f"].shape[:-1]
+    zeros = jnp.zeros(lead + (2,))
+    return u.Trajectory(t=fields["t"], q=zeros, qdot=zeros, x=fields["x"], xdot=fields["xdot"],
+                        xd=zeros, xd_dot=fields["xd_dot"], e=fields["e"], f=fields["f"], F=fields["F"],
+                        tau=zeros, z=jnp.zeros(lead + (2, 1)), diverged=fields["diverged"])
+
+
+WALL = u.paper_wall()
+METRICS = [
+    ("in_contact", ()), ("first_contact_time", ()), ("contact_events", ()), ("strikes", ()),
+    ("contact_impacts", ()), ("impacts_per_contact", ()), ("contact_phase", ()),
+    ("contact_chatter", ()), ("noncontact_rms_error", ()), ("free_rms_error", ()),
+    ("max_wall_deformation", (WALL,)), ("peak_contact_force", ()), ("velocity_target", ()),
+    ("velocity_overshoot", (0.2,)), ("error_rate", ()), ("force_variation", ()),
+    ("control_rms", ()), ("control_peak", ()), ("summary", (WALL,)),
+]
+
+
+@pytest.mark.parametrize("wrap", [SimpleNamespace, _as_trajectory], ids=["record", "Trajectory"])
+def test_every_metric_on_a_batch_equals_it_member_by_member(wrap):
+    members = [_member(i) for i in range(6)]
+    batch = wrap(**_stack(members, (2, 3))) if wrap is SimpleNamespace else wrap(_stack(members, (2, 3)))
+    singles = [wrap(**m) if wrap is SimpleNamespace else wrap(m) for m in members]
+    public = {name for name in dir(u._metrics) if getattr(getattr(u._metrics, name), "__wrapped__", None)}
+    assert public == {name for name, _ in METRICS}  # a new metric gets a case here
+    for name, args in METRICS:
+        metric = getattr(u, name)
+        got = metric(batch, *args)
+        want = [metric(s, *args) for s in singles]
+        got_leaves, want_leaves = jax.tree_util.tree_leaves(got), [jax.tree_util.tree_leaves(w) for w in want]
+        assert jax.tree_util.tree_structure(got) == jax.tree_util.tree_structure(want[0]), name
+        for j, leaf in enumerate(got_leaves):
+            expect = np.stack([np.asarray(w[j]) for w in want_leaves]).reshape((2, 3) + np.shape(want_leaves[0][j]))
+            np.testing.assert_array_equal(np.asarray(leaf), expect, err_msg=name)
+        distinct = [np.asarray(w[0]) for w in want_leaves]
+        assert any(not np.array_equal(distinct[0], d, equal_nan=True) for d in distinct[1:]), name
+
+
+def test_a_batch_takes_a_wall_per_member_or_a_shared_one():
+    members = [_member(i) for i in range(3)]
+    batch = SimpleNamespace(**_stack(members, (3,)))
+    walls = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[u.paper_wall(position=1.16 - 1e-3 * i)
+                                                                for i in range(3)])
+    got = u.max_wall_deformation(batch, walls)
+    want = [u.max_wall_deformation(SimpleNamespace(**m), u.paper_wall(position=1.16 - 1e-3 * i))
+            for i, m in enumerate(members)]
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+    assert got.shape == (3,)
+
+
+def test_a_metric_names_the_field_of_a_bad_trajectory():
+    tr = _traj()
+    tr.f = tr.f[:, 0]
+    with pytest.raises(ValueError, match=r"traj\.f must have shape \(\.\.\., N, 2\)"):
+        u.peak_contact_force(tr)

@@ -5,12 +5,24 @@ pure JAX, and works under ``jit``, ``vmap`` and ``grad``. Per-axis metrics
 return ``(2,)``. A diverged trajectory holds NaN samples, so its metrics come
 out NaN: check ``diverged`` first (``summary`` does).
 
+Batches: a Trajectory with leading batch axes ``B...`` (``f`` of shape
+``(B..., N, 2)``, as ``simulate_batch`` or ``jax.vmap(simulate)`` return)
+gives one value per member, of shape ``(B..., *shape)``, the same as mapping
+the metric over the members. Without this, reductions such as ``max`` or
+``argmax`` would run over the whole batch and return one number for all of
+it. A wall (or any other argument) whose leaves carry the same leading axes
+is taken member by member; one without them is shared.
+
 Phases: a sample is *in contact* when the wall's force on the arm is
 non-zero, and in the *noncontact phase* otherwise.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import math
+from types import SimpleNamespace
 from typing import NamedTuple
 
 import jax
@@ -18,17 +30,74 @@ import jax.numpy as jnp
 import numpy as np
 
 
+def _fields(traj) -> dict:
+    if dataclasses.is_dataclass(traj):
+        return {f.name: getattr(traj, f.name) for f in dataclasses.fields(traj)}
+    return dict(vars(traj))  # a hand-built record (SimpleNamespace), as in the tests
+
+
+def per_member(metric):
+    """Let ``metric(traj, *args, **kwargs)``, written for one rollout, take a
+    Trajectory with leading batch axes and return one value per member.
+
+    The batch axes are those of ``traj.f`` before its ``(N, 2)``. They are
+    flattened into one axis and the metric is ``jax.vmap``-ed over it, then
+    every output gets the batch axes back. A field or argument leaf whose
+    leading shape is not the batch's (a shared time grid ``t (N,)``, a
+    scalar ``diverged``, a shared wall, ``dwell``) is shared by all members.
+    """
+
+    @functools.wraps(metric)
+    def wrapper(traj, *args, **kwargs):
+        f_shape = jnp.shape(traj.f)
+        if len(f_shape) < 2 or f_shape[-1] != 2:
+            raise ValueError(f"{metric.__name__}: traj.f must have shape (..., N, 2), got {f_shape}")
+        batch = f_shape[:-2]
+        if not batch:
+            return metric(traj, *args, **kwargs)
+        size = math.prod(batch)
+
+        def split(tree):
+            # (mapped leaves, reshaped to (size, ...)) and (shared leaves), by position.
+            leaves, treedef = jax.tree_util.tree_flatten(tree)
+            lead = [jnp.shape(x)[:len(batch)] == batch for x in leaves]
+            mapped = [jnp.reshape(x, (size,) + jnp.shape(x)[len(batch):]) if m else None
+                      for x, m in zip(leaves, lead)]
+            return mapped, leaves, lead, treedef
+
+        fields = _fields(traj)
+        mapped, leaves, lead, treedef = split((fields, args, kwargs))
+
+        def one(members):
+            it = iter(members)
+            merged = [next(it) if m else x for x, m in zip(leaves, lead)]
+            member_fields, member_args, member_kwargs = jax.tree_util.tree_unflatten(treedef, merged)
+            if dataclasses.is_dataclass(traj):
+                member = dataclasses.replace(traj, **member_fields)
+            else:
+                member = SimpleNamespace(**member_fields)
+            return metric(member, *member_args, **member_kwargs)
+
+        out = jax.vmap(one)([x for x in mapped if x is not None])
+        return jax.tree_util.tree_map(lambda y: jnp.reshape(y, batch + jnp.shape(y)[1:]), out)
+
+    return wrapper
+
+
+@per_member
 def in_contact(traj) -> jax.Array:
     """``(N,)`` bool: samples at which the wall pushes on the arm (f ≠ 0)."""
     return jnp.any(traj.f != 0, axis=-1)
 
 
+@per_member
 def first_contact_time(traj) -> jax.Array:
     """Time [s] of the first sample in contact; inf if the arm never touches."""
     touching = in_contact(traj)
     return jnp.where(jnp.any(touching), traj.t[jnp.argmax(touching)], jnp.inf)
 
 
+@per_member
 def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     """``(entry, exit)``, each ``(N,)`` bool: where contact phases begin and end.
 
@@ -48,6 +117,7 @@ def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     return entry, leave
 
 
+@per_member
 def strikes(traj) -> jax.Array:
     """``(N,)`` bool: the samples at which the arm strikes the wall, each
     free-to-contact transition (the bounces of an impact included)."""
@@ -56,12 +126,14 @@ def strikes(traj) -> jax.Array:
     return c & ~before
 
 
+@per_member
 def contact_impacts(traj) -> jax.Array:
     """Number of times the arm strikes the wall: every free-to-contact sample,
     the bounces of an impact included (an int array)."""
     return jnp.sum(strikes(traj))
 
 
+@per_member
 def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
     """Impacts per contact phase (phases as in ``contact_events``).
 
@@ -72,6 +144,7 @@ def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
     return contact_impacts(traj) / jnp.maximum(jnp.sum(entry), 1)
 
 
+@per_member
 def contact_phase(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     """``(inside, since_entry)``, each ``(N,)``: whether a sample lies within a
     contact phase (from its entry up to, not including, its exit, as in
@@ -140,6 +213,7 @@ class ContactChatter(NamedTuple):
         return (self.rebounds == 0) & self.holds
 
 
+@per_member
 def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
                     dwell: float = 0.1) -> ContactChatter:
     """Does the contact settle or chatter, and how badly (``ContactChatter``).
@@ -192,6 +266,7 @@ def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
     )
 
 
+@per_member
 def noncontact_rms_error(traj) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
     phase, per axis. NaN if the arm is never free."""
@@ -200,6 +275,7 @@ def noncontact_rms_error(traj) -> jax.Array:
     return jnp.sqrt(jnp.sum(jnp.where(free, traj.e**2, 0.0), axis=0) / n)
 
 
+@per_member
 def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error over the samples outside every
     contact phase (``contact_phase``), per axis. NaN if there are none.
@@ -216,16 +292,19 @@ def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
     return jnp.where(jnp.asarray(traj.diverged), jnp.nan, rms)
 
 
+@per_member
 def max_wall_deformation(traj, wall) -> jax.Array:
     """[m]: the deepest penetration of the wall, max(0, max x1 - x_w)."""
     return jnp.maximum(0.0, jnp.max(traj.x[:, 0] - wall.position))
 
 
+@per_member
 def peak_contact_force(traj) -> jax.Array:
     """[N]: the largest normal force, max |f1|."""
     return jnp.max(jnp.abs(traj.f[:, 0]))
 
 
+@per_member
 def velocity_target(traj) -> jax.Array:
     """``(N, 2)`` [m/s]: the velocity the target impedance settles to, ẋ_d out
     of contact, and (0, ẋ_d2) against the wall (x1 is held by it)."""
@@ -234,6 +313,7 @@ def velocity_target(traj) -> jax.Array:
     return jnp.where(touching, pinned, traj.xd_dot)
 
 
+@per_member
 def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
     """``(2, 2)`` [m/s]: peak |ẋ - velocity_target| within ``window`` [s] after
     contact entries (row 0) and exits (row 1), per axis (columns).
@@ -253,6 +333,7 @@ def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
     return jnp.stack([after(entry), after(leave)])
 
 
+@per_member
 def error_rate(traj) -> jax.Array:
     """``(2,)`` [m/s]: mean |ė| = |ẋ - ẋ_d| over the noncontact phase, per axis.
 
@@ -263,6 +344,7 @@ def error_rate(traj) -> jax.Array:
     return jnp.sum(jnp.where(free, edot, 0.0), axis=0) / jnp.sum(free)
 
 
+@per_member
 def force_variation(traj) -> jax.Array:
     """[N/s]: total variation of the normal force per second of contact,
     Σ |Δf1| / (contact time), over consecutive samples both in contact.
@@ -276,11 +358,13 @@ def force_variation(traj) -> jax.Array:
     return total / jnp.maximum(jnp.sum(jnp.where(both, dt, 0.0)), dt[0])
 
 
+@per_member
 def control_rms(traj) -> jax.Array:
     """``(2,)`` [N]: RMS of the Cartesian control F over the whole run."""
     return jnp.sqrt(jnp.mean(traj.F**2, axis=0))
 
 
+@per_member
 def control_peak(traj) -> jax.Array:
     """``(2,)`` [N]: the largest |F| over the whole run."""
     return jnp.max(jnp.abs(traj.F), axis=0)
@@ -293,6 +377,7 @@ SUMMARY_KEYS = (
 )
 
 
+@per_member
 def summary(traj, wall) -> dict:
     """Every metric above by name, NaN where the run diverged.
 
