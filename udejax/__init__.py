@@ -4,6 +4,10 @@ Float64 is switched on at import, unless the environment variable
 ``JAX_ENABLE_X64`` is set, in which case JAX's own setting is left alone
 (``JAX_ENABLE_X64=0`` gives float32). ``Scenario.astype(jnp.float32)`` gives
 a float32 rollout in a float64 session.
+
+``udejax.plotting`` is imported on first use, so that ``import udejax`` does
+not import matplotlib (about a second, and a dependency a headless sweep
+does not need).
 """
 
 import os as _os
@@ -12,8 +16,6 @@ import jax as _jax
 
 if "JAX_ENABLE_X64" not in _os.environ:
     _jax.config.update("jax_enable_x64", True)
-
-import jax.flatten_util  # noqa: E402,F401  (used by the step-size check)
 
 from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
 from ._baseline import computed_torque as computed_torque  # noqa: E402
@@ -93,3 +95,18 @@ from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
 from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
 
 __version__ = "0.1.0"
+
+# Public submodules, imported when first used (``udejax.plotting``).
+_LAZY_SUBMODULES = ("plotting",)
+
+
+def __getattr__(name):
+    if name in _LAZY_SUBMODULES:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_LAZY_SUBMODULES))

@@ -23,6 +23,7 @@ import warnings
 from typing import NamedTuple
 
 import jax
+import jax.flatten_util  # check_step_size ravels the state
 import jax.numpy as jnp
 import numpy as np
 
