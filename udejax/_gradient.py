@@ -7,10 +7,17 @@ rolls out k copies of the scenario as one batch (``_simulate._rollout_batch``,
 batch last) and seeds member j with the j-th unit direction: the primal and
 all k tangents then share the step's kernels. ``benchmarks/run.py`` measures
 both against one rollout.
+
+It is jit-compiled inside, keyed on ``make_scenario``, ``cost`` and
+``has_aux`` (by identity) and on the shape and dtype of ``params``: a loop
+that calls it again at new parameter values reuses the compiled rollout.
+Pass the same function objects each time (not a fresh ``lambda`` per call),
+or the cache misses and every call compiles again.
 """
 
 from __future__ import annotations
 
+import functools
 from typing import Callable
 
 import jax
@@ -30,11 +37,21 @@ def forward_gradient(make_scenario: Callable, cost: Callable, params, has_aux: b
 
     Returns ``(value (), gradient (k,))``, and ``aux`` third with
     ``has_aux``. Equal to ``jax.jacfwd`` of the same composition
-    (tests/test_gradient.py). Traceable: works under jit and vmap.
+    (tests/test_gradient.py). Compiled on the first call for given
+    ``make_scenario``, ``cost`` and params shape; later calls at other
+    values reuse it. Traceable: works under jit and vmap.
     """
     params = jnp.asarray(params)
     if params.ndim != 1:
         raise ValueError(f"forward_gradient: params must be a vector (k,), got shape {params.shape}")
+    return _forward_gradient(make_scenario, cost, has_aux, params)
+
+
+# The functions are static (hashed by identity), the point is traced: a new
+# point of the same shape reuses the compilation. Under an outer jit or vmap
+# this inner jit is traced inline.
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _forward_gradient(make_scenario, cost, has_aux, params):
     k = params.shape[0]
     template = jax.eval_shape(make_scenario, params)
     batched = jax.tree_util.tree_map(lambda _: True, template)
