@@ -1,12 +1,14 @@
 """Time the full Section IV reproduction end to end, compilation included.
 
     python benchmarks/reproduce_section_iv.py [--t-final S] [--case B1 ...] [--json PATH]
+                                              [--refresh-committed]
 
 Run it as its own process (a fresh one: nothing compiled, no JAX cache in
 memory). It imports ``examples/reproduce_section_iv.py``, calls its
 ``main(out=<tmpdir>, quiet=True)`` once, prints a small table and writes
-``benchmarks/results/reproduce_section_iv.json`` with the timings and the
-machine. The project's goal: all cases, 16 s each, in under 60 s on a
+``out/benchmarks/reproduce_section_iv.json`` with the timings and the
+machine (``--refresh-committed``: the committed
+``benchmarks/results/reproduce_section_iv.json`` that the README quotes). The project's goal: all cases, 16 s each, in under 60 s on a
 2-core CPU.
 """
 
@@ -26,7 +28,8 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 EXAMPLE = os.path.join(ROOT, "examples", "reproduce_section_iv.py")
-DEFAULT_JSON = os.path.join(HERE, "results", "reproduce_section_iv.json")
+DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "reproduce_section_iv.json")  # ignored by git
+COMMITTED_JSON = os.path.join(HERE, "results", "reproduce_section_iv.json")  # what the README quotes
 GOAL_S = 60.0
 
 
@@ -119,14 +122,22 @@ def print_table(res):
     print(f"goal: end to end under {res['goal_s']:g} s -> {verdict}")
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--t-final", type=float, default=16.0, help="horizon [s] (default: 16)")
     parser.add_argument("--case", nargs="+", default=None, metavar="NAME",
                         help="cases (default: all)")
     parser.add_argument("--json", default=DEFAULT_JSON,
-                        help="where to write the result (default: benchmarks/results/...)")
-    args = parser.parse_args()
+                        help="where to write the result (default: the repository's "
+                             "out/benchmarks/reproduce_section_iv.json)")
+    parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
+                        help="write benchmarks/results/reproduce_section_iv.json (committed, quoted "
+                             "in the README) instead of --json")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
     result = run(t_final=args.t_final, cases=args.case)
     print_table(result)
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)

@@ -1,6 +1,6 @@
 """udejax's speed, side by side with what a user would write instead.
 
-    python benchmarks/run.py [--quick | --full] [--json PATH]
+    python benchmarks/run.py [--quick | --full] [--json PATH] [--refresh-committed]
 
 One process measures, in the same run so that ratios are fair on a shared
 and noisy machine (every rollout timing is the median of several runs after
@@ -24,7 +24,8 @@ is reported apart):
 
 Before timing, the baselines and the fast path are checked against udejax's
 reference path on a horizon with wall contact. Prints a table and writes
-``benchmarks/results/run.json``. The default takes about 4 minutes on a
+``out/benchmarks/run.json`` (``--refresh-committed``: the committed
+``benchmarks/results/run.json`` that the README quotes). The default takes about 4 minutes on a
 2-core CPU; ``--quick`` about 1; ``--full`` adds the 160 s gradients (about
 10 more minutes).
 """
@@ -58,7 +59,8 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 import baselines  # noqa: E402
 
-DEFAULT_JSON = os.path.join(HERE, "results", "run.json")
+DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
+COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what the README quotes
 OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
 
 # Horizons [s] per batch size, so that one timed run takes about 0.3-3 s.
@@ -336,13 +338,22 @@ def _print_report(results, ratios, agreement, grads):
                   f"{r['compile_s']:>11.1f}{r['peak_rss_mib']:>14.0f}")
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group()
     group.add_argument("--quick", action="store_true", help="a short run (about a minute)")
     group.add_argument("--full", action="store_true", help="also the 160 s gradients")
-    parser.add_argument("--json", default=DEFAULT_JSON, help="where to write the results")
-    args = parser.parse_args(argv)
+    parser.add_argument("--json", default=DEFAULT_JSON,
+                        help="where to write the results (default: the repository's "
+                             "out/benchmarks/run.json)")
+    parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
+                        help="write benchmarks/results/run.json (committed, quoted in the README) "
+                             "instead of --json")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
     mode = "quick" if args.quick else "full" if args.full else "default"
     cfg = MODES[mode]
     started = time.perf_counter()

@@ -8,7 +8,11 @@ a = 2, b = 10), computed by ``udejax.alpha_interval`` vmapped over ω. The
 figure shows how fast a stiffness schedule may vary before Theorem 1 no
 longer covers it.
 
-    python examples/check_stability.py --out out/stability
+    python examples/check_stability.py [--out DIR] [--show] [--refresh-committed]
+
+Writes ``alpha_vs_frequency.png`` into DIR (default: the repository's
+out/stability). ``--refresh-committed`` writes it into examples/figures
+instead, the figure the README shows.
 """
 
 from __future__ import annotations
@@ -23,6 +27,9 @@ import numpy as np
 
 import udejax as ud
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "stability")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
 T_FINAL = 16.0  # s, the paper's horizon
 W = np.pi / 2  # rad/s, the paper's frequency
 
@@ -103,7 +110,7 @@ def plot_sweep(path, ws, lo, hi, marks, a=2.0, b=10.0, M=0.001, C=0.5, show=Fals
     plt.close(fig)
 
 
-def main(out: str = "out/stability", show: bool = False) -> dict:
+def main(out: str = OUT, show: bool = False) -> dict:
     """Print every certificate, save ``alpha_vs_frequency.png`` under ``out``.
 
     Returns ``{"reports": {name: StabilityReport}, "failing": StabilityReport,
@@ -131,9 +138,17 @@ def main(out: str = "out/stability", show: bool = False) -> dict:
     return {"reports": reports, "failing": failing, "figure": path}
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out/stability", help="folder for the figure")
+    parser.add_argument("--out", default=OUT,
+                        help="folder for the figure (default: the repository's out/stability)")
     parser.add_argument("--show", action="store_true", help="also show the figure")
-    args = parser.parse_args()
+    parser.add_argument("--refresh-committed", dest="out", action="store_const", const=COMMITTED,
+                        help="write examples/figures/alpha_vs_frequency.png (committed, shown in the "
+                             "README) instead of into --out")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
     main(out=args.out, show=args.show)

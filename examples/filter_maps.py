@@ -2,6 +2,7 @@
 
     python examples/filter_maps.py [--maps kw mismatch md] [--grid N] [--quick]
                                    [--out DIR] [--figures DIR] [--t-final S]
+                                   [--refresh-committed]
 
 Sweeps the paper's scenario (Section IV-B) over a 2-D grid per map, each map
 ONE batched rollout (``udejax.filter_map``): the filter's time constant
@@ -17,12 +18,14 @@ ONE batched rollout (``udejax.filter_map``): the filter's time constant
 Each map is drawn as heatmaps of the chatter metric (``contact_chatter``'s
 re-strikes) and the tracking error in free motion (``free_rms_error``: the
 noncontact phase, without the flights of chatter), with the linearised contact
-loop's stability boundary over them (``contact_stability``). Writes
-``FIGURES/filter_map_<map>.png`` (default examples/figures), and into OUT
-(default out/filter_maps) the ``.npz`` of every map, ``cells.csv`` (every
-grid cell) and ``summary.json`` (per map: timing, step, how often the
-prediction matches; and the paper's own settings, each simulated once).
-``--quick`` runs 6 × 6 grids and puts its figures into OUT. ``main(...)`` does the same from Python.
+loop's stability boundary over them (``contact_stability``). Writes into OUT
+(default: the repository's out/filter_maps) ``filter_map_<map>.png``, the
+``.npz`` of every map, ``cells.csv`` (every grid cell) and ``summary.json``
+(per map: timing, step, how often the prediction matches; and the paper's
+own settings, each simulated once). ``--figures DIR`` puts the PNGs
+elsewhere; ``--refresh-committed`` puts them into examples/figures, the
+committed ones the README shows. ``--quick`` runs 6 × 6 grids.
+``main(...)`` does the same from Python.
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ import numpy as np  # noqa: E402
 import udejax as u  # noqa: E402
 from udejax.plotting import plot_filter_maps  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "filter_maps")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
 DPI = 100
 FILTERS = {"T": (1e-4, 1e-1), "T1": (1e-4, 1e0)}  # filter axes and their ranges [s]
 PARAMETERS = {  # map name -> (axis, low, high)
@@ -151,17 +157,17 @@ def cell_rows(name, m):
     return rows
 
 
-def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out="out/filter_maps",
+def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
          figures=None, t_final=4.0, replot=False) -> dict:
     """Compute, draw and tabulate the maps. Returns the summary dict.
 
-    ``figures``: where the PNGs go; default examples/figures, or ``out``
-    with ``quick`` (so a quick run leaves the committed figures alone).
+    ``figures``: where the PNGs go; default ``out``, so that a run leaves
+    the committed figures (``COMMITTED``) alone.
     ``replot``: read the maps from ``out``'s .npz instead of computing them
     (the timings then are those of the run that wrote them).
     """
     n = 6 if quick else int(grid)
-    figures = figures or (out if quick else "examples/figures")
+    figures = figures or out
     unknown = [k for k in maps if k not in PARAMETERS]
     if unknown:
         raise ValueError(f"unknown map(s) {unknown}; maps are {list(PARAMETERS)}")
@@ -236,18 +242,31 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out="out/filter_ma
     return summary
 
 
-def _parse(argv):
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--maps", nargs="+", default=list(PARAMETERS), choices=list(PARAMETERS))
+    p.add_argument("--maps", nargs="+", default=list(PARAMETERS), choices=list(PARAMETERS),
+                   help="which maps to compute (default: all)")
     p.add_argument("--grid", type=int, default=20, help="points per axis (default 20)")
     p.add_argument("--quick", action="store_true", help="6 × 6 grids")
-    p.add_argument("--out", default="out/filter_maps")
-    p.add_argument("--figures", default=None,
-                   help="default examples/figures (with --quick: the --out directory)")
-    p.add_argument("--t-final", type=float, default=4.0)
+    p.add_argument("--out", default=OUT,
+                   help="folder for the maps, tables and (by default) figures "
+                        "(default: the repository's out/filter_maps)")
+    p.add_argument("--figures", default=None, help="folder for the figures (default: --out)")
+    p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
+                   help="write the figures into examples/figures (committed, shown in the "
+                        "README): filter_map_<map>.png for each of --maps")
+    p.add_argument("--t-final", type=float, default=4.0, help="horizon [s] of every rollout (default 4)")
     p.add_argument("--replot", action="store_true",
                    help="redraw and retabulate the maps saved in --out, without simulating")
-    return p.parse_args(argv)
+    return p
+
+
+def _parse(argv):
+    p = build_parser()
+    a = p.parse_args(argv)
+    if a.quick and a.figures == COMMITTED:
+        p.error("--refresh-committed with --quick: the committed figures are of full grids")
+    return a
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """Simulate the paper's Section IV-B scenario and draw it.
 
-    python examples/quickstart.py [--out DIR] [--t-final S]
+    python examples/quickstart.py [--out DIR] [--t-final S] [--refresh-committed]
 
-Writes DIR/quickstart.png (default out/) and prints a short summary.
+Writes DIR/quickstart.png (default: the repository's out/) and prints a short
+summary. ``--refresh-committed`` writes examples/figures/quickstart.png
+instead, the figure the README shows.
 """
 
 from __future__ import annotations
@@ -20,8 +22,12 @@ import numpy as np  # noqa: E402
 import udejax as u  # noqa: E402
 from udejax.plotting import plot_trajectory  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
 
-def main(out: str = "out", t_final: float = 16.0) -> str:
+
+def main(out: str = OUT, t_final: float = 16.0) -> str:
     scenario = u.paper_scenario(t_final=t_final)
     start = time.perf_counter()
     traj = u.simulate(scenario)
@@ -45,9 +51,16 @@ def main(out: str = "out", t_final: float = 16.0) -> str:
     return path
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default="out", help="output folder (default: out)")
+    parser.add_argument("--out", default=OUT, help="output folder (default: the repository's out/)")
     parser.add_argument("--t-final", type=float, default=16.0, help="horizon [s] (default: 16)")
-    args = parser.parse_args()
+    parser.add_argument("--refresh-committed", dest="out", action="store_const", const=COMMITTED,
+                        help="write examples/figures/quickstart.png (committed, shown in the "
+                             "README) instead of into --out")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
     main(out=args.out, t_final=args.t_final)

@@ -1,13 +1,17 @@
 """Reproduce the simulation study of Section IV (Figs. 3-11) in one go.
 
     python examples/reproduce_section_iv.py [--case B1 ...] [--out DIR] [--t-final S]
+                                            [--refresh-committed]
 
 For every case of ``udejax.section_iv_cases`` this simulates each batch with
 one ``udejax.simulate_batch`` call, draws ``DIR/<case>.png`` with the panels
 the paper's figure caption lists, and collects ``udejax.summary`` and the
 Theorem 1 verdict (``udejax.check_stability``) of every member into
 ``DIR/metrics.csv`` and ``DIR/metrics.md``. The markdown table is printed at
-the end. ``main(...)`` does the same from Python and returns the rows.
+the end. ``main(...)`` does the same from Python and returns the rows. DIR
+defaults to the repository's out/section_iv; ``--refresh-committed`` also
+copies the figures of B1, C1 and D to examples/figures/section_iv_<case>.png,
+the committed ones the README shows.
 
 Zoom windows come from the data: the first contact episode of the case (all
 members together, bounces merged) gives the contact window, the free motion
@@ -25,6 +29,7 @@ import csv
 import math
 import os
 import re
+import shutil
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -40,6 +45,10 @@ from matplotlib.figure import Figure  # noqa: E402
 
 import udejax as u  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "section_iv")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED_CASES = ("B1", "C1", "D")  # their figures are committed as section_iv_<case>.png
 DPI = 110
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 WALL_COLOR = "tab:red"
@@ -543,8 +552,12 @@ def measure_and_draw(case, batches, trajs, path):
     return rows, measured, plot_case(case, batches, path)
 
 
-def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
+def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False) -> dict:
     """Reproduce the cases (names, default all) of Section IV into ``out``.
+
+    ``refresh_committed``: also copy the figures of ``COMMITTED_CASES`` that
+    were run to ``COMMITTED/section_iv_<case>.png``, the ones the README
+    shows (16 s runs only).
 
     The main thread simulates the cases in turn; one worker thread computes
     each case's metrics and draws its figure meanwhile (a rollout keeps one
@@ -563,6 +576,8 @@ def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
     unknown = [n for n in names if n not in all_cases]
     if unknown:
         raise ValueError(f"unknown case(s) {unknown}; cases are {list(all_cases)}")
+    if refresh_committed and t_final != 16.0:
+        raise ValueError(f"refresh_committed: the committed figures are of 16 s runs, got t_final = {t_final:g}")
     os.makedirs(out, exist_ok=True)
     progress = Progress(len(names), quiet)
     jobs, figures = [], []
@@ -601,15 +616,28 @@ def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
         print(f"\nwrote {len(figures)} figures, metrics.csv and metrics.md to {out} in "
               f"{timings['total']:.1f} s (simulation {timings['simulate']:.1f} s; metrics "
               f"{timings['metrics']:.1f} s and figures {timings['plot']:.1f} s alongside)")
+    if refresh_committed:
+        for name in (n for n in names if n in COMMITTED_CASES):
+            dest = os.path.join(COMMITTED, f"section_iv_{name}.png")
+            shutil.copyfile(os.path.join(out, f"{name}.png"), dest)
+            print(f"rewrote {os.path.relpath(dest, ROOT)} (committed)")
     return {"rows": rows, "timings": timings, "figures": figures, "out": out}
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", nargs="+", default=None, metavar="NAME",
                         help="cases to run (B1 B2 C1 C2 C3 C4 D E; default: all)")
-    parser.add_argument("--out", default="out/section_iv",
-                        help="output folder (default: out/section_iv)")
+    parser.add_argument("--out", default=OUT,
+                        help="output folder (default: the repository's out/section_iv)")
     parser.add_argument("--t-final", type=float, default=16.0, help="horizon [s] (default: 16)")
-    args = parser.parse_args()
-    main(cases=args.case, out=args.out, t_final=args.t_final)
+    parser.add_argument("--refresh-committed", action="store_true",
+                        help="also rewrite examples/figures/section_iv_{B1,C1,D}.png (committed, "
+                             "shown in the README) from this run's figures of those cases")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
+    main(cases=args.case, out=args.out, t_final=args.t_final,
+         refresh_committed=args.refresh_committed)

@@ -1,6 +1,7 @@
 """Robustness: the UDE law (16) against a computed-torque baseline under plant uncertainty.
 
     python examples/robustness.py [--samples N] [--quick] [--out DIR] [--figures DIR]
+                                  [--refresh-committed]
 
 Three studies on the paper's scenario (Section IV-B), each a batched rollout:
 
@@ -19,9 +20,11 @@ Three studies on the paper's scenario (Section IV-B), each a batched rollout:
    (``check=False``): the map shows where that rule of thumb is too strict
    or too loose.
 
-Writes ``FIGURES/robustness.png`` (default examples/figures) and, into OUT
-(default out/robustness), ``summary.json`` and ``monte_carlo.csv``.
-``--quick`` shrinks every study. ``main(...)`` does the same from Python.
+Writes into OUT (default: the repository's out/robustness) ``summary.json``,
+``monte_carlo.csv`` and ``robustness.png``; ``--figures DIR`` puts the
+figure elsewhere, ``--refresh-committed`` into examples/figures (the
+committed one the README shows). ``--quick`` shrinks every study.
+``main(...)`` does the same from Python.
 """
 
 from __future__ import annotations
@@ -43,6 +46,9 @@ import numpy as np  # noqa: E402
 
 import udejax as u  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "robustness")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
 CONTROLLERS = ("ude", "computed_torque")
 LABELS = {"ude": "UDE (16), M_x0 only", "computed_torque": "computed torque, Table I model"}
 
@@ -133,8 +139,11 @@ def _table(rows):
     return out
 
 
-def main(samples=64, quick=False, out="out/robustness", figures="examples/figures"):
-    """Run the three studies; returns the summary dict (also written to OUT)."""
+def main(samples=64, quick=False, out=OUT, figures=None):
+    """Run the three studies; returns the summary dict (also written to OUT).
+
+    ``figures``: the folder for robustness.png, default ``out``."""
+    figures = figures or out
     t0 = time.time()
     payloads = np.linspace(0.0, 2.0, 5 if quick else 11)
     sweep = payload_sweep(payloads)
@@ -197,17 +206,34 @@ def main(samples=64, quick=False, out="out/robustness", figures="examples/figure
               title="sampled UDE: ✗ diverged, * refused by the check")
     fig.tight_layout()
     os.makedirs(figures, exist_ok=True)
-    fig.savefig(os.path.join(figures if not quick else out, "robustness.png"), dpi=100)
+    fig.savefig(os.path.join(figures, "robustness.png"), dpi=100)
     plt.close(fig)
     return summary
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--samples", type=int, default=64)
-    p.add_argument("--quick", action="store_true")
-    p.add_argument("--out", default="out/robustness")
-    p.add_argument("--figures", default="examples/figures")
-    a = p.parse_args()
+    p.add_argument("--samples", type=int, default=64, help="Monte Carlo plants and walls (default 64)")
+    p.add_argument("--quick", action="store_true",
+                   help="shrink every study (8 samples, coarser sweep and map, shorter runs)")
+    p.add_argument("--out", default=OUT,
+                   help="folder for summary.json, monte_carlo.csv and (by default) the figure "
+                        "(default: the repository's out/robustness)")
+    p.add_argument("--figures", default=None, help="folder for robustness.png (default: --out)")
+    p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
+                   help="write examples/figures/robustness.png (committed, shown in the README)")
+    return p
+
+
+def _parse(argv=None):
+    p = build_parser()
+    a = p.parse_args(argv)
+    if a.quick and a.figures == COMMITTED:
+        p.error("--refresh-committed with --quick: the committed figure is of the full studies")
+    return a
+
+
+if __name__ == "__main__":
+    a = _parse()
     res = main(samples=a.samples, quick=a.quick, out=a.out, figures=a.figures)
     print(json.dumps({k: res[k] for k in ("payload_doubling_kg", "monte_carlo", "seconds")}, indent=2))

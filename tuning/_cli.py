@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 import math
 import os
+import shutil
 
 from udejax import (
     DEFAULT_TUNE,
@@ -24,6 +25,12 @@ from udejax import (
     tune_schedule,
 )
 from udejax.plotting import plot_before_after, plot_convergence
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# Where a run writes without --out (ignored by git), per target.
+OUT = {"Kd": os.path.join(ROOT, "out", "tune_stiffness"), "Cd": os.path.join(ROOT, "out", "tune_damping")}
+# The committed figure the README shows, per target that has one.
+COMMITTED = {"Kd": os.path.join(ROOT, "examples", "figures", "tuning_before_after.png")}
 
 
 def _number(cast, low: float, strict: bool):
@@ -62,7 +69,9 @@ def build_parser(target: str):
     p = argparse.ArgumentParser(
         description=f"Tune the {what} = a sin(wt + phi) + b of the paper's scenario with optax.")
     w = Weights()
-    p.add_argument("--out", help="directory for result.json, state.npz and the figures")
+    default_out = os.path.relpath(OUT[target], ROOT)
+    p.add_argument("--out", help="directory for result.json, state.npz and the figures "
+                                 f"(default: --resume's, else the repository's {default_out})")
     p.add_argument("--resume", help="continue the run saved in this directory")
     p.add_argument("--steps", type=_positive_int, default=20, help="optimiser iterations")
     p.add_argument("--starts", type=_positive_int, default=4, help="starting points (vmapped)")
@@ -75,14 +84,21 @@ def build_parser(target: str):
                    help="weight of the squared peak force [1/N^2] (or deformation [1/m^2])")
     p.add_argument("--w-stab", type=_weight, default=w.stab,
                    help="weight of the Theorem 1 penalty")
-    p.add_argument("--force-metric", choices=FORCE_METRICS, default="force")
-    p.add_argument("--learning-rate", type=_positive_float, default=0.15)
-    p.add_argument("--gradient-mode", choices=GRADIENT_MODES, default="forward")
+    p.add_argument("--force-metric", choices=FORCE_METRICS, default="force",
+                   help="what --w-force weighs: the peak contact force or the wall deformation")
+    p.add_argument("--learning-rate", type=_positive_float, default=0.15,
+                   help="Adam's initial rate, cosine-decayed over --steps (default 0.15)")
+    p.add_argument("--gradient-mode", choices=GRADIENT_MODES, default="forward",
+                   help="forward: forward_gradient (default); reverse: checkpointed jax.grad")
     p.add_argument("--grid", type=int, default=0,
                    help="also run a vmapped grid search with N points per tuned parameter")
     p.add_argument("--measure-gradients", action="store_true",
                    help="time forward against reverse mode first")
-    p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--no-progress", action="store_true", help="do not print a line per iteration")
+    if target in COMMITTED:
+        p.add_argument("--refresh-committed", action="store_true",
+                       help=f"also copy before_after.png to {os.path.relpath(COMMITTED[target], ROOT)} "
+                            "(committed, shown in the README)")
     return p
 
 
@@ -92,21 +108,30 @@ def run_script(target: str, argv=None) -> TuningResult:
     args = parser.parse_args(argv)
     if args.grid and args.grid < 2:
         parser.error(f"argument --grid: must be >= 2 points per parameter, got {args.grid}")
-    return script_main(target, out=args.out, resume=args.resume, steps=args.steps,
+    return script_main(target, out=args.out or args.resume or OUT[target], resume=args.resume,
+                       steps=args.steps,
                        starts=args.starts, horizon=args.horizon,
                        tune=DEFAULT_TUNE + tuple(n for n in args.tune if n not in DEFAULT_TUNE),
                        w_track=args.w_track, w_force=args.w_force, w_stab=args.w_stab,
                        force_metric=args.force_metric, learning_rate=args.learning_rate,
                        gradient_mode=args.gradient_mode, grid=args.grid,
-                       measure_gradients=args.measure_gradients, progress=not args.no_progress)
+                       measure_gradients=args.measure_gradients, progress=not args.no_progress,
+                       refresh_committed=getattr(args, "refresh_committed", False))
 
 
 def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=16.0,
                 tune=DEFAULT_TUNE, w_track=Weights.track, w_force=Weights.force,
                 w_stab=Weights.stab, force_metric="force", learning_rate=0.15,
                 gradient_mode="forward", grid=0, measure_gradients=False,
-                progress=True) -> TuningResult:
-    """What the two scripts do: tune, optionally grid-search, save and plot."""
+                progress=True, refresh_committed=False) -> TuningResult:
+    """What the two scripts do: tune, optionally grid-search, save and plot.
+
+    ``out``: where to save (None: ``resume``'s folder, or nowhere); the
+    command line defaults it to ``OUT[target]``. ``refresh_committed``: also
+    copy ``before_after.png`` to ``COMMITTED[target]``."""
+    if refresh_committed and (target not in COMMITTED or (out is None and resume is None)):
+        raise ValueError(f"refresh_committed: needs out, and a target with a committed figure "
+                         f"({sorted(COMMITTED)}), got out={out!r}, target={target!r}")
     problem = Problem(target=target, tune=tuple(tune), horizon=horizon,
                       weights=Weights(w_track, w_force, w_stab), force_metric=force_metric)
     out = out if out is not None else resume
@@ -153,4 +178,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
         fig.savefig(os.path.join(out, "before_after.png"), dpi=110)
         plt.close(fig)
         print(f"  wrote {out}/result.json, convergence.png, before_after.png")
+        if refresh_committed:
+            shutil.copyfile(os.path.join(out, "before_after.png"), COMMITTED[target])
+            print(f"  rewrote {os.path.relpath(COMMITTED[target], ROOT)} (committed)")
     return result

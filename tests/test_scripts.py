@@ -1,0 +1,122 @@
+"""The scripts write under the repository's out/ by default, and rewrite
+committed figures or results only when asked (--refresh-committed).
+
+Most scripts take minutes, so their path resolution is checked directly on
+their parsers and ``main`` defaults; the cheapest one is also run for real
+and must leave ``git status`` as it was.
+"""
+
+import argparse
+import importlib.util
+import inspect
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "out"
+FIGURES = ROOT / "examples" / "figures"
+RESULTS = ROOT / "benchmarks" / "results"
+
+# script -> (the parsed attribute that holds its committed output's path, the
+# committed path with --refresh-committed, or None where the flag only copies
+# after the run, the ``main`` keyword that defaults under out/).
+SCRIPTS = {
+    "examples/quickstart.py": ("out", FIGURES, "out"),
+    "examples/check_stability.py": ("out", FIGURES, "out"),
+    "examples/filter_maps.py": ("figures", FIGURES, "out"),
+    "examples/robustness.py": ("figures", FIGURES, "out"),
+    "examples/reproduce_section_iv.py": ("out", None, "out"),
+    "benchmarks/run.py": ("json", RESULTS / "run.json", None),
+    "benchmarks/reproduce_section_iv.py": ("json", RESULTS / "reproduce_section_iv.json", None),
+}
+
+
+def _load(relpath, monkeypatch):
+    # benchmarks/run.py sets XLA_FLAGS when it is unset; keep it from leaking
+    # into later subprocesses of the suite.
+    monkeypatch.setenv("XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+    monkeypatch.syspath_prepend(str((ROOT / relpath).parent))
+    name = "script_" + relpath.replace("/", "_").removesuffix(".py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / relpath)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _under(path, folder) -> bool:
+    return Path(path).resolve().is_relative_to(folder)
+
+
+def _parser(module, relpath):
+    return module.build_parser("Kd") if relpath.startswith("tuning/") else module.build_parser()
+
+
+def _has_flag(parser, flag) -> bool:
+    return any(flag in a.option_strings for a in parser._actions)
+
+
+@pytest.mark.parametrize("relpath", sorted(SCRIPTS) + ["tuning/_cli.py"])
+def test_every_flag_has_help(relpath, monkeypatch):
+    parser = _parser(_load(relpath, monkeypatch), relpath)
+    bare = [a.option_strings for a in parser._actions
+            if not isinstance(a, argparse._HelpAction) and not a.help]
+    assert bare == [], f"{relpath}: flags without a help text: {bare}"
+
+
+@pytest.mark.parametrize("relpath", sorted(SCRIPTS))
+def test_default_outputs_go_under_out_and_refresh_committed_is_explicit(relpath, monkeypatch):
+    attr, committed, main_kw = SCRIPTS[relpath]
+    module = _load(relpath, monkeypatch)
+    parser = module.build_parser()
+    default = getattr(parser.parse_args([]), attr)
+    # None means "the same folder as --out", which is checked just below.
+    assert default is None or _under(default, OUT), f"{relpath}: --{attr} defaults to {default}"
+    assert _under(parser.parse_args([]).__dict__.get("out", OUT), OUT)
+    if main_kw:
+        value = inspect.signature(module.main).parameters[main_kw].default
+        assert _under(value, OUT), f"{relpath}: main({main_kw}=...) defaults to {value}"
+    assert _has_flag(parser, "--refresh-committed")
+    refreshed = parser.parse_args(["--refresh-committed"])
+    if committed is None:
+        assert refreshed.refresh_committed is True
+        assert _under(refreshed.out, OUT)  # the run still goes to out/, then copies
+    else:
+        assert Path(getattr(refreshed, attr)).resolve() == committed.resolve()
+
+
+def test_tuning_defaults_to_out_and_refreshes_only_the_stiffness_figure(monkeypatch):
+    cli = _load("tuning/_cli.py", monkeypatch)
+    for target in ("Kd", "Cd"):
+        assert _under(cli.OUT[target], OUT)
+        assert _has_flag(cli.build_parser(target), "--refresh-committed") == (target in cli.COMMITTED)
+    assert _under(cli.COMMITTED["Kd"], FIGURES)
+    assert cli.build_parser("Kd").parse_args([]).out is None  # resolved to --resume's, else OUT
+    with pytest.raises(ValueError, match="refresh_committed"):
+        cli.script_main("Cd", out=str(OUT / "x"), refresh_committed=True)
+
+
+def _git_status():
+    return subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT,
+                          capture_output=True, text=True, check=True).stdout
+
+
+@pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(),
+                    reason="needs a git checkout")
+def test_a_default_run_leaves_git_status_unchanged(tmp_path):
+    """examples/check_stability.py (about 7 s), run from another folder."""
+    before = _git_status()
+    figure = OUT / "stability" / "alpha_vs_frequency.png"
+    if figure.exists():
+        figure.unlink()
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    r = subprocess.run([sys.executable, str(ROOT / "examples" / "check_stability.py")], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=300, env=env)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert figure.exists()
+    assert list(tmp_path.iterdir()) == []  # nothing in the folder it was started from
+    assert _git_status() == before
