@@ -168,6 +168,8 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
     """
     n = 6 if quick else int(grid)
     figures = figures or out
+    if quick and os.path.abspath(figures) == COMMITTED:
+        raise ValueError("figures: a quick run's 6 × 6 maps would replace the committed 20 × 20 ones")
     unknown = [k for k in maps if k not in PARAMETERS]
     if unknown:
         raise ValueError(f"unknown map(s) {unknown}; maps are {list(PARAMETERS)}")
@@ -261,15 +263,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse(argv):
-    p = build_parser()
-    a = p.parse_args(argv)
-    if a.quick and a.figures == COMMITTED:
-        p.error("--refresh-committed with --quick: the committed figures are of full grids")
-    return a
-
-
 if __name__ == "__main__":
-    a = _parse(sys.argv[1:])
+    a = build_parser().parse_args(sys.argv[1:])
     main(maps=a.maps, grid=a.grid, quick=a.quick, out=a.out, figures=a.figures, t_final=a.t_final,
          replot=a.replot)

@@ -144,6 +144,8 @@ def main(samples=64, quick=False, out=OUT, figures=None):
 
     ``figures``: the folder for robustness.png, default ``out``."""
     figures = figures or out
+    if quick and os.path.abspath(figures) == COMMITTED:
+        raise ValueError("figures: a quick run's figure would replace the committed one of the full studies")
     t0 = time.time()
     payloads = np.linspace(0.0, 2.0, 5 if quick else 11)
     sweep = payload_sweep(payloads)
@@ -225,15 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _parse(argv=None):
-    p = build_parser()
-    a = p.parse_args(argv)
-    if a.quick and a.figures == COMMITTED:
-        p.error("--refresh-committed with --quick: the committed figure is of the full studies")
-    return a
-
-
 if __name__ == "__main__":
-    a = _parse()
+    a = build_parser().parse_args()
     res = main(samples=a.samples, quick=a.quick, out=a.out, figures=a.figures)
     print(json.dumps({k: res[k] for k in ("payload_doubling_kg", "monte_carlo", "seconds")}, indent=2))
