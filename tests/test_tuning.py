@@ -130,3 +130,14 @@ def test_frequency_step_shrinks_with_the_horizon():
     scaled by 4 s / horizon beyond 4 s (and left alone below)."""
     assert T.frequency_step_scale(2.0) == 1.0
     assert T.frequency_step_scale(16.0) == pytest.approx(0.25)
+
+
+def test_progress_line_counts_and_leaves_out_unknown_terms(capsys):
+    bar = T._Progress(81, True, unit="rollouts")
+    bar.update(8, 1.5, None, 1.4)
+    line = capsys.readouterr().err
+    assert "rollouts 8/81" in line and "J=1.5" in line and "best 1.4" in line
+    assert "nan" not in line and "track" not in line
+    T._Progress(20, True).update(3, 2.0, dict(track=1e-7, force=0.5, stab=0.0), 1.9)
+    line = capsys.readouterr().err
+    assert "it 3/20" in line and "track 1e-07 force 0.5 stab 0" in line

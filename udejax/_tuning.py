@@ -395,21 +395,23 @@ def certificate(problem: Problem, schedule: Sinusoid) -> dict:
 
 
 class _Progress:
-    """A one-line progress bar on stderr: iteration, cost terms, best cost."""
+    """A one-line progress bar on stderr: count (``unit``: iterations, or a
+    grid's rollouts), cost, its terms where known, best cost, elapsed time."""
 
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
+    def __init__(self, total: int, enabled: bool, unit: str = "it"):
+        self.total, self.enabled, self.unit, self.t0 = total, enabled, unit, time.perf_counter()
 
-    def update(self, it: int, j: float, terms: dict, best: float):
+    def update(self, it: int, j: float, terms: dict | None, best: float):
         if not self.enabled:
             return
         n = 24
         done = int(n * it / max(self.total, 1))
         el = time.perf_counter() - self.t0
+        parts = "" if terms is None else (
+            f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) ")
         sys.stderr.write(
-            f"\r[{'#' * done}{'.' * (n - done)}] it {it}/{self.total} J={j:.4g} "
-            f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) "
-            f"best {best:.4g}  {el:.0f}s ")
+            f"\r[{'#' * done}{'.' * (n - done)}] {self.unit} {it}/{self.total} J={j:.4g} "
+            f"{parts}best {best:.4g}  {el:.0f}s ")
         sys.stderr.flush()
 
     def close(self):
@@ -624,7 +626,7 @@ def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = Tr
     alphas = np.log(np.logspace(0, 5, 25))
     t0 = time.perf_counter()
     best_j, best_k = math.inf, 0
-    bar = _Progress(len(pts), progress)
+    bar = _Progress(len(pts), progress, unit="rollouts")
     for s in range(0, len(pts), batch):
         chunk = pts[s:s + batch]
         pad = np.concatenate([chunk, np.tile(chunk[-1:], (batch - len(chunk), 1))])
@@ -632,8 +634,8 @@ def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = Tr
         k = int(np.argmin(np.where(np.isfinite(j), j, np.inf)))
         if j[k] < best_j:
             best_j, best_k = float(j[k]), s + k
-        bar.update(min(s + batch, len(pts)), float(j[k]),
-                   dict(track=math.nan, force=math.nan, stab=math.nan), best_j)
+        # The grid's cost comes without its terms: show none rather than NaN.
+        bar.update(min(s + batch, len(pts)), float(j[k]), None, best_j)
     bar.close()
     schedule, _ = decode(jnp.asarray(pts[best_k]))
     return GridResult(schedule_params(schedule), best_j, len(pts), time.perf_counter() - t0)
