@@ -111,12 +111,11 @@ def test_a_default_run_leaves_git_status_unchanged(tmp_path):
     """examples/check_stability.py (about 7 s), run from another folder."""
     before = _git_status()
     figure = OUT / "stability" / "alpha_vs_frequency.png"
-    if figure.exists():
-        figure.unlink()
+    written_before = figure.stat().st_mtime_ns if figure.exists() else None
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
     r = subprocess.run([sys.executable, str(ROOT / "examples" / "check_stability.py")], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
-    assert figure.exists()
+    assert figure.exists() and figure.stat().st_mtime_ns != written_before  # written by this run
     assert list(tmp_path.iterdir()) == []  # nothing in the folder it was started from
     assert _git_status() == before
