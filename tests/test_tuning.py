@@ -18,7 +18,7 @@ from udejax import _tuning as T
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "tuning"))
 import _cli  # noqa: E402  (the scripts' shared command line)
 
-PROBLEM = T.Problem(target="Kd", horizon=1.8)
+PROBLEM = T.TuningProblem(target="Kd", horizon=1.8)
 STARTS = 2
 
 
@@ -116,13 +116,13 @@ def test_bad_flags_name_the_flag(argv, flag, capsys):
 
 def test_bad_api_arguments_raise_value_error():
     with pytest.raises(ValueError, match="horizon"):
-        T.Problem(horizon=0.0)
+        T.TuningProblem(horizon=0.0)
     with pytest.raises(ValueError, match="unknown parameter 'stiffness'"):
-        T.Problem(tune=("stiffness",))
+        T.TuningProblem(tune=("stiffness",))
     with pytest.raises(ValueError, match="weights.force"):
-        T.Problem(weights=T.Weights(force=-1.0))
+        T.TuningProblem(weights=T.TuningWeights(force=-1.0))
     with pytest.raises(ValueError, match="target"):
-        T.Problem(target="Md")
+        T.TuningProblem(target="Md")
 
 
 def test_frequency_step_shrinks_with_the_horizon():
@@ -141,3 +141,14 @@ def test_progress_line_counts_and_leaves_out_unknown_terms(capsys):
     T._Progress(20, True).update(3, 2.0, dict(track=1e-7, force=0.5, stab=0.0), 1.9)
     line = capsys.readouterr().err
     assert "it 3/20" in line and "track 1e-07 force 0.5 stab 0" in line
+
+
+def test_signatures_and_reprs_use_the_public_names():
+    import inspect
+    import re
+
+    import udejax as u
+
+    text = str(inspect.signature(u.tune_schedule)) + repr(u.TuningProblem())
+    assert "TuningProblem(" in text and "TuningWeights(" in text
+    assert re.search(r"(?<!Tuning)(Problem|Weights)\b", text) is None, text

@@ -88,7 +88,7 @@ from ._sweep import run_batch as run_batch, share_scenarios as share_scenarios  
 from ._tuning import DEFAULT_TUNE as DEFAULT_TUNE, FORCE_METRICS as FORCE_METRICS  # noqa: E402
 from ._tuning import GRADIENT_MODES as GRADIENT_MODES, PARAMETERS as PARAMETERS  # noqa: E402
 from ._tuning import GridResult as GridResult, TuningResult as TuningResult  # noqa: E402
-from ._tuning import Problem as TuningProblem, Weights as TuningWeights  # noqa: E402
+from ._tuning import TuningProblem as TuningProblem, TuningWeights as TuningWeights  # noqa: E402
 from ._tuning import grid_search as grid_search, tune_schedule as tune_schedule  # noqa: E402
 from ._tuning import measure_gradient_modes as measure_gradient_modes  # noqa: E402
 from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402

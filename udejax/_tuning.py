@@ -66,7 +66,7 @@ _PENALTY_POINTS = 4001
 
 
 @dataclasses.dataclass(frozen=True)
-class Weights:
+class TuningWeights:
     """Cost weights: ``w_track`` [1/m²], ``w_force`` [1/N²] (or [1/m²] for the
     deformation), ``w_stab`` (dimensionless). The defaults put the tracking
     and force terms at about 1 each for the paper's schedules."""
@@ -77,7 +77,7 @@ class Weights:
 
 
 @dataclasses.dataclass(frozen=True)
-class Problem:
+class TuningProblem:
     """Static description of one tuning problem (hashable: a jit static arg).
 
     ``target``: "Kd" or "Cd"; ``tune``: names from PARAMETERS; ``horizon``
@@ -89,7 +89,7 @@ class Problem:
     target: str = "Kd"
     tune: tuple = DEFAULT_TUNE
     horizon: float = 16.0
-    weights: Weights = Weights()
+    weights: TuningWeights = TuningWeights()
     force_metric: str = "force"
     margin: float = 0.01
 
@@ -165,13 +165,13 @@ def schedule_params(schedule: Sinusoid) -> dict:
 # ------------------------------------------------------------------ cost
 
 
-def _scenario_of(theta, problem: Problem):
+def _scenario_of(theta, problem: TuningProblem):
     """The paper's scenario with the schedule that θ ``(5,)`` encodes."""
     schedule, _ = decode(theta)
     return problem.base().replace(**{problem.target: schedule})
 
 
-def _trajectory_terms(traj, problem: Problem):
+def _trajectory_terms(traj, problem: TuningProblem):
     """Weighted rollout cost of a trajectory and its terms: ``(J_sim, (track, force, bad))``.
 
     track = ‖noncontact RMS error‖² [m²]; force = peak |f1|² [N²] (or the
@@ -189,12 +189,12 @@ def _trajectory_terms(traj, problem: Problem):
     return j, (track, force, bad)
 
 
-def _rollout_terms(theta, problem: Problem):
+def _rollout_terms(theta, problem: TuningProblem):
     """``_trajectory_terms`` of the rollout at θ ``(5,)``."""
     return _trajectory_terms(simulate(_scenario_of(theta, problem)), problem)
 
 
-def _penalty_term(theta, problem: Problem):
+def _penalty_term(theta, problem: TuningProblem):
     """Theorem 1 penalty at θ: the tuned schedule with the paper's other two, α = exp θ[4]."""
     base = problem.base()
     schedule, alpha = decode(theta)
@@ -203,7 +203,7 @@ def _penalty_term(theta, problem: Problem):
     return stability_penalty(s["Md"], s["Cd"], s["Kd"], alpha, ts, margin=problem.margin)
 
 
-def cost_and_grad(theta, problem: Problem, mode: str = "forward"):
+def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
     """J and ∂J/∂θ at θ ``(5,)`` for one start.
 
     Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
@@ -255,7 +255,7 @@ def _batched_cost(thetas, problem):
     return jax.vmap(one)(thetas)
 
 
-def cost(theta, problem: Problem) -> float:
+def cost(theta, problem: TuningProblem) -> float:
     """J at one θ ``(5,)`` (no gradient), as a float."""
     return float(_batched_cost(jnp.asarray(theta)[None], problem)[0][0])
 
@@ -284,14 +284,14 @@ def frequency_step_scale(horizon: float) -> float:
     return min(1.0, 4.0 / float(horizon))
 
 
-def initial_theta(problem: Problem) -> jax.Array:
+def initial_theta(problem: TuningProblem) -> jax.Array:
     """θ of the paper's schedule, α at its certificate's alpha_best (≈ 500 1/s)."""
     base = problem.base()
     report = check_stability(base.Md, base.Cd, base.Kd, problem.horizon)
     return encode(getattr(base, problem.target), report.alpha_best)
 
 
-def start_points(problem: Problem, starts: int) -> jax.Array:
+def start_points(problem: TuningProblem, starts: int) -> jax.Array:
     """``(starts, 5)``: start 0 is the paper's schedule; the others spread ω
     over factors 2, 1/2, 3, 1/3, ... of the paper's and the other tuned
     parameters over fixed offsets in θ (deterministic)."""
@@ -384,7 +384,7 @@ def _jsonable(v):
     raise TypeError(type(v).__name__)
 
 
-def certificate(problem: Problem, schedule: Sinusoid) -> dict:
+def certificate(problem: TuningProblem, schedule: Sinusoid) -> dict:
     """``check_stability`` of the tuned schedule with the paper's other two."""
     base = problem.base()
     s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
@@ -420,14 +420,14 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _config(problem: Problem, starts, learning_rate, mode) -> dict:
+def _config(problem: TuningProblem, starts, learning_rate, mode) -> dict:
     return dict(target=problem.target, tune=list(problem.tune), horizon=problem.horizon,
                 weights=dataclasses.asdict(problem.weights), force_metric=problem.force_metric,
                 margin=problem.margin, starts=starts, learning_rate=learning_rate,
                 gradient_mode=mode)
 
 
-def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int = 4,
+def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, starts: int = 4,
                   learning_rate: float = 0.15, gradient_mode: str = "forward",
                   out: str | None = None, resume: str | None = None,
                   stop_after: int | None = None, progress: bool = True) -> TuningResult:
@@ -588,7 +588,7 @@ class GridResult:
     seconds: float
 
 
-def grid_axes(problem: Problem, n: int) -> dict:
+def grid_axes(problem: TuningProblem, n: int) -> dict:
     """The grid's values per tuned parameter, in θ's coordinates.
 
     amplitude: a/b in (0, 1) evenly (n interior points); frequency: ω0 · [1/4, 8]
@@ -609,7 +609,7 @@ def grid_axes(problem: Problem, n: int) -> dict:
     return axes
 
 
-def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = True) -> GridResult:
+def grid_search(problem: TuningProblem, n: int, *, batch: int = 8, progress: bool = True) -> GridResult:
     """Evaluate J on an ``n^k`` grid of the k tuned parameters (vmapped batches).
 
     α is not a grid axis: each point takes the least penalty over 25
@@ -655,7 +655,7 @@ def _grid_cost(thetas, log_alphas, problem):
 # ----------------------------------------------------- gradient benchmark
 
 
-def measure_gradient_modes(problem: Problem, starts: int = 1, repeats: int = 1) -> dict:
+def measure_gradient_modes(problem: TuningProblem, starts: int = 1, repeats: int = 1) -> dict:
     """Seconds per call (after compiling) and to compile, for J and ∂J/∂θ at
     ``starts`` points, in forward (jacfwd) and reverse (checkpointed grad) mode.
     Also the largest relative difference of the two gradients."""
