@@ -33,6 +33,7 @@ import argparse
 import csv
 import json
 import os
+import sys
 import time
 import warnings
 
@@ -43,6 +44,8 @@ matplotlib.use("Agg")
 import jax  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.colors import LogNorm  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
 import udejax as u  # noqa: E402
 
@@ -55,7 +58,24 @@ LABELS = {"ude": "UDE (16), M_x0 only", "computed_torque": "computed torque, Tab
 
 def _norm_rms(traj):
     """[m]: |noncontact RMS error| over both axes, per member."""
-    return np.array([float(np.linalg.norm(np.asarray(u.noncontact_rms_error(m)))) for m in u.unstack(traj)])
+    return np.linalg.norm(np.asarray(u.noncontact_rms_error(traj)), axis=-1)
+
+
+class Progress:
+    """One line on stderr per batched rollout: how many of how many, what it
+    was, and the time since the run began."""
+
+    def __init__(self, total: int):
+        self.total, self.done, self.t0 = total, 0, time.perf_counter()
+
+    def __call__(self, what: str):
+        self.done += 1
+        print(f"[{self.done}/{self.total}] {what}, {time.perf_counter() - self.t0:.0f} s elapsed",
+              file=sys.stderr, flush=True)
+
+
+def _silent(what: str):
+    pass
 
 
 def doubling_point(xs, ys):
@@ -67,17 +87,18 @@ def doubling_point(xs, ys):
     return None
 
 
-def payload_sweep(payloads, t_final=1.5):
+def payload_sweep(payloads, t_final=1.5, progress=_silent):
     """Noncontact error [m] per controller against ``payloads`` [kg]."""
     base = u.paper_scenario(t_final=t_final)
     out = {}
     for c in CONTROLLERS:
         scs = [base.replace(controller=c, arm=u.table1_arm(payload=p)) for p in payloads]
         out[c] = _norm_rms(u.simulate_batch(scs))
+        progress(f"payload sweep, {c}: {len(scs)} rollouts of {t_final:g} s")
     return out
 
 
-def monte_carlo(n, seed=0, t_final=3.0):
+def monte_carlo(n, seed=0, t_final=3.0, progress=_silent):
     """Samples and per-controller metrics of ``n`` random plants and walls."""
     rng = np.random.default_rng(seed)
     draws = dict(
@@ -96,15 +117,19 @@ def monte_carlo(n, seed=0, t_final=3.0):
             for r in rows
         ]
         traj = u.simulate_batch(scs)
-        for r, m, s in zip(rows, u.unstack(traj), scs):
-            r[f"{c}_rms"] = float(np.linalg.norm(np.asarray(u.noncontact_rms_error(m))))
-            r[f"{c}_peak_force"] = float(u.peak_contact_force(m))
-            r[f"{c}_deformation"] = float(u.max_wall_deformation(m, s.wall))
-            r[f"{c}_diverged"] = bool(m.diverged)
+        walls = u.stack_scenarios(scs).wall
+        # One value per member, from the whole batch at once.
+        metrics = dict(rms=_norm_rms(traj), peak_force=np.asarray(u.peak_contact_force(traj)),
+                       deformation=np.asarray(u.max_wall_deformation(traj, walls)),
+                       diverged=np.asarray(traj.diverged))
+        for i, r in enumerate(rows):
+            for k, v in metrics.items():
+                r[f"{c}_{k}"] = v[i].item()
+        progress(f"Monte Carlo, {c}: {n} rollouts of {t_final:g} s")
     return rows
 
 
-def divergence_map(Ts, periods, t_final=2.0):
+def divergence_map(Ts, periods, t_final=2.0, progress=_silent):
     """``(len(periods), len(Ts))`` bool: the sampled UDE diverged; and which
     cells the bandwidth check would refuse."""
     base = u.paper_scenario(t_final=t_final, record_every=50)  # records every 5 ms
@@ -121,7 +146,51 @@ def divergence_map(Ts, periods, t_final=2.0):
             warnings.simplefilter("ignore", RuntimeWarning)
             traj = u.simulate_batch(scs, check=False)
         diverged[i] = np.asarray(traj.diverged)
+        progress(f"divergence map, {1 / period:.0f} Hz: {len(scs)} rollouts of {t_final:g} s")
     return diverged, refused
+
+
+def plot_studies(payloads, sweep, rows, Ts, periods, diverged, refused):
+    """The figure: payload sweep; Monte Carlo error and peak force against the
+    payload, coloured by the wall stiffness; the divergence map, its rate
+    rising upward."""
+    fig, axes = plt.subplots(2, 2, figsize=(12, 8.4))
+    ax = [axes[0, 0], axes[0, 1], axes[1, 1], axes[1, 0]]
+    for c in CONTROLLERS:
+        ax[0].plot(payloads, sweep[c] * 1e3, "o-", label=LABELS[c])
+    ax[0].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
+              title="payload sweep (t < 1.5 s)")
+    ax[0].legend()
+    stiffness = np.array([r["stiffness"] for r in rows])
+    norm = LogNorm(vmin=stiffness.min(), vmax=stiffness.max())
+    markers = dict(zip(CONTROLLERS, ("o", "s")))
+    for a, key, ylabel, title in (
+            (ax[1], "rms", "noncontact RMS |e| [mm]", ""),
+            (ax[3], "peak_force", "peak contact force [N]", ": contact")):
+        for c in CONTROLLERS:
+            ok = [r for r in rows if not r[f"{c}_diverged"]]
+            scale = 1e3 if key == "rms" else 1.0
+            points = a.scatter([r["payload"] for r in ok], [r[f"{c}_{key}"] * scale for r in ok],
+                               c=[r["stiffness"] for r in ok], norm=norm, cmap="viridis",
+                               marker=markers[c], s=18, edgecolors="k", linewidths=0.3)
+        a.set(xlabel="payload [kg]", ylabel=ylabel, yscale="log",
+              title=f"Monte Carlo, {len(rows)} plants and walls{title}")
+        a.legend(handles=[Line2D([], [], ls="", marker=markers[c], color="0.6", mec="k", mew=0.3,
+                                 label=LABELS[c]) for c in CONTROLLERS])
+        fig.colorbar(points, ax=a, label="wall stiffness k_w [N/m]")
+    # Rows from the lowest controller rate (bottom) to the highest (top).
+    order = np.argsort(1 / np.asarray(periods))
+    ax[2].imshow(diverged[order].astype(float), origin="lower", cmap="Reds", vmin=0, vmax=1.5,
+                 aspect="auto")
+    for row, i in enumerate(order):
+        for j in range(len(Ts)):
+            ax[2].text(j, row, ("✗" if diverged[i, j] else "✓") + ("*" if refused[i, j] else ""),
+                       ha="center", va="center")
+    ax[2].set_xticks(range(len(Ts)), [f"{T:.0e}" for T in Ts], rotation=45)
+    ax[2].set_yticks(range(len(periods)), [f"{1 / periods[i]:.0f}" for i in order])
+    ax[2].set(xlabel="filter T [s]", ylabel="controller rate [Hz]",
+              title="sampled UDE: ✗ diverged, * refused by the check")
+    return fig
 
 
 def _table(rows):
@@ -148,13 +217,14 @@ def main(samples=64, quick=False, out=OUT, figures=None):
         raise ValueError("figures: a quick run's figure would replace the committed one of the full studies")
     t0 = time.time()
     payloads = np.linspace(0.0, 2.0, 5 if quick else 11)
-    sweep = payload_sweep(payloads)
-    t_sweep = time.time() - t0
-    rows = monte_carlo(8 if quick else samples, t_final=2.5 if quick else 3.0)
-    t_mc = time.time() - t0 - t_sweep
     Ts = np.geomspace(1e-4, 1e-1, 4 if quick else 7)
     periods = np.array([1e-4, 5e-4, 1e-3, 2.5e-3, 5e-3] if not quick else [1e-4, 1e-3, 5e-3])
-    diverged, refused = divergence_map(Ts, periods, t_final=1.0 if quick else 2.0)
+    progress = Progress(2 * len(CONTROLLERS) + len(periods))  # one step per batched rollout
+    sweep = payload_sweep(payloads, progress=progress)
+    t_sweep = time.time() - t0
+    rows = monte_carlo(8 if quick else samples, t_final=2.5 if quick else 3.0, progress=progress)
+    t_mc = time.time() - t0 - t_sweep
+    diverged, refused = divergence_map(Ts, periods, t_final=1.0 if quick else 2.0, progress=progress)
     t_map = time.time() - t0 - t_sweep - t_mc
 
     summary = dict(
@@ -175,37 +245,7 @@ def main(samples=64, quick=False, out=OUT, figures=None):
         w.writeheader()
         w.writerows(rows)
 
-    fig, axes = plt.subplots(2, 2, figsize=(12, 8.4))
-    ax = [axes[0, 0], axes[0, 1], axes[1, 1], axes[1, 0]]
-    for c in CONTROLLERS:
-        ax[0].plot(payloads, sweep[c] * 1e3, "o-", label=LABELS[c])
-    ax[0].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
-              title="payload sweep (t < 1.5 s)")
-    ax[0].legend()
-    for c, mk in zip(CONTROLLERS, ("o", "s")):
-        ok = [r for r in rows if not r[f"{c}_diverged"]]
-        ax[1].scatter([r["payload"] for r in ok], [r[f"{c}_rms"] * 1e3 for r in ok], marker=mk,
-                      label=LABELS[c], s=14)
-    ax[1].set(xlabel="payload [kg]", ylabel="noncontact RMS |e| [mm]", yscale="log",
-              title=f"Monte Carlo, {len(rows)} plants and walls")
-    ax[1].legend()
-    for c, mk in zip(CONTROLLERS, ("o", "s")):
-        ok = [r for r in rows if not r[f"{c}_diverged"]]
-        ax[3].scatter([r["payload"] for r in ok], [r[f"{c}_peak_force"] for r in ok], marker=mk,
-                      label=LABELS[c], s=14)
-    ax[3].set(xlabel="payload [kg]", ylabel="peak contact force [N]", yscale="log",
-              title=f"Monte Carlo, {len(rows)} plants and walls: contact")
-    ax[3].legend()
-    img = diverged.astype(float) + 0.0
-    ax[2].imshow(img, origin="lower", cmap="Reds", vmin=0, vmax=1.5, aspect="auto")
-    for i in range(len(periods)):
-        for j in range(len(Ts)):
-            ax[2].text(j, i, ("✗" if diverged[i, j] else "✓") + ("*" if refused[i, j] else ""),
-                       ha="center", va="center")
-    ax[2].set_xticks(range(len(Ts)), [f"{T:.0e}" for T in Ts], rotation=45)
-    ax[2].set_yticks(range(len(periods)), [f"{1 / p:.0f}" for p in periods])
-    ax[2].set(xlabel="filter T [s]", ylabel="controller rate [Hz]",
-              title="sampled UDE: ✗ diverged, * refused by the check")
+    fig = plot_studies(payloads, sweep, rows, Ts, periods, diverged, refused)
     fig.tight_layout()
     os.makedirs(figures, exist_ok=True)
     fig.savefig(os.path.join(figures, "robustness.png"), dpi=100)

@@ -1,0 +1,55 @@
+"""Figures say what they show: drawn from small made-up inputs, no rollouts."""
+
+import importlib.util
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(relpath):
+    name = "figure_" + relpath.replace("/", "_").removesuffix(".py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / relpath)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def test_robustness_colours_the_monte_carlo_by_wall_stiffness_and_the_rate_rises_upward():
+    rob = _script("examples/robustness.py")
+    rng = np.random.default_rng(0)
+    rows = [dict(payload=p, stiffness=k, **{f"{c}_{m}": v for c in rob.CONTROLLERS
+                                             for m, v in (("rms", 1e-3 * k / 300), ("peak_force", 1.0),
+                                                          ("diverged", False))})
+            for p, k in zip(rng.uniform(0, 1, 6), [300.0, 500.0, 900.0, 1500.0, 2200.0, 3000.0])]
+    periods = np.array([1e-4, 1e-3, 5e-3])  # 10000, 1000, 200 Hz
+    diverged = np.array([[False, False], [True, False], [True, True]])
+    fig = rob.plot_studies(np.array([0.0, 1.0]), {c: np.array([1e-4, 2e-4]) for c in rob.CONTROLLERS},
+                           rows, np.array([1e-4, 1e-2]), periods, diverged, np.zeros_like(diverged))
+    labels = [a.get_ylabel() for a in fig.axes]
+    assert labels.count("wall stiffness k_w [N/m]") == 2  # a colour bar beside each Monte Carlo panel
+    monte_carlo = [a for a in fig.axes if a.get_title().startswith("Monte Carlo")]
+    assert len(monte_carlo) == 2
+    for a in monte_carlo:
+        assert len(a.collections) == 2  # one scatter per controller
+        for points in a.collections:
+            # Each point's colour is its wall's stiffness, not the controller's.
+            np.testing.assert_allclose(np.sort(points.get_array()), [300, 500, 900, 1500, 2200, 3000])
+    grid = next(a for a in fig.axes if a.get_ylabel() == "controller rate [Hz]")
+    rates = [float(t.get_text()) for t in grid.get_yticklabels()]
+    assert rates == [200.0, 1000.0, 10000.0]  # bottom to top
+    image = grid.get_images()[0].get_array()
+    np.testing.assert_array_equal(image[0], [1.0, 1.0])  # the bottom row is 200 Hz, all diverged
