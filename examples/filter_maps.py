@@ -101,7 +101,9 @@ def check_paper_settings(t_final):
     return rows
 
 
-SAFE_DAMPING = 0.1  # the contact-mode damping ratio the guide asks for
+# The contact-mode damping ratio the guide asks for (ζ > 0.15: every grid
+# point above it settled); the figures draw it dash-dotted.
+SAFE_DAMPING = 0.15
 
 
 def map_stats(m):
@@ -210,11 +212,12 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
                   f"{stats['settles']} settle, {stats['chatter']} chatter, "
                   f"{stats['no_contact']} do not hold the wall, {stats['diverged']} diverge; "
                   f"{stats['predicted_to_settle']} predicted to settle, "
-                  f"prediction matches {100 * stats['match']:.1f} %", flush=True)
+                  f"prediction matches {100 * stats['match']:.1f} %; "
+                  f"{time.perf_counter() - start_all:.0f} s elapsed", flush=True)
             drawn.append(m)
             titles.append(f"{FILTER_TITLES[f_name]}, vs {u.MAP_AXES[y_name].label}")
             marks.append(paper_marks(y_name, mx11)[f_name])
-        fig = plot_filter_maps(drawn, titles, marks)
+        fig = plot_filter_maps(drawn, titles, marks, damping=SAFE_DAMPING)
         fig.suptitle(f"Paper scenario, {t_final:g} s: chatter and tracking over the filter and "
                      f"{u.MAP_AXES[y_name].label}", fontsize=13)
         path = os.path.join(figures, f"filter_map_{name}.png")

@@ -53,3 +53,29 @@ def test_robustness_colours_the_monte_carlo_by_wall_stiffness_and_the_rate_rises
     assert rates == [200.0, 1000.0, 10000.0]  # bottom to top
     image = grid.get_images()[0].get_array()
     np.testing.assert_array_equal(image[0], [1.0, 1.0])  # the bottom row is 200 Hz, all diverged
+
+
+def _filter_map(damping):
+    """A 3 × 3 map whose contact-mode damping is ``damping`` (ny, nx)."""
+    import udejax as u
+
+    shape = damping.shape
+    zeros, ones = np.zeros(shape), np.ones(shape)
+    return u.FilterMap(
+        x_name="T", y_name="kw", x_values=np.array([1e-4, 1e-3, 1e-2]), y_values=np.array([1e2, 1e3, 1e4]),
+        rebounds=np.where(damping < 0.15, 5.0, 0.0), ripple=zeros, frequency=zeros, steady_time=ones,
+        rms_error=np.full(shape + (2,), 1e-3), noncontact_rms=np.full(shape + (2,), 1e-3),
+        diverged=zeros.astype(bool), stable=ones.astype(bool), growth=-ones, damping=damping,
+        mode_frequency=ones, free_growth=-ones, max_step=ones, normal_growth=-ones,
+        times=np.array([1.6]), t_final=4.0, dt=1e-4, seconds=0.0)
+
+
+def test_filter_maps_draw_the_guides_damping_margin():
+    from udejax.plotting import plot_filter_maps
+
+    damping = np.array([[0.05, 0.1, 0.2], [0.1, 0.14, 0.3], [0.2, 0.3, 0.4]])
+    fig = plot_filter_maps([_filter_map(damping)])
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "contact-mode damping ratio ζ = 0.15" in labels  # the guide's rule, not 0.1
+    levels = {float(lv) for a in fig.axes for c in a.collections if hasattr(c, "levels") for lv in c.levels}
+    assert 0.15 in levels and 0.1 not in levels

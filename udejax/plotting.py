@@ -156,7 +156,7 @@ def _cell_edges(values):
     return np.exp(np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]]))
 
 
-def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1):
+def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.15):
     """Chatter and tracking heatmaps of ``FilterMap``s, one row per map.
 
     Left: ``rebounds`` (re-strikes of the wall per contact phase after the
@@ -166,7 +166,9 @@ def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1)
     contact loop loses stability (growth = 0), solid for the two-axis model,
     dashed for the normal axis alone; dotted where the same loop off the
     wall does (free_growth = 0); dash-dotted where the least-damped mode in
-    contact has the damping ratio ``damping`` (None: no such line).
+    contact has the damping ratio ``damping`` (None: no such line); the
+    default 0.15 is the margin the filter guide asks for (every simulated
+    contact with ζ above it settled).
     ``titles``: one string per map. ``marks``: per map, a list of
     ``(x, y, label)`` points to mark (the paper's settings). Both axes are
     logarithmic. Returns the matplotlib Figure.
@@ -231,7 +233,7 @@ def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1)
                plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls=":", label="same loop off the wall")]
     if damping is not None:
         handles.append(plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls="-.",
-                                  label=f"contact-mode damping ratio {damping:g}"))
+                                  label=f"contact-mode damping ratio ζ = {damping:g}"))
     handles.append(plt.Line2D([], [], marker="*", ms=12, mec="black", mfc="gold", ls="none",
                               label="the paper's settings"))
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=9)
