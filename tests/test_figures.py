@@ -79,3 +79,20 @@ def test_filter_maps_draw_the_guides_damping_margin():
     assert "contact-mode damping ratio ζ = 0.15" in labels  # the guide's rule, not 0.1
     levels = {float(lv) for a in fig.axes for c in a.collections if hasattr(c, "levels") for lv in c.levels}
     assert 0.15 in levels and 0.1 not in levels
+
+
+def test_convergence_marks_the_uncertified_iterates():
+    from types import SimpleNamespace
+
+    from udejax.plotting import plot_convergence
+
+    costs = [[2.0, 1.8], [1.5, 1.2], [1.4, 1.0]]
+    certified = [[True, True], [True, False], [True, False]]
+    result = SimpleNamespace(history=dict(costs=costs, certified=certified, best=[1.8, 1.5, 1.4]),
+                             initial_cost=2.0, target="Kd", tune=("amplitude",), horizon=4.0)
+    ax = plot_convergence(result).axes[0]
+    crosses = [ln for ln in ax.get_lines() if ln.get_marker() == "x" and len(ln.get_xdata())]
+    assert len(crosses) == 1  # start 1 only
+    np.testing.assert_array_equal(crosses[0].get_xdata(), [1, 2])
+    np.testing.assert_array_equal(crosses[0].get_ydata(), [1.2, 1.0])
+    assert any("not certified" in t.get_text() for t in ax.get_legend().get_texts())

@@ -152,3 +152,12 @@ def test_signatures_and_reprs_use_the_public_names():
     text = str(inspect.signature(u.tune_schedule)) + repr(u.TuningProblem())
     assert "TuningProblem(" in text and "TuningWeights(" in text
     assert re.search(r"(?<!Tuning)(Problem|Weights)\b", text) is None, text
+
+
+def test_history_says_which_iterates_were_certified(runs):
+    for name in ("straight", "resumed"):
+        r = runs[name]
+        certified = np.array(r.history["certified"])
+        assert certified.shape == np.array(r.history["costs"]).shape == (r.iterations, STARTS)
+        assert certified.dtype == bool
+    np.testing.assert_array_equal(runs["resumed"].history["certified"], runs["straight"].history["certified"])

@@ -325,7 +325,9 @@ class TuningResult:
     iterations done; ``rollouts``: rollouts spent (starts × iterations);
     ``stability``: the tuned schedule's certificate (feasible, alpha_min,
     alpha_max, alpha_best, margin); ``history``: per iteration, the cost of
-    every start ``(iterations, starts)`` and the best so far;
+    every start ``costs (iterations, starts)``, whether each iterate had a
+    zero Theorem 1 penalty ``certified (iterations, starts)`` (only those can
+    become the best once one has), and the ``best`` so far;
     ``gradient_mode``; ``seconds``: wall time of the run (resumed runs add up).
     """
 
@@ -466,7 +468,7 @@ def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, 
         thetas = start_points(problem, starts)
         st = dict(thetas=thetas, opt_state=jax.vmap(opt.init)(thetas), iteration=0,
                   best_theta=np.asarray(thetas[0]), best_cost=math.inf, best_terms=None,
-                  best_certified=False, costs=[], best_so_far=[], seconds=0.0,
+                  best_certified=False, costs=[], certified=[], best_so_far=[], seconds=0.0,
                   initial_cost=math.nan, initial_terms=None)
     if out is not None:
         os.makedirs(out, exist_ok=True)
@@ -498,6 +500,7 @@ def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, 
             thetas = optax.apply_updates(thetas, updates)
             it += 1
             st["costs"].append(j_np.tolist())
+            st["certified"].append(certified.tolist())
             st["best_so_far"].append(st["best_cost"])
             st.update(thetas=thetas, opt_state=opt_state, iteration=it,
                       seconds=time.perf_counter() - t_start)
@@ -537,14 +540,15 @@ def _result(problem, st, theta0, mode, starts, certify: bool) -> TuningResult:
         final_cost=st["best_cost"], cost_terms=st["best_terms"], alpha=float(alpha),
         iterations=st["iteration"], rollouts=st["iteration"] * starts, starts=starts,
         stability=stability, gradient_mode=mode, seconds=float(st["seconds"]),
-        history=dict(costs=st["costs"], best=st["best_so_far"]))
+        history=dict(costs=st["costs"], certified=st["certified"], best=st["best_so_far"]))
 
 
 def _save_state(path, st, config):
     leaves = jax.tree_util.tree_leaves(st["opt_state"])
     meta = dict(config=config, iteration=st["iteration"], best_cost=st["best_cost"],
                 best_terms=st["best_terms"], best_certified=st["best_certified"],
-                costs=st["costs"], best_so_far=st["best_so_far"], seconds=st["seconds"],
+                costs=st["costs"], certified=st["certified"], best_so_far=st["best_so_far"],
+                seconds=st["seconds"],
                 initial_cost=st["initial_cost"], initial_terms=st["initial_terms"])
     tmp = os.path.join(path, "state.tmp.npz")
     np.savez(tmp, thetas=np.asarray(st["thetas"]), best_theta=np.asarray(st["best_theta"]),
@@ -559,6 +563,8 @@ def _load_state(path, config, opt, starts):
         raise ValueError(f"resume: no saved state at {file}")
     with np.load(file) as z:
         meta = json.loads(str(z["meta"]))
+        # A state saved before iterates were marked: unknown (None) for each.
+        meta.setdefault("certified", [[None] * len(row) for row in meta["costs"]])
         saved = meta["config"]
         if saved != json.loads(json.dumps(config)):
             diff = sorted(k for k in config if saved.get(k) != json.loads(json.dumps(config))[k])

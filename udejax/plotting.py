@@ -76,15 +76,27 @@ def plot_trajectory(traj, scenario, title: str | None = None):
 
 def plot_convergence(result, grid_cost: float | None = None):
     """J per iteration for every start, the best so far, the paper's J (and
-    the grid's best); returns the matplotlib Figure."""
+    the grid's best); returns the matplotlib Figure.
+
+    Iterates with a non-zero Theorem 1 penalty are marked with a cross: the
+    best-so-far line passes over them even where their J is lower, since a
+    certified iterate is preferred to any uncertified one."""
     import matplotlib.pyplot as plt
 
     costs = np.asarray(result.history["costs"], float)
+    # None (a run saved before iterates were marked) counts as certified: no mark.
+    certified = np.array([[c is not False for c in row] for row in
+                          result.history.get("certified", [[None] * costs.shape[1]] * costs.shape[0])])
     it = np.arange(costs.shape[0])
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     for k in range(costs.shape[1]):
-        ax.plot(it, costs[:, k], lw=1, alpha=0.7, label=f"start {k}")
-    ax.plot(it, result.history["best"], "k", lw=2, label="best so far (certified)")
+        line, = ax.plot(it, costs[:, k], lw=1, alpha=0.7, label=f"start {k}")
+        off = ~certified[:, k]
+        ax.plot(it[off], costs[off, k], "x", color=line.get_color(), ms=6, mew=1.5)
+    if (~certified).any():
+        ax.plot([], [], "x", color="0.3", ms=6, mew=1.5,
+                label="not certified (Theorem 1 penalty > 0)")
+    ax.plot(it, result.history["best"], "k", lw=2, label="best so far (certified first)")
     ax.axhline(result.initial_cost, color="tab:red", ls="--", lw=1, label="paper's schedule")
     if grid_cost is not None:
         ax.axhline(grid_cost, color="tab:green", ls=":", lw=1.5, label="grid search best")
