@@ -64,19 +64,19 @@ FILTER_TITLES = {"T": "first-order 1/(Ts + 1)", "T1": "Butterworth (32)"}
 def paper_marks(y_name, mx11):
     """Per filter axis, the paper's own settings on a map with y axis ``y_name``."""
     y = {"kw": 1000.0, "mismatch": 0.15 / mx11, "Md": 0.001}[y_name]
-    return {"T": [(0.01, y, "IV-B, C: T = 0.01")],
-            "T1": [(0.001, y, "IV-D, E: T1 = 0.001"), (0.1, y, "IV-D: T1 = 0.1")]}
+    return {"T": [(0.01, y, "IV-B, C: T = 0.01 s")],
+            "T1": [(0.001, y, "IV-D, E: T1 = 0.001 s"), (0.1, y, "IV-D: T1 = 0.1 s")]}
 
 
 def paper_settings(t_final):
     """The paper's own filters, each as the paper runs it (label, Scenario)."""
     return [
-        ("IV-B: first order T = 0.01", u.paper_scenario(t_final=t_final)),
-        ("IV-D: Butterworth T1 = 0.1, x(0) = (0.9, 0.6)",
+        ("IV-B: first order T = 0.01 s", u.paper_scenario(t_final=t_final)),
+        ("IV-D: Butterworth T1 = 0.1 s, x(0) = (0.9, 0.6) m",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.1), x0=(0.9, 0.6))),
-        ("IV-D: Butterworth T1 = 0.001, x(0) = (0.9, 0.6)",
+        ("IV-D: Butterworth T1 = 0.001 s, x(0) = (0.9, 0.6) m",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), x0=(0.9, 0.6))),
-        ("IV-E: output feedback (17), Butterworth T1 = 0.001",
+        ("IV-E: output feedback (17), Butterworth T1 = 0.001 s",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), feedback="output")),
     ]
 

@@ -107,6 +107,22 @@ def plot_convergence(result, grid_cost: float | None = None):
     return fig
 
 
+_SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
+
+
+def _parameter_lines(result) -> list:
+    """The before/after box: each schedule parameter and α with its unit, and J."""
+    from ._tuning import PARAMETERS
+
+    unit = _SCHEDULE_UNITS[result.target]
+    units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
+    lines = [f"{k} [{units[k]}]: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
+             for k in PARAMETERS]
+    return lines + [f"J [-]: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
+                    f"certified: {result.stability['feasible']} (alpha in "
+                    f"[{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}] 1/s)"]
+
+
 def plot_before_after(result):
     """The paper's schedule against the tuned one (one rollout each): x1 at
     the wall, the noncontact errors, the normal force and the schedules."""
@@ -116,7 +132,6 @@ def plot_before_after(result):
 
     from ._scenario import paper_scenario
     from ._simulate import simulate
-    from ._tuning import PARAMETERS
 
     base = paper_scenario(t_final=result.horizon)
     runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
@@ -137,16 +152,11 @@ def plot_before_after(result):
     ax[0, 1].set(xlabel="t [s]", ylabel="$e_1$ [mm]", title="(b) $e_1$, noncontact phase")
     ax[0, 2].set(xlabel="t [s]", ylabel="$e_2$ [mm]", title="(c) $e_2$, noncontact phase")
     ax[1, 0].set(xlabel="t [s]", ylabel="$f_1$ [N]", title="(d) normal contact force")
-    unit = "N/m" if result.target == "Kd" else "N s/m"
+    unit = _SCHEDULE_UNITS[result.target]
     ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
     a = ax[1, 2]
     a.axis("off")
-    lines = [f"{k}: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
-             for k in PARAMETERS]
-    lines += [f"J: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
-              f"certified: {result.stability['feasible']} "
-              f"(alpha in [{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}])"]
-    a.text(0.0, 0.9, "\n".join(lines), va="top", family="monospace", fontsize=9)
+    a.text(0.0, 0.9, "\n".join(_parameter_lines(result)), va="top", family="monospace", fontsize=9)
     for a in ax.flat[:5]:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
