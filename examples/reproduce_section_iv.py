@@ -392,8 +392,10 @@ def draw_panel(ax, kind, batch, letter, figure, zoom):
     elif kind == "control":
         panel_control(ax, batch, **kw)
     elif kind == "e1_run" and figure == 9:  # Figs. 9a, 10a: approach, contact, free motion
-        panel_error_run(ax, batch, axis=0, window=opening, mask=lambda i: batch.contact[i],
-                        title="zoomed $e_1$ in noncontact phase (contact samples hidden)", **kw)
+        # Whole contact episodes are hidden: hiding only the samples with
+        # f ≠ 0 would leave the flights of chatter drawn as free motion.
+        panel_error_run(ax, batch, axis=0, window=opening, mask=lambda i: episode_mask(batch, i),
+                        title="zoomed $e_1$ in noncontact phase (contact episodes hidden)", **kw)
     elif kind == "e2_run" and figure == 9:  # Figs. 9b, 10b: the whole run
         panel_error_run(ax, batch, axis=1, window=run, mask=None,
                         title="tracking error $e_2$", **kw)

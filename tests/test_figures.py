@@ -117,3 +117,38 @@ def test_filter_map_marks_give_the_time_constant_in_seconds():
     for y_name in ("kw", "mismatch", "Md"):
         for marks in fm.paper_marks(y_name, 2.52).values():
             assert all(label.endswith(" s") for _, _, label in marks), marks
+
+
+class _Batch:
+    """What the reproduction's panels read of a batch: one member whose
+    contact on [1.0, 1.5] s chatters (flights off the wall every 50 ms)."""
+
+    def __init__(self):
+        self.t = np.arange(0.0, 3.0, 1e-3)[None]
+        t = self.t[0]
+        episode = (t >= 1.0) & (t <= 1.5)
+        self.contact = (episode & ((t * 1e3).astype(int) % 50 < 30))[None]
+        self.e = np.stack([np.sin(t), np.cos(t)], axis=-1)[None] * 1e-3
+        self.diverged = np.array([False])
+        self.impacts = np.array([10])
+        self.impacts_per_contact = np.array([10.0])
+        self.show_peak_control = False
+
+    def __len__(self):
+        return 1
+
+    def label(self, i):
+        return "member"
+
+
+def test_section_iv_noncontact_panel_hides_the_flights_of_chatter():
+    rep = _script("examples/reproduce_section_iv.py")
+    batch = _Batch()
+    fig, ax = plt.subplots()
+    rep.draw_panel(ax, "e1_run", batch, "a", figure=9, zoom=((0.8, 1.8), (1.5, 3.0), (0.0, 3.0)))
+    assert "contact episodes hidden" in ax.get_title()
+    line = next(ln for ln in ax.get_lines() if ln.get_label().startswith("member"))
+    t, v = np.asarray(line.get_xdata()), np.asarray(line.get_ydata(), float)
+    flights = (t > 1.0) & (t < 1.5) & ~np.isin(t, batch.t[0][batch.contact[0]])
+    assert flights.any() and np.isnan(v[flights]).all()  # no free motion drawn inside the episode
+    assert np.isfinite(v[(t < 0.9) | (t > 1.6)]).all()
