@@ -485,24 +485,48 @@ def _cell(value):
     return str(value)
 
 
+# The tables' units, as the README gives them: (scale from SI, unit) per
+# metric, a per-axis key's suffix _1/_2 aside. metrics.csv keeps SI units.
+DISPLAY_UNITS = {
+    "rms_error": (1e3, "mm"), "max_deformation": (1e3, "mm"), "peak_force": (1.0, "N"),
+    "overshoot_entry": (1.0, "m/s"), "overshoot_exit": (1.0, "m/s"), "error_rate": (1.0, "m/s"),
+    "force_variation": (1.0, "N/s"), "control_rms": (1.0, "N"), "control_peak": (1.0, "N"),
+    "first_contact": (1.0, "s"), "alpha_min": (1.0, "1/s"), "alpha_max": (1.0, "1/s"),
+}
+
+
+def _display(key):
+    """``(scale, header)`` of a row key in the tables."""
+    scale, unit = DISPLAY_UNITS.get(re.sub(r"(_\d)+$", "", key), (1.0, None))
+    return scale, key if unit is None else f"{key} [{unit}]"
+
+
 def markdown_table(rows):
-    """The rows as a markdown table (every key of the first row, in order)."""
+    """The rows as a markdown table (every key of the first row, in order),
+    in the README's units (``DISPLAY_UNITS``), each header with its unit."""
     if not rows:
         return "(no rows)\n"
     keys = list(rows[0])
     for row in rows[1:]:
         keys += [k for k in row if k not in keys]
-    lines = ["| " + " | ".join(keys) + " |", "|" + "|".join("---" for _ in keys) + "|"]
-    lines += ["| " + " | ".join(_cell(row.get(k, "")) for k in keys) + " |" for row in rows]
+    shown = {k: _display(k) for k in keys}
+    lines = ["| " + " | ".join(shown[k][1] for k in keys) + " |", "|" + "|".join("---" for _ in keys) + "|"]
+    lines += ["| " + " | ".join(_cell(_scaled(row.get(k, ""), shown[k][0])) for k in keys) + " |"
+              for row in rows]
     return "\n".join(lines) + "\n"
 
 
+def _scaled(value, scale):
+    if isinstance(value, float) and scale != 1.0:
+        return value * scale
+    return value
+
+
 UNITS_NOTE = (
-    "Units: rms_error [m] (noncontact phase), max_deformation [m], peak_force [N], "
-    "overshoot_entry/exit [m/s], control_rms/peak [N], first_contact [s] (the others: see "
-    "udejax/_metrics.py); alpha_min/alpha_max [1/s]: Theorem 1's conditions need "
-    "alpha_min ≤ α ≤ alpha_max (thm1_feasible: some α works); suffix _1/_2: axis. "
-    "NaN: the member diverged."
+    "Units as in each header (rms_error over the noncontact phase; the others: see "
+    "udejax/_metrics.py); metrics.csv has the same columns in SI units (m, m/s, N, s). "
+    "alpha_min/alpha_max: Theorem 1's conditions need alpha_min ≤ α ≤ alpha_max "
+    "(thm1_feasible: some α works); suffix _1/_2: axis. NaN: the member diverged."
 )
 
 

@@ -1,4 +1,4 @@
-"""Figures say what they show: drawn from small made-up inputs, no rollouts."""
+"""Figures and tables say what they show: drawn from small made-up inputs, no rollouts."""
 
 import importlib.util
 from pathlib import Path
@@ -152,3 +152,13 @@ def test_section_iv_noncontact_panel_hides_the_flights_of_chatter():
     flights = (t > 1.0) & (t < 1.5) & ~np.isin(t, batch.t[0][batch.contact[0]])
     assert flights.any() and np.isnan(v[flights]).all()  # no free motion drawn inside the episode
     assert np.isfinite(v[(t < 0.9) | (t > 1.6)]).all()
+
+
+def test_section_iv_table_is_in_the_readmes_units():
+    rep = _script("examples/reproduce_section_iv.py")
+    row = dict(case="B1", label="K_d = 10", rms_error_1=0.000764, rms_error_2=3.63e-5, max_deformation=0.000844,
+               peak_force=0.844, overshoot_entry_1=0.271, impacts_per_contact=2.0, thm1_feasible=True)
+    header, _, values = rep.markdown_table([row]).splitlines()
+    assert header == ("| case | label | rms_error_1 [mm] | rms_error_2 [mm] | max_deformation [mm] | "
+                      "peak_force [N] | overshoot_entry_1 [m/s] | impacts_per_contact | thm1_feasible |")
+    assert values == "| B1 | K_d = 10 | 0.764 | 0.0363 | 0.844 | 0.844 | 0.271 | 2 | yes |"
