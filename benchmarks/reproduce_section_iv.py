@@ -58,7 +58,8 @@ def run(t_final=16.0, cases=None) -> dict:
     spec.loader.exec_module(example)  # imports jax and udejax
     imported = time.perf_counter()
     with tempfile.TemporaryDirectory() as out:
-        result = example.main(cases=cases, out=out, t_final=t_final, quiet=True)
+        # A line per case on stderr; the example's table and summary are not printed.
+        result = example.main(cases=cases, out=out, t_final=t_final, quiet=True, progress=True)
     end = time.perf_counter()
 
     import jax

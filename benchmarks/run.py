@@ -360,7 +360,16 @@ def main(argv=None):
     all_devices = u.default_mesh()
 
     print(f"devices: {jax.local_devices()}", flush=True)
-    print(f"agreement check ({cfg['check_horizon']} s) ...", flush=True)
+    n_stages = (1 + sum(1 + (b in cfg["f32_batches"]) for b in cfg["batches"]) + len(cfg["batches"])
+                + 1 + len(cfg["grad_horizons"]))
+    done = iter(range(1, n_stages + 1))
+
+    def stage(what):
+        """A progress line: which stage of how many, and the time since the start."""
+        print(f"[{next(done)}/{n_stages}] {what} ... ({time.perf_counter() - started:.0f} s elapsed)",
+              flush=True)
+
+    stage(f"agreement check ({cfg['check_horizon']} s)")
     agreement = check_agreement(cfg["check_horizon"], cfg["check_batch"])
 
     results = []
@@ -368,7 +377,7 @@ def main(argv=None):
         h = cfg["jax_horizon"][b]
         dtypes = [jnp.float64] + ([jnp.float32] if b in cfg["f32_batches"] else [])
         for dtype in dtypes:
-            print(f"udejax B={b} {jnp.dtype(dtype).name} ...", flush=True)
+            stage(f"udejax B={b} {jnp.dtype(dtype).name}")
             if b == 1:
                 results.append(time_single(h, dtype, cfg["repeats"]))
                 continue
@@ -376,14 +385,14 @@ def main(argv=None):
             if all_devices.size > 1:
                 results.append(time_batch(b, h, dtype, cfg["repeats"], all_devices))
     for b in cfg["batches"]:
-        print(f"numpy B={b} ...", flush=True)
+        stage(f"numpy B={b}")
         results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["numpy_repeats"]))
-    print("solve_ivp ...", flush=True)
+    stage("solve_ivp")
     results.append(time_solve_ivp(cfg["ivp_horizon"], cfg["ivp_repeats"]))
 
     grads = {}
     for horizon in cfg["grad_horizons"]:
-        print(f"gradients, {horizon} s ...", flush=True)
+        stage(f"gradients, {horizon} s")
         grads[horizon] = time_gradients(horizon, cfg["grad_repeats"])
 
     ratios = _ratios(results)

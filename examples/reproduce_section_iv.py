@@ -551,10 +551,11 @@ def write_tables(rows, out):
 
 
 class Progress:
-    """A tiny case-by-case progress line on stderr: ``[3/8] C1 ...  12.3 s``."""
+    """A case-by-case progress line on stderr: ``[3/8] ###..... C1 ...  12.3 s
+    (30 s elapsed)``."""
 
     def __init__(self, total, quiet=False):
-        self.total, self.quiet, self.done = total, quiet, 0
+        self.total, self.quiet, self.done, self.t0 = total, quiet, 0, time.perf_counter()
 
     def start(self, name):
         if not self.quiet:
@@ -565,7 +566,8 @@ class Progress:
     def finish(self, seconds, detail=""):
         self.done += 1
         if not self.quiet:
-            sys.stderr.write(f"{seconds:5.1f} s{detail}\n")
+            elapsed = time.perf_counter() - self.t0
+            sys.stderr.write(f"{seconds:5.1f} s{detail} ({elapsed:.0f} s elapsed)\n")
             sys.stderr.flush()
 
 
@@ -578,8 +580,12 @@ def measure_and_draw(case, batches, trajs, path):
     return rows, measured, plot_case(case, batches, path)
 
 
-def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False) -> dict:
+def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False,
+         progress=None) -> dict:
     """Reproduce the cases (names, default all) of Section IV into ``out``.
+
+    ``quiet``: print no table or summary; ``progress``: the per-case lines
+    on stderr (default: unless ``quiet``).
 
     ``refresh_committed``: also copy the figures of ``COMMITTED_CASES`` that
     were run to ``COMMITTED/section_iv_<case>.png``, the ones the README
@@ -605,13 +611,13 @@ def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False
     if refresh_committed and t_final != 16.0:
         raise ValueError(f"refresh_committed: the committed figures are of 16 s runs, got t_final = {t_final:g}")
     os.makedirs(out, exist_ok=True)
-    progress = Progress(len(names), quiet)
+    bar = Progress(len(names), quiet if progress is None else not progress)
     jobs, figures = [], []
     timings = {"simulate": 0.0, "metrics": 0.0, "plot": 0.0, "per_case": {}}
     with ThreadPoolExecutor(max_workers=1) as worker:
         for name in names:
             case = all_cases[name]
-            progress.start(name)
+            bar.start(name)
             t0 = time.perf_counter()
             batches, trajs = simulate_case(case)
             seconds = time.perf_counter() - t0
@@ -621,9 +627,9 @@ def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False
             timings["simulate"] += seconds
             timings["per_case"][name] = seconds
             diverged = sum(int(b.diverged.sum()) for b in batches)
-            progress.finish(seconds, "  simulated" + (f", {diverged} diverged" if diverged else ""))
+            bar.finish(seconds, "  simulated" + (f", {diverged} diverged" if diverged else ""))
         t1 = time.perf_counter()
-        if not quiet:
+        if not bar.quiet:
             sys.stderr.write(f"[{len(names)}/{len(names)}] {'#' * len(names)} "
                              "finishing metrics, figures and tables ... ")
         rows = []
@@ -635,8 +641,9 @@ def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False
     table = write_tables(rows, out)
     timings["finish"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - start_all
-    if not quiet:
+    if not bar.quiet:
         sys.stderr.write(f"{timings['finish']:5.1f} s\n")
+    if not quiet:
         print(table)
         print(UNITS_NOTE)
         print(f"\nwrote {len(figures)} figures, metrics.csv and metrics.md to {out} in "

@@ -119,3 +119,20 @@ def test_a_default_run_leaves_git_status_unchanged(tmp_path):
     assert figure.exists() and figure.stat().st_mtime_ns != written_before  # written by this run
     assert list(tmp_path.iterdir()) == []  # nothing in the folder it was started from
     assert _git_status() == before
+
+
+def test_long_scripts_report_counts_and_elapsed_time(monkeypatch, capsys):
+    rob = _load("examples/robustness.py", monkeypatch)
+    progress = rob.Progress(3)
+    progress("payload sweep, ude: 11 rollouts of 1.5 s")
+    assert capsys.readouterr().err.startswith("[1/3] payload sweep, ude: 11 rollouts of 1.5 s, 0 s elapsed")
+    rep = _load("examples/reproduce_section_iv.py", monkeypatch)
+    bar = rep.Progress(8)
+    bar.start("B1")
+    bar.finish(1.25)
+    line = capsys.readouterr().err
+    assert line.startswith("[1/8] ........ B1 ...   1.2 s") and "s elapsed)" in line
+    quiet = rep.Progress(8, quiet=True)
+    quiet.start("B1")
+    quiet.finish(1.0)
+    assert capsys.readouterr().err == ""
