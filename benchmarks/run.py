@@ -26,8 +26,8 @@ Before timing, the baselines and the fast path are checked against udejax's
 reference path on a horizon with wall contact. Prints a table and writes
 ``out/benchmarks/run.json`` (``--refresh-committed``: the committed
 ``benchmarks/results/run.json`` that the README quotes). The default takes about 4 minutes on a
-2-core CPU; ``--quick`` about 1; ``--full`` adds the 160 s gradients (about
-10 more minutes).
+2-core CPU; ``--quick`` about 2 (115 s measured on a 2-core machine; it
+varies); ``--full`` adds the 160 s gradients (about 10 more minutes).
 """
 
 from __future__ import annotations
@@ -341,7 +341,7 @@ def _print_report(results, ratios, agreement, grads):
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--quick", action="store_true", help="a short run (about a minute)")
+    group.add_argument("--quick", action="store_true", help="a short run (about 2 minutes on a 2-core machine)")
     group.add_argument("--full", action="store_true", help="also the 160 s gradients")
     parser.add_argument("--json", default=DEFAULT_JSON,
                         help="where to write the results (default: the repository's "
