@@ -1,6 +1,6 @@
 """udejax's speed, side by side with what a user would write instead.
 
-    python benchmarks/run.py [--quick | --full] [--json PATH]
+    python benchmarks/run.py [--quick | --full] [--json PATH] [--refresh-committed]
 
 One process measures, in the same run so that ratios are fair on a shared
 and noisy machine (every rollout timing is the median of several runs after
@@ -24,9 +24,10 @@ is reported apart):
 
 Before timing, the baselines and the fast path are checked against udejax's
 reference path on a horizon with wall contact. Prints a table and writes
-``benchmarks/results/run.json``. The default takes about 4 minutes on a
-2-core CPU; ``--quick`` about 1; ``--full`` adds the 160 s gradients (about
-10 more minutes).
+``out/benchmarks/run.json`` (``--refresh-committed``: the committed
+``benchmarks/results/run.json`` that the README quotes). The default takes about 4 minutes on a
+2-core CPU; ``--quick`` about 2 (115 s measured on a 2-core machine; it
+varies); ``--full`` adds the 160 s gradients (about 10 more minutes).
 """
 
 from __future__ import annotations
@@ -58,7 +59,8 @@ ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 import baselines  # noqa: E402
 
-DEFAULT_JSON = os.path.join(HERE, "results", "run.json")
+DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
+COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what the README quotes
 OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
 
 # Horizons [s] per batch size, so that one timed run takes about 0.3-3 s.
@@ -336,20 +338,38 @@ def _print_report(results, ratios, agreement, grads):
                   f"{r['compile_s']:>11.1f}{r['peak_rss_mib']:>14.0f}")
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--quick", action="store_true", help="a short run (about a minute)")
+    group.add_argument("--quick", action="store_true", help="a short run (about 2 minutes on a 2-core machine)")
     group.add_argument("--full", action="store_true", help="also the 160 s gradients")
-    parser.add_argument("--json", default=DEFAULT_JSON, help="where to write the results")
-    args = parser.parse_args(argv)
+    parser.add_argument("--json", default=DEFAULT_JSON,
+                        help="where to write the results (default: the repository's "
+                             "out/benchmarks/run.json)")
+    parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
+                        help="write benchmarks/results/run.json (committed, quoted in the README) "
+                             "instead of --json")
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
     mode = "quick" if args.quick else "full" if args.full else "default"
     cfg = MODES[mode]
     started = time.perf_counter()
     all_devices = u.default_mesh()
 
     print(f"devices: {jax.local_devices()}", flush=True)
-    print(f"agreement check ({cfg['check_horizon']} s) ...", flush=True)
+    n_stages = (1 + sum(1 + (b in cfg["f32_batches"]) for b in cfg["batches"]) + len(cfg["batches"])
+                + 1 + len(cfg["grad_horizons"]))
+    done = iter(range(1, n_stages + 1))
+
+    def stage(what):
+        """A progress line: which stage of how many, and the time since the start."""
+        print(f"[{next(done)}/{n_stages}] {what} ... ({time.perf_counter() - started:.0f} s elapsed)",
+              flush=True)
+
+    stage(f"agreement check ({cfg['check_horizon']} s)")
     agreement = check_agreement(cfg["check_horizon"], cfg["check_batch"])
 
     results = []
@@ -357,7 +377,7 @@ def main(argv=None):
         h = cfg["jax_horizon"][b]
         dtypes = [jnp.float64] + ([jnp.float32] if b in cfg["f32_batches"] else [])
         for dtype in dtypes:
-            print(f"udejax B={b} {jnp.dtype(dtype).name} ...", flush=True)
+            stage(f"udejax B={b} {jnp.dtype(dtype).name}")
             if b == 1:
                 results.append(time_single(h, dtype, cfg["repeats"]))
                 continue
@@ -365,14 +385,14 @@ def main(argv=None):
             if all_devices.size > 1:
                 results.append(time_batch(b, h, dtype, cfg["repeats"], all_devices))
     for b in cfg["batches"]:
-        print(f"numpy B={b} ...", flush=True)
+        stage(f"numpy B={b}")
         results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["numpy_repeats"]))
-    print("solve_ivp ...", flush=True)
+    stage("solve_ivp")
     results.append(time_solve_ivp(cfg["ivp_horizon"], cfg["ivp_repeats"]))
 
     grads = {}
     for horizon in cfg["grad_horizons"]:
-        print(f"gradients, {horizon} s ...", flush=True)
+        stage(f"gradients, {horizon} s")
         grads[horizon] = time_gradients(horizon, cfg["grad_repeats"])
 
     ratios = _ratios(results)

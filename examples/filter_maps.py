@@ -2,6 +2,7 @@
 
     python examples/filter_maps.py [--maps kw mismatch md] [--grid N] [--quick]
                                    [--out DIR] [--figures DIR] [--t-final S]
+                                   [--refresh-committed]
 
 Sweeps the paper's scenario (Section IV-B) over a 2-D grid per map, each map
 ONE batched rollout (``udejax.filter_map``): the filter's time constant
@@ -17,12 +18,14 @@ ONE batched rollout (``udejax.filter_map``): the filter's time constant
 Each map is drawn as heatmaps of the chatter metric (``contact_chatter``'s
 re-strikes) and the tracking error in free motion (``free_rms_error``: the
 noncontact phase, without the flights of chatter), with the linearised contact
-loop's stability boundary over them (``contact_stability``). Writes
-``FIGURES/filter_map_<map>.png`` (default examples/figures), and into OUT
-(default out/filter_maps) the ``.npz`` of every map, ``cells.csv`` (every
-grid cell) and ``summary.json`` (per map: timing, step, how often the
-prediction matches; and the paper's own settings, each simulated once).
-``--quick`` runs 6 × 6 grids and puts its figures into OUT. ``main(...)`` does the same from Python.
+loop's stability boundary over them (``contact_stability``). Writes into OUT
+(default: the repository's out/filter_maps) ``filter_map_<map>.png``, the
+``.npz`` of every map, ``cells.csv`` (every grid cell) and ``summary.json``
+(per map: timing, step, how often the prediction matches; and the paper's
+own settings, each simulated once). ``--figures DIR`` puts the PNGs
+elsewhere; ``--refresh-committed`` puts them into examples/figures, the
+committed ones the README shows. ``--quick`` runs 6 × 6 grids.
+``main(...)`` does the same from Python.
 """
 
 from __future__ import annotations
@@ -45,6 +48,9 @@ import numpy as np  # noqa: E402
 import udejax as u  # noqa: E402
 from udejax.plotting import plot_filter_maps  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "filter_maps")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
 DPI = 100
 FILTERS = {"T": (1e-4, 1e-1), "T1": (1e-4, 1e0)}  # filter axes and their ranges [s]
 PARAMETERS = {  # map name -> (axis, low, high)
@@ -58,20 +64,20 @@ FILTER_TITLES = {"T": "first-order 1/(Ts + 1)", "T1": "Butterworth (32)"}
 def paper_marks(y_name, mx11):
     """Per filter axis, the paper's own settings on a map with y axis ``y_name``."""
     y = {"kw": 1000.0, "mismatch": 0.15 / mx11, "Md": 0.001}[y_name]
-    return {"T": [(0.01, y, "IV-B, C: T = 0.01")],
-            "T1": [(0.001, y, "IV-D, E: T1 = 0.001"), (0.1, y, "IV-D: T1 = 0.1")]}
+    return {"T": [(0.01, y, "IV-B, C: T = 0.01 s")],
+            "T1": [(0.001, y, "IV-D, E: T1 = 0.001 s"), (0.1, y, "IV-D: T1 = 0.1 s")]}
 
 
 def paper_settings(t_final):
     """The paper's own filters, each as the paper runs it (label, Scenario)."""
     return [
-        ("IV-B: first order T = 0.01", u.paper_scenario(t_final=t_final)),
-        ("IV-D: Butterworth T1 = 0.1, x(0) = (0.9, 0.6)",
+        ("IV-B: first order T = 0.01 s", u.paper_scenario(t_final=t_final)),
+        ("IV-D: Butterworth T1 = 0.1 s, x(0) = (0.9, 0.6) m",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.1), x0=(0.9, 0.6))),
-        ("IV-D: Butterworth T1 = 0.001, x(0) = (0.9, 0.6)",
+        ("IV-D: Butterworth T1 = 0.001 s, x(0) = (0.9, 0.6) m",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), x0=(0.9, 0.6))),
         # From rest, as section_iv_cases' case E (which says why).
-        ("IV-E: output feedback (17), Butterworth T1 = 0.001",
+        ("IV-E: output feedback (17), Butterworth T1 = 0.001 s",
          u.paper_scenario(t_final=t_final, filter=u.butterworth(0.001), feedback="output",
                           start="rest")),
     ]
@@ -97,7 +103,9 @@ def check_paper_settings(t_final):
     return rows
 
 
-SAFE_DAMPING = 0.1  # the contact-mode damping ratio the guide asks for
+# The contact-mode damping ratio the guide asks for (ζ > 0.15: every grid
+# point above it settled); the figures draw it dash-dotted.
+SAFE_DAMPING = 0.15
 
 
 def map_stats(m):
@@ -153,17 +161,19 @@ def cell_rows(name, m):
     return rows
 
 
-def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out="out/filter_maps",
+def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
          figures=None, t_final=4.0, replot=False) -> dict:
     """Compute, draw and tabulate the maps. Returns the summary dict.
 
-    ``figures``: where the PNGs go; default examples/figures, or ``out``
-    with ``quick`` (so a quick run leaves the committed figures alone).
+    ``figures``: where the PNGs go; default ``out``, so that a run leaves
+    the committed figures (``COMMITTED``) alone.
     ``replot``: read the maps from ``out``'s .npz instead of computing them
     (the timings then are those of the run that wrote them).
     """
     n = 6 if quick else int(grid)
-    figures = figures or (out if quick else "examples/figures")
+    figures = figures or out
+    if quick and os.path.abspath(figures) == COMMITTED:
+        raise ValueError("figures: a quick run's 6 × 6 maps would replace the committed 20 × 20 ones")
     unknown = [k for k in maps if k not in PARAMETERS]
     if unknown:
         raise ValueError(f"unknown map(s) {unknown}; maps are {list(PARAMETERS)}")
@@ -204,11 +214,12 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out="out/filter_ma
                   f"{stats['settles']} settle, {stats['chatter']} chatter, "
                   f"{stats['no_contact']} do not hold the wall, {stats['diverged']} diverge; "
                   f"{stats['predicted_to_settle']} predicted to settle, "
-                  f"prediction matches {100 * stats['match']:.1f} %", flush=True)
+                  f"prediction matches {100 * stats['match']:.1f} %; "
+                  f"{time.perf_counter() - start_all:.0f} s elapsed", flush=True)
             drawn.append(m)
             titles.append(f"{FILTER_TITLES[f_name]}, vs {u.MAP_AXES[y_name].label}")
             marks.append(paper_marks(y_name, mx11)[f_name])
-        fig = plot_filter_maps(drawn, titles, marks)
+        fig = plot_filter_maps(drawn, titles, marks, damping=SAFE_DAMPING)
         fig.suptitle(f"Paper scenario, {t_final:g} s: chatter and tracking over the filter and "
                      f"{u.MAP_AXES[y_name].label}", fontsize=13)
         path = os.path.join(figures, f"filter_map_{name}.png")
@@ -238,21 +249,26 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out="out/filter_ma
     return summary
 
 
-def _parse(argv):
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--maps", nargs="+", default=list(PARAMETERS), choices=list(PARAMETERS))
+    p.add_argument("--maps", nargs="+", default=list(PARAMETERS), choices=list(PARAMETERS),
+                   help="which maps to compute (default: all)")
     p.add_argument("--grid", type=int, default=20, help="points per axis (default 20)")
     p.add_argument("--quick", action="store_true", help="6 × 6 grids")
-    p.add_argument("--out", default="out/filter_maps")
-    p.add_argument("--figures", default=None,
-                   help="default examples/figures (with --quick: the --out directory)")
-    p.add_argument("--t-final", type=float, default=4.0)
+    p.add_argument("--out", default=OUT,
+                   help="folder for the maps, tables and (by default) figures "
+                        "(default: the repository's out/filter_maps)")
+    p.add_argument("--figures", default=None, help="folder for the figures (default: --out)")
+    p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
+                   help="write the figures into examples/figures (committed, shown in the "
+                        "README): filter_map_<map>.png for each of --maps")
+    p.add_argument("--t-final", type=float, default=4.0, help="horizon [s] of every rollout (default 4)")
     p.add_argument("--replot", action="store_true",
                    help="redraw and retabulate the maps saved in --out, without simulating")
-    return p.parse_args(argv)
+    return p
 
 
 if __name__ == "__main__":
-    a = _parse(sys.argv[1:])
+    a = build_parser().parse_args(sys.argv[1:])
     main(maps=a.maps, grid=a.grid, quick=a.quick, out=a.out, figures=a.figures, t_final=a.t_final,
          replot=a.replot)

@@ -1,13 +1,17 @@
 """Reproduce the simulation study of Section IV (Figs. 3-11) in one go.
 
     python examples/reproduce_section_iv.py [--case B1 ...] [--out DIR] [--t-final S]
+                                            [--refresh-committed]
 
 For every case of ``udejax.section_iv_cases`` this simulates each batch with
 one ``udejax.simulate_batch`` call, draws ``DIR/<case>.png`` with the panels
 the paper's figure caption lists, and collects ``udejax.summary`` and the
 Theorem 1 verdict (``udejax.check_stability``) of every member into
 ``DIR/metrics.csv`` and ``DIR/metrics.md``. The markdown table is printed at
-the end. ``main(...)`` does the same from Python and returns the rows.
+the end. ``main(...)`` does the same from Python and returns the rows. DIR
+defaults to the repository's out/section_iv; ``--refresh-committed`` also
+copies the figures of B1, C1 and D to examples/figures/section_iv_<case>.png,
+the committed ones the README shows.
 
 Zoom windows come from the data: the first contact episode of the case (all
 members together, bounces merged) gives the contact window, the free motion
@@ -25,6 +29,7 @@ import csv
 import math
 import os
 import re
+import shutil
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -40,6 +45,10 @@ from matplotlib.figure import Figure  # noqa: E402
 
 import udejax as u  # noqa: E402
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+OUT = os.path.join(ROOT, "out", "section_iv")  # ignored by git
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED_CASES = ("B1", "C1", "D")  # their figures are committed as section_iv_<case>.png
 DPI = 110
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
 WALL_COLOR = "tab:red"
@@ -383,8 +392,10 @@ def draw_panel(ax, kind, batch, letter, figure, zoom):
     elif kind == "control":
         panel_control(ax, batch, **kw)
     elif kind == "e1_run" and figure == 9:  # Figs. 9a, 10a: approach, contact, free motion
-        panel_error_run(ax, batch, axis=0, window=opening, mask=lambda i: batch.contact[i],
-                        title="zoomed $e_1$ in noncontact phase (contact samples hidden)", **kw)
+        # Whole contact episodes are hidden: hiding only the samples with
+        # f ≠ 0 would leave the flights of chatter drawn as free motion.
+        panel_error_run(ax, batch, axis=0, window=opening, mask=lambda i: episode_mask(batch, i),
+                        title="zoomed $e_1$ in noncontact phase (contact episodes hidden)", **kw)
     elif kind == "e2_run" and figure == 9:  # Figs. 9b, 10b: the whole run
         panel_error_run(ax, batch, axis=1, window=run, mask=None,
                         title="tracking error $e_2$", **kw)
@@ -474,24 +485,48 @@ def _cell(value):
     return str(value)
 
 
+# The tables' units, as the README gives them: (scale from SI, unit) per
+# metric, a per-axis key's suffix _1/_2 aside. metrics.csv keeps SI units.
+DISPLAY_UNITS = {
+    "rms_error": (1e3, "mm"), "max_deformation": (1e3, "mm"), "peak_force": (1.0, "N"),
+    "overshoot_entry": (1.0, "m/s"), "overshoot_exit": (1.0, "m/s"), "error_rate": (1.0, "m/s"),
+    "force_variation": (1.0, "N/s"), "control_rms": (1.0, "N"), "control_peak": (1.0, "N"),
+    "first_contact": (1.0, "s"), "alpha_min": (1.0, "1/s"), "alpha_max": (1.0, "1/s"),
+}
+
+
+def _display(key):
+    """``(scale, header)`` of a row key in the tables."""
+    scale, unit = DISPLAY_UNITS.get(re.sub(r"(_\d)+$", "", key), (1.0, None))
+    return scale, key if unit is None else f"{key} [{unit}]"
+
+
 def markdown_table(rows):
-    """The rows as a markdown table (every key of the first row, in order)."""
+    """The rows as a markdown table (every key of the first row, in order),
+    in the README's units (``DISPLAY_UNITS``), each header with its unit."""
     if not rows:
         return "(no rows)\n"
     keys = list(rows[0])
     for row in rows[1:]:
         keys += [k for k in row if k not in keys]
-    lines = ["| " + " | ".join(keys) + " |", "|" + "|".join("---" for _ in keys) + "|"]
-    lines += ["| " + " | ".join(_cell(row.get(k, "")) for k in keys) + " |" for row in rows]
+    shown = {k: _display(k) for k in keys}
+    lines = ["| " + " | ".join(shown[k][1] for k in keys) + " |", "|" + "|".join("---" for _ in keys) + "|"]
+    lines += ["| " + " | ".join(_cell(_scaled(row.get(k, ""), shown[k][0])) for k in keys) + " |"
+              for row in rows]
     return "\n".join(lines) + "\n"
 
 
+def _scaled(value, scale):
+    if isinstance(value, float) and scale != 1.0:
+        return value * scale
+    return value
+
+
 UNITS_NOTE = (
-    "Units: rms_error [m] (noncontact phase), max_deformation [m], peak_force [N], "
-    "overshoot_entry/exit [m/s], control_rms/peak [N], first_contact [s] (the others: see "
-    "udejax/_metrics.py); alpha_min/alpha_max [1/s]: Theorem 1's conditions need "
-    "alpha_min ≤ α ≤ alpha_max (thm1_feasible: some α works); suffix _1/_2: axis. "
-    "NaN: the member diverged."
+    "Units as in each header (rms_error over the noncontact phase; the others: see "
+    "udejax/_metrics.py); metrics.csv has the same columns in SI units (m, m/s, N, s). "
+    "alpha_min/alpha_max: Theorem 1's conditions need alpha_min ≤ α ≤ alpha_max "
+    "(thm1_feasible: some α works); suffix _1/_2: axis. NaN: the member diverged."
 )
 
 
@@ -516,10 +551,11 @@ def write_tables(rows, out):
 
 
 class Progress:
-    """A tiny case-by-case progress line on stderr: ``[3/8] C1 ...  12.3 s``."""
+    """A case-by-case progress line on stderr: ``[3/8] ###..... C1 ...  12.3 s
+    (30 s elapsed)``."""
 
     def __init__(self, total, quiet=False):
-        self.total, self.quiet, self.done = total, quiet, 0
+        self.total, self.quiet, self.done, self.t0 = total, quiet, 0, time.perf_counter()
 
     def start(self, name):
         if not self.quiet:
@@ -530,7 +566,8 @@ class Progress:
     def finish(self, seconds, detail=""):
         self.done += 1
         if not self.quiet:
-            sys.stderr.write(f"{seconds:5.1f} s{detail}\n")
+            elapsed = time.perf_counter() - self.t0
+            sys.stderr.write(f"{seconds:5.1f} s{detail} ({elapsed:.0f} s elapsed)\n")
             sys.stderr.flush()
 
 
@@ -543,8 +580,16 @@ def measure_and_draw(case, batches, trajs, path):
     return rows, measured, plot_case(case, batches, path)
 
 
-def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
+def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False,
+         progress=None) -> dict:
     """Reproduce the cases (names, default all) of Section IV into ``out``.
+
+    ``quiet``: print no table or summary; ``progress``: the per-case lines
+    on stderr (default: unless ``quiet``).
+
+    ``refresh_committed``: also copy the figures of ``COMMITTED_CASES`` that
+    were run to ``COMMITTED/section_iv_<case>.png``, the ones the README
+    shows (16 s runs only).
 
     The main thread simulates the cases in turn; one worker thread computes
     each case's metrics and draws its figure meanwhile (a rollout keeps one
@@ -563,14 +608,16 @@ def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
     unknown = [n for n in names if n not in all_cases]
     if unknown:
         raise ValueError(f"unknown case(s) {unknown}; cases are {list(all_cases)}")
+    if refresh_committed and t_final != 16.0:
+        raise ValueError(f"refresh_committed: the committed figures are of 16 s runs, got t_final = {t_final:g}")
     os.makedirs(out, exist_ok=True)
-    progress = Progress(len(names), quiet)
+    bar = Progress(len(names), quiet if progress is None else not progress)
     jobs, figures = [], []
     timings = {"simulate": 0.0, "metrics": 0.0, "plot": 0.0, "per_case": {}}
     with ThreadPoolExecutor(max_workers=1) as worker:
         for name in names:
             case = all_cases[name]
-            progress.start(name)
+            bar.start(name)
             t0 = time.perf_counter()
             batches, trajs = simulate_case(case)
             seconds = time.perf_counter() - t0
@@ -580,9 +627,9 @@ def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
             timings["simulate"] += seconds
             timings["per_case"][name] = seconds
             diverged = sum(int(b.diverged.sum()) for b in batches)
-            progress.finish(seconds, "  simulated" + (f", {diverged} diverged" if diverged else ""))
+            bar.finish(seconds, "  simulated" + (f", {diverged} diverged" if diverged else ""))
         t1 = time.perf_counter()
-        if not quiet:
+        if not bar.quiet:
             sys.stderr.write(f"[{len(names)}/{len(names)}] {'#' * len(names)} "
                              "finishing metrics, figures and tables ... ")
         rows = []
@@ -594,22 +641,36 @@ def main(cases=None, out="out/section_iv", t_final=16.0, quiet=False) -> dict:
     table = write_tables(rows, out)
     timings["finish"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - start_all
-    if not quiet:
+    if not bar.quiet:
         sys.stderr.write(f"{timings['finish']:5.1f} s\n")
+    if not quiet:
         print(table)
         print(UNITS_NOTE)
         print(f"\nwrote {len(figures)} figures, metrics.csv and metrics.md to {out} in "
               f"{timings['total']:.1f} s (simulation {timings['simulate']:.1f} s; metrics "
               f"{timings['metrics']:.1f} s and figures {timings['plot']:.1f} s alongside)")
+    if refresh_committed:
+        for name in (n for n in names if n in COMMITTED_CASES):
+            dest = os.path.join(COMMITTED, f"section_iv_{name}.png")
+            shutil.copyfile(os.path.join(out, f"{name}.png"), dest)
+            print(f"rewrote {os.path.relpath(dest, ROOT)} (committed)")
     return {"rows": rows, "timings": timings, "figures": figures, "out": out}
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--case", nargs="+", default=None, metavar="NAME",
                         help="cases to run (B1 B2 C1 C2 C3 C4 D E; default: all)")
-    parser.add_argument("--out", default="out/section_iv",
-                        help="output folder (default: out/section_iv)")
+    parser.add_argument("--out", default=OUT,
+                        help="output folder (default: the repository's out/section_iv)")
     parser.add_argument("--t-final", type=float, default=16.0, help="horizon [s] (default: 16)")
-    args = parser.parse_args()
-    main(cases=args.case, out=args.out, t_final=args.t_final)
+    parser.add_argument("--refresh-committed", action="store_true",
+                        help="also rewrite examples/figures/section_iv_{B1,C1,D}.png (committed, "
+                             "shown in the README) from this run's figures of those cases")
+    return parser
+
+
+if __name__ == "__main__":
+    args = build_parser().parse_args()
+    main(cases=args.case, out=args.out, t_final=args.t_final,
+         refresh_committed=args.refresh_committed)

@@ -18,7 +18,7 @@ from udejax import _tuning as T
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "tuning"))
 import _cli  # noqa: E402  (the scripts' shared command line)
 
-PROBLEM = T.Problem(target="Kd", horizon=1.8)
+PROBLEM = T.TuningProblem(target="Kd", horizon=1.8)
 STARTS = 2
 
 
@@ -116,13 +116,13 @@ def test_bad_flags_name_the_flag(argv, flag, capsys):
 
 def test_bad_api_arguments_raise_value_error():
     with pytest.raises(ValueError, match="horizon"):
-        T.Problem(horizon=0.0)
+        T.TuningProblem(horizon=0.0)
     with pytest.raises(ValueError, match="unknown parameter 'stiffness'"):
-        T.Problem(tune=("stiffness",))
+        T.TuningProblem(tune=("stiffness",))
     with pytest.raises(ValueError, match="weights.force"):
-        T.Problem(weights=T.Weights(force=-1.0))
+        T.TuningProblem(weights=T.TuningWeights(force=-1.0))
     with pytest.raises(ValueError, match="target"):
-        T.Problem(target="Md")
+        T.TuningProblem(target="Md")
 
 
 def test_frequency_step_shrinks_with_the_horizon():
@@ -130,3 +130,34 @@ def test_frequency_step_shrinks_with_the_horizon():
     scaled by 4 s / horizon beyond 4 s (and left alone below)."""
     assert T.frequency_step_scale(2.0) == 1.0
     assert T.frequency_step_scale(16.0) == pytest.approx(0.25)
+
+
+def test_progress_line_counts_and_leaves_out_unknown_terms(capsys):
+    bar = T._Progress(81, True, unit="rollouts")
+    bar.update(8, 1.5, None, 1.4)
+    line = capsys.readouterr().err
+    assert "rollouts 8/81" in line and "J=1.5" in line and "best 1.4" in line
+    assert "nan" not in line and "track" not in line
+    T._Progress(20, True).update(3, 2.0, dict(track=1e-7, force=0.5, stab=0.0), 1.9)
+    line = capsys.readouterr().err
+    assert "it 3/20" in line and "track 1e-07 force 0.5 stab 0" in line
+
+
+def test_signatures_and_reprs_use_the_public_names():
+    import inspect
+    import re
+
+    import udejax as u
+
+    text = str(inspect.signature(u.tune_schedule)) + repr(u.TuningProblem())
+    assert "TuningProblem(" in text and "TuningWeights(" in text
+    assert re.search(r"(?<!Tuning)(Problem|Weights)\b", text) is None, text
+
+
+def test_history_says_which_iterates_were_certified(runs):
+    for name in ("straight", "resumed"):
+        r = runs[name]
+        certified = np.array(r.history["certified"])
+        assert certified.shape == np.array(r.history["costs"]).shape == (r.iterations, STARTS)
+        assert certified.dtype == bool
+    np.testing.assert_array_equal(runs["resumed"].history["certified"], runs["straight"].history["certified"])

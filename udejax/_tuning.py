@@ -66,7 +66,7 @@ _PENALTY_POINTS = 4001
 
 
 @dataclasses.dataclass(frozen=True)
-class Weights:
+class TuningWeights:
     """Cost weights: ``w_track`` [1/m²], ``w_force`` [1/N²] (or [1/m²] for the
     deformation), ``w_stab`` (dimensionless). The defaults put the tracking
     and force terms at about 1 each for the paper's schedules."""
@@ -77,7 +77,7 @@ class Weights:
 
 
 @dataclasses.dataclass(frozen=True)
-class Problem:
+class TuningProblem:
     """Static description of one tuning problem (hashable: a jit static arg).
 
     ``target``: "Kd" or "Cd"; ``tune``: names from PARAMETERS; ``horizon``
@@ -89,7 +89,7 @@ class Problem:
     target: str = "Kd"
     tune: tuple = DEFAULT_TUNE
     horizon: float = 16.0
-    weights: Weights = Weights()
+    weights: TuningWeights = TuningWeights()
     force_metric: str = "force"
     margin: float = 0.01
 
@@ -165,13 +165,13 @@ def schedule_params(schedule: Sinusoid) -> dict:
 # ------------------------------------------------------------------ cost
 
 
-def _scenario_of(theta, problem: Problem):
+def _scenario_of(theta, problem: TuningProblem):
     """The paper's scenario with the schedule that θ ``(5,)`` encodes."""
     schedule, _ = decode(theta)
     return problem.base().replace(**{problem.target: schedule})
 
 
-def _trajectory_terms(traj, problem: Problem):
+def _trajectory_terms(traj, problem: TuningProblem):
     """Weighted rollout cost of a trajectory and its terms: ``(J_sim, (track, force, bad))``.
 
     track = ‖noncontact RMS error‖² [m²]; force = peak |f1|² [N²] (or the
@@ -189,12 +189,12 @@ def _trajectory_terms(traj, problem: Problem):
     return j, (track, force, bad)
 
 
-def _rollout_terms(theta, problem: Problem):
+def _rollout_terms(theta, problem: TuningProblem):
     """``_trajectory_terms`` of the rollout at θ ``(5,)``."""
     return _trajectory_terms(simulate(_scenario_of(theta, problem)), problem)
 
 
-def _penalty_term(theta, problem: Problem):
+def _penalty_term(theta, problem: TuningProblem):
     """Theorem 1 penalty at θ: the tuned schedule with the paper's other two, α = exp θ[4]."""
     base = problem.base()
     schedule, alpha = decode(theta)
@@ -203,7 +203,7 @@ def _penalty_term(theta, problem: Problem):
     return stability_penalty(s["Md"], s["Cd"], s["Kd"], alpha, ts, margin=problem.margin)
 
 
-def cost_and_grad(theta, problem: Problem, mode: str = "forward"):
+def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
     """J and ∂J/∂θ at θ ``(5,)`` for one start.
 
     Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
@@ -255,7 +255,7 @@ def _batched_cost(thetas, problem):
     return jax.vmap(one)(thetas)
 
 
-def cost(theta, problem: Problem) -> float:
+def cost(theta, problem: TuningProblem) -> float:
     """J at one θ ``(5,)`` (no gradient), as a float."""
     return float(_batched_cost(jnp.asarray(theta)[None], problem)[0][0])
 
@@ -284,14 +284,14 @@ def frequency_step_scale(horizon: float) -> float:
     return min(1.0, 4.0 / float(horizon))
 
 
-def initial_theta(problem: Problem) -> jax.Array:
+def initial_theta(problem: TuningProblem) -> jax.Array:
     """θ of the paper's schedule, α at its certificate's alpha_best (≈ 500 1/s)."""
     base = problem.base()
     report = check_stability(base.Md, base.Cd, base.Kd, problem.horizon)
     return encode(getattr(base, problem.target), report.alpha_best)
 
 
-def start_points(problem: Problem, starts: int) -> jax.Array:
+def start_points(problem: TuningProblem, starts: int) -> jax.Array:
     """``(starts, 5)``: start 0 is the paper's schedule; the others spread ω
     over factors 2, 1/2, 3, 1/3, ... of the paper's and the other tuned
     parameters over fixed offsets in θ (deterministic)."""
@@ -325,7 +325,9 @@ class TuningResult:
     iterations done; ``rollouts``: rollouts spent (starts × iterations);
     ``stability``: the tuned schedule's certificate (feasible, alpha_min,
     alpha_max, alpha_best, margin); ``history``: per iteration, the cost of
-    every start ``(iterations, starts)`` and the best so far;
+    every start ``costs (iterations, starts)``, whether each iterate had a
+    zero Theorem 1 penalty ``certified (iterations, starts)`` (only those can
+    become the best once one has), and the ``best`` so far;
     ``gradient_mode``; ``seconds``: wall time of the run (resumed runs add up).
     """
 
@@ -384,7 +386,7 @@ def _jsonable(v):
     raise TypeError(type(v).__name__)
 
 
-def certificate(problem: Problem, schedule: Sinusoid) -> dict:
+def certificate(problem: TuningProblem, schedule: Sinusoid) -> dict:
     """``check_stability`` of the tuned schedule with the paper's other two."""
     base = problem.base()
     s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
@@ -395,21 +397,23 @@ def certificate(problem: Problem, schedule: Sinusoid) -> dict:
 
 
 class _Progress:
-    """A one-line progress bar on stderr: iteration, cost terms, best cost."""
+    """A one-line progress bar on stderr: count (``unit``: iterations, or a
+    grid's rollouts), cost, its terms where known, best cost, elapsed time."""
 
-    def __init__(self, total: int, enabled: bool):
-        self.total, self.enabled, self.t0 = total, enabled, time.perf_counter()
+    def __init__(self, total: int, enabled: bool, unit: str = "it"):
+        self.total, self.enabled, self.unit, self.t0 = total, enabled, unit, time.perf_counter()
 
-    def update(self, it: int, j: float, terms: dict, best: float):
+    def update(self, it: int, j: float, terms: dict | None, best: float):
         if not self.enabled:
             return
         n = 24
         done = int(n * it / max(self.total, 1))
         el = time.perf_counter() - self.t0
+        parts = "" if terms is None else (
+            f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) ")
         sys.stderr.write(
-            f"\r[{'#' * done}{'.' * (n - done)}] it {it}/{self.total} J={j:.4g} "
-            f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) "
-            f"best {best:.4g}  {el:.0f}s ")
+            f"\r[{'#' * done}{'.' * (n - done)}] {self.unit} {it}/{self.total} J={j:.4g} "
+            f"{parts}best {best:.4g}  {el:.0f}s ")
         sys.stderr.flush()
 
     def close(self):
@@ -418,14 +422,14 @@ class _Progress:
             sys.stderr.flush()
 
 
-def _config(problem: Problem, starts, learning_rate, mode) -> dict:
+def _config(problem: TuningProblem, starts, learning_rate, mode) -> dict:
     return dict(target=problem.target, tune=list(problem.tune), horizon=problem.horizon,
                 weights=dataclasses.asdict(problem.weights), force_metric=problem.force_metric,
                 margin=problem.margin, starts=starts, learning_rate=learning_rate,
                 gradient_mode=mode)
 
 
-def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int = 4,
+def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, starts: int = 4,
                   learning_rate: float = 0.15, gradient_mode: str = "forward",
                   out: str | None = None, resume: str | None = None,
                   stop_after: int | None = None, progress: bool = True) -> TuningResult:
@@ -464,7 +468,7 @@ def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int 
         thetas = start_points(problem, starts)
         st = dict(thetas=thetas, opt_state=jax.vmap(opt.init)(thetas), iteration=0,
                   best_theta=np.asarray(thetas[0]), best_cost=math.inf, best_terms=None,
-                  best_certified=False, costs=[], best_so_far=[], seconds=0.0,
+                  best_certified=False, costs=[], certified=[], best_so_far=[], seconds=0.0,
                   initial_cost=math.nan, initial_terms=None)
     if out is not None:
         os.makedirs(out, exist_ok=True)
@@ -496,6 +500,7 @@ def tune_schedule(problem: Problem = Problem(), *, steps: int = 20, starts: int 
             thetas = optax.apply_updates(thetas, updates)
             it += 1
             st["costs"].append(j_np.tolist())
+            st["certified"].append(certified.tolist())
             st["best_so_far"].append(st["best_cost"])
             st.update(thetas=thetas, opt_state=opt_state, iteration=it,
                       seconds=time.perf_counter() - t_start)
@@ -535,14 +540,15 @@ def _result(problem, st, theta0, mode, starts, certify: bool) -> TuningResult:
         final_cost=st["best_cost"], cost_terms=st["best_terms"], alpha=float(alpha),
         iterations=st["iteration"], rollouts=st["iteration"] * starts, starts=starts,
         stability=stability, gradient_mode=mode, seconds=float(st["seconds"]),
-        history=dict(costs=st["costs"], best=st["best_so_far"]))
+        history=dict(costs=st["costs"], certified=st["certified"], best=st["best_so_far"]))
 
 
 def _save_state(path, st, config):
     leaves = jax.tree_util.tree_leaves(st["opt_state"])
     meta = dict(config=config, iteration=st["iteration"], best_cost=st["best_cost"],
                 best_terms=st["best_terms"], best_certified=st["best_certified"],
-                costs=st["costs"], best_so_far=st["best_so_far"], seconds=st["seconds"],
+                costs=st["costs"], certified=st["certified"], best_so_far=st["best_so_far"],
+                seconds=st["seconds"],
                 initial_cost=st["initial_cost"], initial_terms=st["initial_terms"])
     tmp = os.path.join(path, "state.tmp.npz")
     np.savez(tmp, thetas=np.asarray(st["thetas"]), best_theta=np.asarray(st["best_theta"]),
@@ -557,6 +563,8 @@ def _load_state(path, config, opt, starts):
         raise ValueError(f"resume: no saved state at {file}")
     with np.load(file) as z:
         meta = json.loads(str(z["meta"]))
+        # A state saved before iterates were marked: unknown (None) for each.
+        meta.setdefault("certified", [[None] * len(row) for row in meta["costs"]])
         saved = meta["config"]
         if saved != json.loads(json.dumps(config)):
             diff = sorted(k for k in config if saved.get(k) != json.loads(json.dumps(config))[k])
@@ -586,7 +594,7 @@ class GridResult:
     seconds: float
 
 
-def grid_axes(problem: Problem, n: int) -> dict:
+def grid_axes(problem: TuningProblem, n: int) -> dict:
     """The grid's values per tuned parameter, in θ's coordinates.
 
     amplitude: a/b in (0, 1) evenly (n interior points); frequency: ω0 · [1/4, 8]
@@ -607,7 +615,7 @@ def grid_axes(problem: Problem, n: int) -> dict:
     return axes
 
 
-def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = True) -> GridResult:
+def grid_search(problem: TuningProblem, n: int, *, batch: int = 8, progress: bool = True) -> GridResult:
     """Evaluate J on an ``n^k`` grid of the k tuned parameters (vmapped batches).
 
     α is not a grid axis: each point takes the least penalty over 25
@@ -624,7 +632,7 @@ def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = Tr
     alphas = np.log(np.logspace(0, 5, 25))
     t0 = time.perf_counter()
     best_j, best_k = math.inf, 0
-    bar = _Progress(len(pts), progress)
+    bar = _Progress(len(pts), progress, unit="rollouts")
     for s in range(0, len(pts), batch):
         chunk = pts[s:s + batch]
         pad = np.concatenate([chunk, np.tile(chunk[-1:], (batch - len(chunk), 1))])
@@ -632,8 +640,8 @@ def grid_search(problem: Problem, n: int, *, batch: int = 8, progress: bool = Tr
         k = int(np.argmin(np.where(np.isfinite(j), j, np.inf)))
         if j[k] < best_j:
             best_j, best_k = float(j[k]), s + k
-        bar.update(min(s + batch, len(pts)), float(j[k]),
-                   dict(track=math.nan, force=math.nan, stab=math.nan), best_j)
+        # The grid's cost comes without its terms: show none rather than NaN.
+        bar.update(min(s + batch, len(pts)), float(j[k]), None, best_j)
     bar.close()
     schedule, _ = decode(jnp.asarray(pts[best_k]))
     return GridResult(schedule_params(schedule), best_j, len(pts), time.perf_counter() - t0)
@@ -653,7 +661,7 @@ def _grid_cost(thetas, log_alphas, problem):
 # ----------------------------------------------------- gradient benchmark
 
 
-def measure_gradient_modes(problem: Problem, starts: int = 1, repeats: int = 1) -> dict:
+def measure_gradient_modes(problem: TuningProblem, starts: int = 1, repeats: int = 1) -> dict:
     """Seconds per call (after compiling) and to compile, for J and ∂J/∂θ at
     ``starts`` points, in forward (jacfwd) and reverse (checkpointed grad) mode.
     Also the largest relative difference of the two gradients."""

@@ -76,15 +76,27 @@ def plot_trajectory(traj, scenario, title: str | None = None):
 
 def plot_convergence(result, grid_cost: float | None = None):
     """J per iteration for every start, the best so far, the paper's J (and
-    the grid's best); returns the matplotlib Figure."""
+    the grid's best); returns the matplotlib Figure.
+
+    Iterates with a non-zero Theorem 1 penalty are marked with a cross: the
+    best-so-far line passes over them even where their J is lower, since a
+    certified iterate is preferred to any uncertified one."""
     import matplotlib.pyplot as plt
 
     costs = np.asarray(result.history["costs"], float)
+    # None (a run saved before iterates were marked) counts as certified: no mark.
+    certified = np.array([[c is not False for c in row] for row in
+                          result.history.get("certified", [[None] * costs.shape[1]] * costs.shape[0])])
     it = np.arange(costs.shape[0])
     fig, ax = plt.subplots(figsize=(7, 4.5), constrained_layout=True)
     for k in range(costs.shape[1]):
-        ax.plot(it, costs[:, k], lw=1, alpha=0.7, label=f"start {k}")
-    ax.plot(it, result.history["best"], "k", lw=2, label="best so far (certified)")
+        line, = ax.plot(it, costs[:, k], lw=1, alpha=0.7, label=f"start {k}")
+        off = ~certified[:, k]
+        ax.plot(it[off], costs[off, k], "x", color=line.get_color(), ms=6, mew=1.5)
+    if (~certified).any():
+        ax.plot([], [], "x", color="0.3", ms=6, mew=1.5,
+                label="not certified (Theorem 1 penalty > 0)")
+    ax.plot(it, result.history["best"], "k", lw=2, label="best so far (certified first)")
     ax.axhline(result.initial_cost, color="tab:red", ls="--", lw=1, label="paper's schedule")
     if grid_cost is not None:
         ax.axhline(grid_cost, color="tab:green", ls=":", lw=1.5, label="grid search best")
@@ -93,6 +105,22 @@ def plot_convergence(result, grid_cost: float | None = None):
     ax.grid(alpha=0.3, which="both")
     ax.legend(fontsize=8)
     return fig
+
+
+_SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
+
+
+def _parameter_lines(result) -> list:
+    """The before/after box: each schedule parameter and α with its unit, and J."""
+    from ._tuning import PARAMETERS
+
+    unit = _SCHEDULE_UNITS[result.target]
+    units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
+    lines = [f"{k} [{units[k]}]: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
+             for k in PARAMETERS]
+    return lines + [f"J [-]: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
+                    f"certified: {result.stability['feasible']} (alpha in "
+                    f"[{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}] 1/s)"]
 
 
 def plot_before_after(result):
@@ -104,7 +132,6 @@ def plot_before_after(result):
 
     from ._scenario import paper_scenario
     from ._simulate import simulate
-    from ._tuning import PARAMETERS
 
     base = paper_scenario(t_final=result.horizon)
     runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
@@ -125,16 +152,11 @@ def plot_before_after(result):
     ax[0, 1].set(xlabel="t [s]", ylabel="$e_1$ [mm]", title="(b) $e_1$, noncontact phase")
     ax[0, 2].set(xlabel="t [s]", ylabel="$e_2$ [mm]", title="(c) $e_2$, noncontact phase")
     ax[1, 0].set(xlabel="t [s]", ylabel="$f_1$ [N]", title="(d) normal contact force")
-    unit = "N/m" if result.target == "Kd" else "N s/m"
+    unit = _SCHEDULE_UNITS[result.target]
     ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
     a = ax[1, 2]
     a.axis("off")
-    lines = [f"{k}: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
-             for k in PARAMETERS]
-    lines += [f"J: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
-              f"certified: {result.stability['feasible']} "
-              f"(alpha in [{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}])"]
-    a.text(0.0, 0.9, "\n".join(lines), va="top", family="monospace", fontsize=9)
+    a.text(0.0, 0.9, "\n".join(_parameter_lines(result)), va="top", family="monospace", fontsize=9)
     for a in ax.flat[:5]:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)
@@ -156,7 +178,7 @@ def _cell_edges(values):
     return np.exp(np.concatenate([[2 * v[0] - mid[0]], mid, [2 * v[-1] - mid[-1]]]))
 
 
-def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1):
+def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.15):
     """Chatter and tracking heatmaps of ``FilterMap``s, one row per map.
 
     Left: ``rebounds`` (re-strikes of the wall per contact phase after the
@@ -166,7 +188,9 @@ def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1)
     contact loop loses stability (growth = 0), solid for the two-axis model,
     dashed for the normal axis alone; dotted where the same loop off the
     wall does (free_growth = 0); dash-dotted where the least-damped mode in
-    contact has the damping ratio ``damping`` (None: no such line).
+    contact has the damping ratio ``damping`` (None: no such line); the
+    default 0.15 is the margin the filter guide asks for (every simulated
+    contact with ζ above it settled).
     ``titles``: one string per map. ``marks``: per map, a list of
     ``(x, y, label)`` points to mark (the paper's settings). Both axes are
     logarithmic. Returns the matplotlib Figure.
@@ -231,7 +255,7 @@ def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.1)
                plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls=":", label="same loop off the wall")]
     if damping is not None:
         handles.append(plt.Line2D([], [], color=_BOUNDARY, lw=1.3, ls="-.",
-                                  label=f"contact-mode damping ratio {damping:g}"))
+                                  label=f"contact-mode damping ratio ζ = {damping:g}"))
     handles.append(plt.Line2D([], [], marker="*", ms=12, mec="black", mfc="gold", ls="none",
                               label="the paper's settings"))
     fig.legend(handles=handles, loc="outside lower center", ncol=4, fontsize=9)

@@ -1,0 +1,164 @@
+"""Figures and tables say what they show: drawn from small made-up inputs, no rollouts."""
+
+import importlib.util
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _script(relpath):
+    name = "figure_" + relpath.replace("/", "_").removesuffix(".py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / relpath)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(autouse=True)
+def _close_figures():
+    yield
+    plt.close("all")
+
+
+def test_robustness_colours_the_monte_carlo_by_wall_stiffness_and_the_rate_rises_upward():
+    rob = _script("examples/robustness.py")
+    rng = np.random.default_rng(0)
+    rows = [dict(payload=p, stiffness=k, **{f"{c}_{m}": v for c in rob.CONTROLLERS
+                                             for m, v in (("rms", 1e-3 * k / 300), ("peak_force", 1.0),
+                                                          ("diverged", False))})
+            for p, k in zip(rng.uniform(0, 1, 6), [300.0, 500.0, 900.0, 1500.0, 2200.0, 3000.0])]
+    periods = np.array([1e-4, 1e-3, 5e-3])  # 10000, 1000, 200 Hz
+    diverged = np.array([[False, False], [True, False], [True, True]])
+    fig = rob.plot_studies(np.array([0.0, 1.0]), {c: np.array([1e-4, 2e-4]) for c in rob.CONTROLLERS},
+                           rows, np.array([1e-4, 1e-2]), periods, diverged, np.zeros_like(diverged))
+    labels = [a.get_ylabel() for a in fig.axes]
+    assert labels.count("wall stiffness k_w [N/m]") == 2  # a colour bar beside each Monte Carlo panel
+    monte_carlo = [a for a in fig.axes if a.get_title().startswith("Monte Carlo")]
+    assert len(monte_carlo) == 2
+    for a in monte_carlo:
+        assert len(a.collections) == 2  # one scatter per controller
+        for points in a.collections:
+            # Each point's colour is its wall's stiffness, not the controller's.
+            np.testing.assert_allclose(np.sort(points.get_array()), [300, 500, 900, 1500, 2200, 3000])
+    grid = next(a for a in fig.axes if a.get_ylabel() == "controller rate [Hz]")
+    rates = [float(t.get_text()) for t in grid.get_yticklabels()]
+    assert rates == [200.0, 1000.0, 10000.0]  # bottom to top
+    image = grid.get_images()[0].get_array()
+    np.testing.assert_array_equal(image[0], [1.0, 1.0])  # the bottom row is 200 Hz, all diverged
+
+
+def _filter_map(damping):
+    """A 3 × 3 map whose contact-mode damping is ``damping`` (ny, nx)."""
+    import udejax as u
+
+    shape = damping.shape
+    zeros, ones = np.zeros(shape), np.ones(shape)
+    return u.FilterMap(
+        x_name="T", y_name="kw", x_values=np.array([1e-4, 1e-3, 1e-2]), y_values=np.array([1e2, 1e3, 1e4]),
+        rebounds=np.where(damping < 0.15, 5.0, 0.0), ripple=zeros, frequency=zeros, steady_time=ones,
+        rms_error=np.full(shape + (2,), 1e-3), noncontact_rms=np.full(shape + (2,), 1e-3),
+        diverged=zeros.astype(bool), stable=ones.astype(bool), growth=-ones, damping=damping,
+        mode_frequency=ones, free_growth=-ones, max_step=ones, normal_growth=-ones,
+        times=np.array([1.6]), t_final=4.0, dt=1e-4, seconds=0.0)
+
+
+def test_filter_maps_draw_the_guides_damping_margin():
+    from udejax.plotting import plot_filter_maps
+
+    damping = np.array([[0.05, 0.1, 0.2], [0.1, 0.14, 0.3], [0.2, 0.3, 0.4]])
+    fig = plot_filter_maps([_filter_map(damping)])
+    labels = [t.get_text() for t in fig.legends[0].get_texts()]
+    assert "contact-mode damping ratio ζ = 0.15" in labels  # the guide's rule, not 0.1
+    levels = {float(lv) for a in fig.axes for c in a.collections if hasattr(c, "levels") for lv in c.levels}
+    assert 0.15 in levels and 0.1 not in levels
+
+
+def test_convergence_marks_the_uncertified_iterates():
+    from types import SimpleNamespace
+
+    from udejax.plotting import plot_convergence
+
+    costs = [[2.0, 1.8], [1.5, 1.2], [1.4, 1.0]]
+    certified = [[True, True], [True, False], [True, False]]
+    result = SimpleNamespace(history=dict(costs=costs, certified=certified, best=[1.8, 1.5, 1.4]),
+                             initial_cost=2.0, target="Kd", tune=("amplitude",), horizon=4.0)
+    ax = plot_convergence(result).axes[0]
+    crosses = [ln for ln in ax.get_lines() if ln.get_marker() == "x" and len(ln.get_xdata())]
+    assert len(crosses) == 1  # start 1 only
+    np.testing.assert_array_equal(crosses[0].get_xdata(), [1, 2])
+    np.testing.assert_array_equal(crosses[0].get_ydata(), [1.2, 1.0])
+    assert any("not certified" in t.get_text() for t in ax.get_legend().get_texts())
+
+
+def test_before_after_box_gives_every_number_a_unit():
+    from types import SimpleNamespace
+
+    from udejax.plotting import _parameter_lines
+
+    params = dict(amplitude=10.0, frequency=1.571, offset=20.0, phase=0.0)
+    result = SimpleNamespace(target="Cd", initial_params=params, params=params, initial_cost=1.9,
+                             final_cost=1.2, stability=dict(feasible=True, alpha_min=0.7, alpha_max=999.5))
+    lines = _parameter_lines(result)
+    assert lines[:4] == ["amplitude [N s/m]: paper 10 -> tuned 10", "frequency [rad/s]: paper 1.571 -> tuned 1.571",
+                         "offset [N s/m]: paper 20 -> tuned 20", "phase [rad]: paper 0 -> tuned 0"]
+    assert lines[4].startswith("J [-]") and lines[5].endswith("1/s)")
+
+
+def test_filter_map_marks_give_the_time_constant_in_seconds():
+    fm = _script("examples/filter_maps.py")
+    for y_name in ("kw", "mismatch", "Md"):
+        for marks in fm.paper_marks(y_name, 2.52).values():
+            assert all(label.endswith(" s") for _, _, label in marks), marks
+
+
+class _Batch:
+    """What the reproduction's panels read of a batch: one member whose
+    contact on [1.0, 1.5] s chatters (flights off the wall every 50 ms)."""
+
+    def __init__(self):
+        self.t = np.arange(0.0, 3.0, 1e-3)[None]
+        t = self.t[0]
+        episode = (t >= 1.0) & (t <= 1.5)
+        self.contact = (episode & ((t * 1e3).astype(int) % 50 < 30))[None]
+        self.e = np.stack([np.sin(t), np.cos(t)], axis=-1)[None] * 1e-3
+        self.diverged = np.array([False])
+        self.impacts = np.array([10])
+        self.impacts_per_contact = np.array([10.0])
+        self.show_peak_control = False
+
+    def __len__(self):
+        return 1
+
+    def label(self, i):
+        return "member"
+
+
+def test_section_iv_noncontact_panel_hides_the_flights_of_chatter():
+    rep = _script("examples/reproduce_section_iv.py")
+    batch = _Batch()
+    fig, ax = plt.subplots()
+    rep.draw_panel(ax, "e1_run", batch, "a", figure=9, zoom=((0.8, 1.8), (1.5, 3.0), (0.0, 3.0)))
+    assert "contact episodes hidden" in ax.get_title()
+    line = next(ln for ln in ax.get_lines() if ln.get_label().startswith("member"))
+    t, v = np.asarray(line.get_xdata()), np.asarray(line.get_ydata(), float)
+    flights = (t > 1.0) & (t < 1.5) & ~np.isin(t, batch.t[0][batch.contact[0]])
+    assert flights.any() and np.isnan(v[flights]).all()  # no free motion drawn inside the episode
+    assert np.isfinite(v[(t < 0.9) | (t > 1.6)]).all()
+
+
+def test_section_iv_table_is_in_the_readmes_units():
+    rep = _script("examples/reproduce_section_iv.py")
+    row = dict(case="B1", label="K_d = 10", rms_error_1=0.000764, rms_error_2=3.63e-5, max_deformation=0.000844,
+               peak_force=0.844, overshoot_entry_1=0.271, impacts_per_contact=2.0, thm1_feasible=True)
+    header, _, values = rep.markdown_table([row]).splitlines()
+    assert header == ("| case | label | rms_error_1 [mm] | rms_error_2 [mm] | max_deformation [mm] | "
+                      "peak_force [N] | overshoot_entry_1 [m/s] | impacts_per_contact | thm1_feasible |")
+    assert values == "| B1 | K_d = 10 | 0.764 | 0.0363 | 0.844 | 0.844 | 0.271 | 2 | yes |"
