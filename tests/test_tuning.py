@@ -55,7 +55,10 @@ def test_steps_lower_cost_from_paper_schedule(runs):
     r = runs["straight"]
     assert r.initial_params == {"amplitude": 10.0, "frequency": pytest.approx(np.pi / 2),
                                 "offset": 20.0, "phase": 0.0}
-    assert r.initial_cost == pytest.approx(T.cost(T.initial_theta(PROBLEM), PROBLEM), rel=1e-12)
+    # The run's cost comes from a batch of starts, this one from a single
+    # rollout: a block that one start takes across a contact switch is
+    # redone for the whole batch, which moves the last digits only.
+    assert r.initial_cost == pytest.approx(T.cost(T.initial_theta(PROBLEM), PROBLEM), rel=1e-10)
     assert r.final_cost < 0.97 * r.initial_cost
     # The reported final cost is the cost of the reported parameters.
     theta = T.encode(r.schedule(), r.alpha)

@@ -189,17 +189,26 @@ def _integrate(
         rec["t"] = t
         return rec
 
-    def step(y, inputs):
+    def trial(y, groups):
         # groups: (shared, per_member), each (3, rows[, B]): the time terms
         # at t, t + dt/2 and t + dt.
-        _, groups = inputs
         terms = tuple(
             _rows(layout, *(None if g is None else g[i] for g in groups)) for i in range(3)
         )
         return _kernel.rk4_step(k, terms, y, dt, split)
 
+    def step(carry, inputs):
+        y, suspect = carry
+        y, flag = trial(y, inputs[1])
+        return (y, suspect | jnp.any(flag)), None
+
     def split_step(y, inputs):
-        return _kernel.split_step(k, terms_at, y, inputs[0], dt, split), None
+        # Each step again, and those that may cross a switch split there.
+        t, groups = inputs
+        y_try, flag = trial(y, groups)
+        return jax.lax.cond(jnp.any(flag),
+                            lambda v: _kernel.split_step(k, terms_at, v, t, dt, split),
+                            lambda _: y_try, y), None
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
@@ -212,13 +221,13 @@ def _integrate(
         per_step = tuple(None if g is None else jnp.stack([g[0:-1:2], g[1::2], g[2::2]], axis=1)
                          for g in groups)
         inputs = (ts[0:-1:2], per_step)
-        y_new, suspect = jax.lax.scan(step, y, inputs)
+        (y_new, suspect), _ = jax.lax.scan(step, (y, jnp.zeros((), bool)), inputs)
         # A block in which some step may have crossed a contact switch is
-        # redone with those steps split at the switch (_events.py). Few
+        # redone, with those steps split at the switch (_events.py). Few
         # blocks are, so the common path pays one branch per block, not per
-        # step.
+        # step (measured: a branch per step cost a third more).
         if events:
-            y_new = jax.lax.cond(jnp.any(suspect),
+            y_new = jax.lax.cond(suspect,
                                  lambda v: jax.lax.scan(split_step, v, inputs)[0],
                                  lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
