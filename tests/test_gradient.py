@@ -36,7 +36,10 @@ def test_forward_gradient_matches_jacfwd_and_finite_differences_and_compiles_onc
     assert len(TRACES) == traced, "forward_gradient traced make_scenario again for new values"
     assert _gradient._forward_gradient._cache_size() == compiled
     for q, v, g in ((p, value, grad), (p2, value2, grad2)):
-        np.testing.assert_allclose(v, direct(q), rtol=1e-12)
+        # forward_gradient rolls out a batch: a block that one tangent member
+        # takes across a contact switch is redone for all, which moves the
+        # last digits only.
+        np.testing.assert_allclose(v, direct(q), rtol=1e-10)
         np.testing.assert_allclose(g, ref(q), rtol=1e-9, atol=1e-12)
     assert not np.allclose(grad, grad2, rtol=1e-3)  # the second call did not return the first's
     h = 1e-5

@@ -58,6 +58,7 @@ def test_the_readme_has_python_blocks():
     assert len(readme_python_blocks()) >= 2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("index", range(len(readme_python_blocks())))
 def test_readme_block_runs_as_written(index, tmp_path):
     """Each block on its own, as a user would paste it into a fresh

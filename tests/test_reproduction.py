@@ -13,6 +13,8 @@ import pytest
 
 import udejax as u
 
+pytestmark = pytest.mark.slow  # compiles every case of Section IV
+
 
 def _run(case, t_final):
     """Metrics of every member of a case, batch by batch: dict of (B, ...) arrays."""
@@ -183,3 +185,20 @@ def test_B1_contact_settles_after_a_bounce(runs):
     arm strikes the wall twice per contact phase (one bounce), then stays."""
     per_contact = runs["B1"]["impacts_per_contact"]
     assert ((per_contact > 1) & (per_contact <= 3)).all()
+
+
+def test_D_internal_model_in_contact_tracks_from_the_literal_start():
+    """(33) from the zero start that the paper's equations imply, 4 s: the
+    narrow and middle bands (T2 = 0.1, 10) reach the wall near 1.59 s and
+    settle on it with under 1 N, as the first-order filter does; the widest
+    band (T2 = 1000) chatters like Butterworth T1 = 0.001. The narrowest
+    band tracks worse than T2 = 10 ("if the bandwidth is selected as a small
+    value ... the tracking error is increased")."""
+    batch = u.section_iv_cases(t_final=4.0)["D"].batches[1]
+    traj = u.simulate_batch([s for _, s in batch])
+    m = {k: np.asarray(v) for k, v in u.summary(traj, batch[0][1].wall).items()}
+    assert not m["diverged"].any()
+    np.testing.assert_allclose(m["first_contact"], 1.59, atol=0.015)
+    assert (m["peak_force"][:2] < 1.0).all() and (m["impacts_per_contact"][:2] <= 3).all()
+    assert m["impacts_per_contact"][2] > 10 and m["peak_force"][2] > 3.0
+    assert m["rms_error"][0, 0] > m["rms_error"][1, 0]

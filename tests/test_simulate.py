@@ -153,16 +153,17 @@ def _cost(p, t_final=2.5):
     return 1e4 * jnp.mean(tr.e**2) + 0.1 * jnp.mean(tr.f**2)
 
 
+@pytest.mark.slow
 def test_gradients_match_central_finite_differences():
     p = jnp.array([10.0, np.pi / 2, 0.5])
     cost = jax.jit(_cost)
     h = 1e-5
     fd = np.array([(cost(p + h * e) - cost(p - h * e)) / (2 * h) for e in np.eye(3)])
     rev = np.asarray(jax.jit(jax.grad(_cost))(p))
-    fwd = np.asarray(jax.jit(jax.jacfwd(_cost))(p))
     assert np.all(np.abs(fd) > 1e-5)  # every parameter matters to the cost
     np.testing.assert_allclose(rev, fd, rtol=1e-4)
-    np.testing.assert_allclose(fwd, fd, rtol=1e-4)
+    # Forward mode (jax.jacfwd) is checked against the same differences by
+    # tests/test_gradient.py, through forward_gradient.
 
 
 def test_float32_rollout_and_its_error(paper):

@@ -33,6 +33,7 @@ def runs(tmp_path_factory):
     return dict(straight=straight, first=first, resumed=resumed, dir_a=a, dir_b=b)
 
 
+@pytest.mark.slow
 def test_gradient_matches_finite_differences():
     # α = 0.2 1/s is below the paper's alpha_min (0.43), so the Theorem 1
     # penalty is active too and all three terms enter the gradient.
@@ -51,6 +52,7 @@ def test_gradient_matches_finite_differences():
     assert float(g[0, 2]) == 0.0 and float(g[0, 3]) == 0.0
 
 
+@pytest.mark.slow
 def test_steps_lower_cost_from_paper_schedule(runs):
     r = runs["straight"]
     assert r.initial_params == {"amplitude": 10.0, "frequency": pytest.approx(np.pi / 2),

@@ -6,6 +6,7 @@ unmodelled change of M_x, C_x and G_x that the UDE must absorb.
 
 import jax
 import numpy as np
+import pytest
 
 import udejax as u
 
@@ -37,6 +38,7 @@ def test_payload_and_friction_batch_like_a_loop():
     assert np.abs(np.asarray(sw.x[0] - sw.x[1])).max() > 1e-6  # members differ
 
 
+@pytest.mark.slow
 def test_gradient_reaches_the_payload():
     base = u.paper_scenario(t_final=0.1, record_every=100)
 

@@ -40,8 +40,11 @@ independent event-located integration.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 # Points at which g is probed along a suspect step, as fractions of it.
 PROBES = 8
@@ -103,46 +106,71 @@ def suspect(mode, stages, h):
     return flip | graze
 
 
-def locate(probe, mode, g0):
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
+def locate(probe, mode, g0, args):
     """First switch of ``mode`` along a step, as a fraction θ of it.
 
-    ``probe(θ)`` gives ``(δ, push)`` on the step's continuous extension;
-    ``g0`` is g at θ = 0. Returns ``(θ, found)``; θ = 1 where none is found.
+    ``probe(*args, θ)`` gives ``(δ, push)`` on the step's continuous
+    extension; ``g0`` is g at θ = 0. Returns ``(θ, found)``; θ = 1 where
+    none is found. Differentiated implicitly (``_locate_jvp``), not through
+    the search.
     """
-    def scan_grid(j, carry):
-        theta_a, g_a, theta_b, g_b, found, prev_t, prev_g = carry
-        th = jnp.full_like(g0, 1.0) * (j + 1) / PROBES
+    return _bracket_and_refine(lambda th: probe(*args, th), mode, g0)
+
+
+@locate.defjvp
+def _locate_jvp(probe, primals, tangents):
+    # θ solves g(θ, args) = 0, so dθ = -(∂g/∂args · d args) / (∂g/∂θ): one
+    # probe's derivative instead of the search's 14.
+    mode, g0, args = primals
+    d_args = tangents[2]
+    theta, found = locate(probe, mode, g0, args)
+
+    def g(th, a):
+        return switching_value(*probe(*a, th))
+
+    _, dg_args = jax.jvp(lambda a: g(theta, a), (args,), (d_args,))
+    _, dg_theta = jax.jvp(lambda th: g(th, args), (theta,), (jnp.ones_like(theta),))
+    ok = found & (dg_theta != 0)
+    d_theta = jnp.where(ok, -dg_args / jnp.where(ok, dg_theta, 1.0), 0.0)
+    return (theta, found), (d_theta, np.zeros(np.shape(found), jax.dtypes.float0))
+
+
+def _bracket_and_refine(probe, mode, g0):
+    """``locate``'s search: ``probe(θ)`` gives ``(δ, push)``.
+
+    One loop of PROBES + REFINE probes, so that the probe is compiled once:
+    first the grid θ = 1/PROBES, ..., 1, which brackets the first sign
+    change, then Illinois steps (regula falsi that halves the value kept at
+    an end that survived the last step too, so that neither end sticks).
+    """
+    def body(j, carry):
+        theta_a, g_a, theta_b, g_b, found, prev_t, prev_g, last = carry
+        on_grid = j < PROBES
+        th = jnp.where(on_grid, jnp.full_like(g0, 1.0) * (j + 1) / PROBES,
+                       _secant(theta_a, g_a, theta_b, g_b))
         depth, push = probe(th)
         g = switching_value(depth, push)
-        # A bracket needs its left end on the mode's side: a remainder that
-        # starts a rounding error short of the switch it follows is not one.
-        take = (in_contact(depth, push) != mode) & ~found & ((prev_g > 0) == mode)
-        return (jnp.where(take, prev_t, theta_a), jnp.where(take, prev_g, g_a),
-                jnp.where(take, th, theta_b), jnp.where(take, g, g_b), found | take, th, g)
+        same = in_contact(depth, push) == mode
+        # Grid: a bracket needs its left end on the mode's side (a remainder
+        # that starts a rounding error short of the switch it follows is
+        # not one).
+        take = on_grid & ~same & ~found & ((prev_g > 0) == mode)
+        # Illinois: replace the end on the probe's side.
+        refine = ~on_grid & found
+        to_a, to_b = refine & same, refine & ~same
+        g_a_new = jnp.where(take, prev_g, jnp.where(to_a, g, g_a))
+        g_b_new = jnp.where(take | to_b, g, g_b)
+        return (jnp.where(take, prev_t, jnp.where(to_a, th, theta_a)),
+                jnp.where(to_b & (last < 0), 0.5 * g_a_new, g_a_new),
+                jnp.where(take | to_b, th, theta_b),
+                jnp.where(to_a & (last > 0), 0.5 * g_b_new, g_b_new),
+                found | take, th, g,
+                jnp.where(to_a, 1.0, jnp.where(to_b, -1.0, last)))
 
-    # Loops, not unrolled: the probes would otherwise multiply the code
-    # that XLA compiles for every rollout.
     zero, one = jnp.zeros_like(g0), jnp.ones_like(g0)
-    start = (zero, g0, one, g0, jnp.zeros(jnp.shape(g0), bool), zero, g0)
-    theta_a, g_a, theta_b, g_b, found, _, _ = jax.lax.fori_loop(0, PROBES, scan_grid, start)
-
-    def illinois(_, carry):
-        # Regula falsi that halves the value kept at an end that survived
-        # the last step too, so that neither end sticks.
-        theta_a, g_a, theta_b, g_b, last = carry
-        th = _secant(theta_a, g_a, theta_b, g_b)
-        depth, push = probe(th)
-        g = switching_value(depth, push)
-        before = in_contact(depth, push) == mode  # the switch lies after th
-        g_a_new, g_b_new = jnp.where(before, g, g_a), jnp.where(before, g_b, g)
-        return (jnp.where(before, th, theta_a),
-                jnp.where(~before & (last < 0), 0.5 * g_a_new, g_a_new),
-                jnp.where(before, theta_b, th),
-                jnp.where(before & (last > 0), 0.5 * g_b_new, g_b_new),
-                jnp.where(before, 1.0, -1.0) * one)
-
-    theta_a, g_a, theta_b, g_b, _ = jax.lax.fori_loop(
-        0, REFINE, illinois, (theta_a, g_a, theta_b, g_b, zero))
+    start = (zero, g0, one, g0, jnp.zeros(jnp.shape(g0), bool), zero, g0, zero)
+    theta_a, g_a, theta_b, g_b, found, *_ = jax.lax.fori_loop(0, PROBES + REFINE, body, start)
     return jnp.where(found, _secant(theta_a, g_a, theta_b, g_b), 1.0), found
 
 
@@ -159,7 +187,7 @@ def _select(cond, a, b):
     return jax.tree_util.tree_map(lambda u, v: jnp.where(cond, u, v), a, b)
 
 
-def resolve(rk4, probe, y, t, h):
+def resolve(rk4, probe, context, y, t, h):
     """One step of size h [s] from ``y`` at time ``t``, split at contact switches.
 
     ``rk4(y, t, h, mode)`` takes one RK4 step with the contact mode held and
@@ -167,22 +195,41 @@ def resolve(rk4, probe, y, t, h):
     (opaque, for ``probe``), the mode it held (a bool per member) and the
     four ``(δ, δ̇, push)`` triples of ``suspect``. ``mode`` is an int per
     member: 1 in contact, 0 out of it, -1 the wall law's mode at ``y``.
-    ``probe(y, stages_k, h, θ)`` gives ``(δ, push)`` at θ along that step.
-    ``y`` is a pytree whose leaves end in the batch's shape (or are
-    unbatched); ``t`` and ``h`` broadcast against it.
+    ``probe(context, y, stages_k, h, θ)`` gives ``(δ, push)`` at θ along
+    that step; it is a plain function, and ``context`` (a pytree: the loop's
+    constants) is what it needs besides. ``y`` is a pytree whose leaves end
+    in the batch's shape (or are unbatched); ``t`` and ``h`` broadcast
+    against it.
 
     The step is a fixed sequence of 2 MAX_SWITCHES + 1 RK4 steps, written
     once: a *trial* of what is left of the step, in its mode, then, if the
     trial switches, a step *to* the switch, after which the mode flips and
-    the next trial starts. A member whose step is done idles (h = 0).
+    the next trial starts. A member whose step is done idles (h = 0), and
+    a pass in which every member idles is skipped, as is the search in a
+    pass with no suspect trial.
     """
     def stage(_, carry):
         y, t, h_rest, h_to, mode, trial, left = carry
+        # Members with work: a step to a switch, or a trial with some of the
+        # step left. When none has any, the pass is skipped (most steps are
+        # done after the first).
+        busy = ~trial | (h_rest > 0)
+        return jax.lax.cond(jnp.any(busy), work, lambda c: c, carry)
+
+    def work(carry):
+        y, t, h_rest, h_to, mode, trial, left = carry
         h_now = jnp.where(trial, h_rest, h_to)
         y_end, ks, held, stages = rk4(y, t, h_now, mode)
-        g0 = switching_value(stages[0][0], stages[0][2])
-        theta, found = locate(lambda th: probe(y, ks, h_now, th), held, g0)
-        found = found & trial & (left > 0) & suspect(held, stages, h_now)
+        need = trial & (left > 0) & suspect(held, stages, h_now)
+
+        def search(_):
+            g0 = switching_value(stages[0][0], stages[0][2])
+            return locate(probe, held, g0, (context, y, ks, h_now))
+
+        theta, found = jax.lax.cond(
+            jnp.any(need), search,
+            lambda _: (jnp.ones_like(h_now), jnp.zeros(jnp.shape(h_now), bool)), None)
+        found = found & need
         # A trial that does not switch finishes the step (later trials of
         # the h = 0 left idle); one that does is thrown away for a step to
         # the switch. A step to the switch advances to it, flips the mode
@@ -207,9 +254,9 @@ def resolve(rk4, probe, y, t, h):
     return y
 
 
-def event_step(rk4, probe, y, t, h):
+def event_step(rk4, probe, context, y, t, h):
     """``resolve``, behind a trial step in the wall law's mode: the split
     step is taken only if some member's trial is ``suspect``."""
     y_try, _, held, stages = rk4(y, t, h, -jnp.ones((), jnp.int32))
     hit = suspect(held, stages, h)
-    return jax.lax.cond(jnp.any(hit), lambda v: resolve(rk4, probe, v, t, h), lambda _: y_try, y)
+    return jax.lax.cond(jnp.any(hit), lambda v: resolve(rk4, probe, context, v, t, h), lambda _: y_try, y)

@@ -492,7 +492,10 @@ def split_step(k: Constants, terms_at, y, t, dt, split: bool = False):
     per member), since the sub-steps start where the switches are.
     """
     def rk4(v, t_v, h, mode):
-        terms = (terms_at(t_v), terms_at(t_v + 0.5 * h), terms_at(t_v + h))
+        # The three stage times in one evaluation (one copy of the reference
+        # and schedules in the compiled code, and in its derivatives).
+        rows = jax.vmap(terms_at)(jnp.stack([t_v, t_v + 0.5 * h, t_v + h]))
+        terms = tuple(tuple(r[i] for r in rows) for i in range(3))
         return _rk4(k, terms, v, sincos(v), h, split, mode)
 
-    return _events.resolve(rk4, lambda v, ks, h, th: _probe(k, v, ks, h, th), y, t, dt)
+    return _events.resolve(rk4, _probe, k, y, t, dt)

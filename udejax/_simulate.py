@@ -197,18 +197,21 @@ def _integrate(
         )
         return _kernel.rk4_step(k, terms, y, dt, split)
 
-    def step(carry, inputs):
-        y, suspect = carry
+    def step(y, inputs):
         y, flag = trial(y, inputs[1])
-        return (y, suspect | jnp.any(flag)), None
+        return y, (y, jnp.any(flag))
 
-    def split_step(y, inputs):
-        # Each step again, and those that may cross a switch split there.
-        t, groups = inputs
-        y_try, flag = trial(y, groups)
-        return jax.lax.cond(jnp.any(flag),
-                            lambda v: _kernel.split_step(k, terms_at, v, t, dt, split),
-                            lambda _: y_try, y), None
+    def split_step(carry, inputs):
+        # The steps of a block again: up to the first that may cross a
+        # switch, the states already taken; from it on, each step split
+        # at the switches it crosses. (A second copy of the trial step here
+        # would double what XLA compiles for reverse mode.)
+        y, redo = carry
+        t, y_taken, suspect = inputs
+        redo = redo | suspect
+        y = jax.lax.cond(redo, lambda v: _kernel.split_step(k, terms_at, v, t, dt, split),
+                         lambda _: y_taken, y)
+        return (y, redo), None
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
@@ -221,15 +224,17 @@ def _integrate(
         per_step = tuple(None if g is None else jnp.stack([g[0:-1:2], g[1::2], g[2::2]], axis=1)
                          for g in groups)
         inputs = (ts[0:-1:2], per_step)
-        (y_new, suspect), _ = jax.lax.scan(step, (y, jnp.zeros((), bool)), inputs)
+        y_new, (taken, suspect) = jax.lax.scan(step, y, inputs)
         # A block in which some step may have crossed a contact switch is
         # redone, with those steps split at the switch (_events.py). Few
         # blocks are, so the common path pays one branch per block, not per
         # step (measured: a branch per step cost a third more).
         if events:
-            y_new = jax.lax.cond(suspect,
-                                 lambda v: jax.lax.scan(split_step, v, inputs)[0],
-                                 lambda _: y_new, y)
+            redo = (ts[0:-1:2], taken, suspect)
+            y_new = jax.lax.cond(
+                jnp.any(suspect),
+                lambda v: jax.lax.scan(split_step, (v, jnp.zeros((), bool)), redo)[0][0],
+                lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
         # or inf anywhere in the block reaches its end. The last healthy
         # state is held, so no inf/NaN feeds later blocks.
@@ -441,8 +446,8 @@ def _reference_rollout(s: Scenario) -> Trajectory:
 
     def step(carry, _):
         i, y, bad = carry
-        y_new = event_step(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m),
-                           lambda v, ks, h, th: _probe(s, v, ks, h, th), y, i * dt, dt)
+        y_new = event_step(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m), _probe, s, y,
+                           i * dt, dt)
         bad = bad | ~healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
         return (i + 1, y, bad), None
