@@ -45,6 +45,7 @@ import functools
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.custom_batching import custom_vmap
 
 # Points at which g is probed along a suspect step, as fractions of it.
 PROBES = 8
@@ -52,6 +53,25 @@ PROBES = 8
 REFINE = 6
 # Switches resolved within one step; a further one is stepped through.
 MAX_SWITCHES = 2
+
+
+@custom_vmap
+def batch_any(flags):
+    """``jnp.any(flags)``, and under ``jax.vmap`` the any over the mapped
+    members too, unbatched.
+
+    A ``lax.cond`` whose predicate is batched becomes a select that runs
+    both branches for every member: every block of a vmapped rollout would
+    be redone. With this predicate the branch is taken, for all members at
+    once, only where one of them needs it, as in an explicit batch.
+    """
+    return jnp.any(flags)
+
+
+@batch_any.def_vmap
+def _batch_any_vmap(axis_size, in_batched, flags):
+    del axis_size, in_batched
+    return jnp.any(flags), False
 
 
 def in_contact(depth, push):
@@ -214,7 +234,7 @@ def resolve(rk4, probe, context, y, t, h):
         # step left. When none has any, the pass is skipped (most steps are
         # done after the first).
         busy = ~trial | (h_rest > 0)
-        return jax.lax.cond(jnp.any(busy), work, lambda c: c, carry)
+        return jax.lax.cond(batch_any(busy), work, lambda c: c, carry)
 
     def work(carry):
         y, t, h_rest, h_to, mode, trial, left = carry
@@ -227,7 +247,7 @@ def resolve(rk4, probe, context, y, t, h):
             return locate(probe, held, g0, (context, y, ks, h_now))
 
         theta, found = jax.lax.cond(
-            jnp.any(need), search,
+            batch_any(need), search,
             lambda _: (jnp.ones_like(h_now), jnp.zeros(jnp.shape(h_now), bool)), None)
         found = found & need
         # A trial that does not switch finishes the step (later trials of
@@ -259,4 +279,5 @@ def event_step(rk4, probe, context, y, t, h):
     step is taken only if some member's trial is ``suspect``."""
     y_try, _, held, stages = rk4(y, t, h, -jnp.ones((), jnp.int32))
     hit = suspect(held, stages, h)
-    return jax.lax.cond(jnp.any(hit), lambda v: resolve(rk4, probe, context, v, t, h), lambda _: y_try, y)
+    return jax.lax.cond(batch_any(hit), lambda v: resolve(rk4, probe, context, v, t, h),
+                        lambda _: y_try, y)

@@ -35,7 +35,7 @@ from ._plant import forward_dynamics, forward_kinematics, jacobian
 from ._pytree import is_concrete, pytree_dataclass
 from ._reference import reference_derivatives
 from ._scenario import Scenario, check_scenario
-from ._events import dense_weights, event_step, in_contact
+from ._events import batch_any, dense_weights, event_step, in_contact
 from ._wall import contact_force, penetration
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
@@ -209,7 +209,7 @@ def _integrate(
         y, redo = carry
         t, y_taken, suspect = inputs
         redo = redo | suspect
-        y = jax.lax.cond(redo, lambda v: _kernel.split_step(k, terms_at, v, t, dt, split),
+        y = jax.lax.cond(batch_any(redo), lambda v: _kernel.split_step(k, terms_at, v, t, dt, split),
                          lambda _: y_taken, y)
         return (y, redo), None
 
@@ -232,7 +232,7 @@ def _integrate(
         if events:
             redo = (ts[0:-1:2], taken, suspect)
             y_new = jax.lax.cond(
-                jnp.any(suspect),
+                batch_any(suspect),
                 lambda v: jax.lax.scan(split_step, (v, jnp.zeros((), bool)), redo)[0][0],
                 lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
