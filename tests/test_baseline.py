@@ -1,4 +1,4 @@
-"""The computed-torque impedance baseline (issue 7) against the target impedance (4).
+"""The computed-torque impedance baseline against the target impedance (4).
 
 Mirrors ``tests/test_simulate.py::test_impedance_model_holds_with_true_inertia_and_wide_filter``:
 there the UDE approaches (4) as its filter widens; here an exact model gives

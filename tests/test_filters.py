@@ -49,7 +49,7 @@ def test_block_frequency_response_matches_transfer_function(name, feedback):
 
 
 def test_first_order_blocks_are_integral_plus_gain():
-    """G_f = 1/(Ts+1): H1 = 1 + 1/(Ts) and H2 = 1/T, a pure gain (model.md)."""
+    """G_f = 1/(Ts+1): H1 = 1 + 1/(Ts) and H2 = 1/T, a pure gain."""
     T = 0.01
     b = u.ude_blocks(u.first_order(T), "full")
     assert b.A.shape == (1, 1) and b.n_integrators == 1

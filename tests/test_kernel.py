@@ -32,12 +32,12 @@ SCENARIOS = {
     "friction_and_axis_inertias": dict(
         wall=u.paper_wall(position=1.0, friction=0.3), Mx0=[0.15, 0.4], t_final=1.0
     ),
-    # Plant uncertainty (issue 7): a payload and joint friction, in contact from t ≈ 0.46 s.
+    # Plant uncertainty: a payload and joint friction, in contact from t ≈ 0.46 s.
     "payload_and_joint_friction": dict(
         arm=u.table1_arm(payload=0.8, friction=(0.3, 0.15)), wall=u.paper_wall(position=0.85),
         t_final=1.0,
     ),
-    # The computed-torque baseline (issue 7) with a wrong model: Table I for
+    # The computed-torque baseline with a wrong model: Table I for
     # an arm that carries a payload and has joint friction.
     "computed_torque_wrong_model": dict(
         controller="computed_torque", arm=u.table1_arm(payload=0.8, friction=(0.3, 0.15)),

@@ -1,4 +1,4 @@
-"""Sampled-data control (issue 7): ZOH at the controller's rate, noise, delay, saturation."""
+"""Sampled-data control: ZOH at the controller's rate, noise, delay, saturation."""
 
 import jax
 import numpy as np

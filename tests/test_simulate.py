@@ -54,7 +54,7 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
 
 
 def test_impedance_model_holds_with_true_inertia_and_wide_filter():
-    """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (model.md).
+    """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (the README's model section).
 
     The residual is measured away from the first 20 ms (the UDE starts with a
     zero estimate of gravity) and 20 ms after each contact make or break (the

@@ -1,4 +1,4 @@
-"""Plant uncertainty (issue 7): payload and joint friction in rollouts and sweeps.
+"""Plant uncertainty: payload and joint friction in rollouts and sweeps.
 
 The controller is untouched: it still knows only M_x0, so a payload is an
 unmodelled change of M_x, C_x and G_x that the UDE must absorb.

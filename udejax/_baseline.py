@@ -1,4 +1,4 @@
-"""A model-based baseline: impedance control by computed torque (issue 7).
+"""A model-based baseline: impedance control by computed torque.
 
 The classical alternative to the UDE law (16). It realizes the same target
 impedance (4),

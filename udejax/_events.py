@@ -26,10 +26,12 @@ smooth in it, and splits the step where the mode changes:
    from it to the step's end in the new one. The remainder is checked in
    turn, up to ``MAX_SWITCHES`` switches per step.
 
-The step count and the record grid are unchanged, and every branch is a
-select, so the rollout stays a ``lax.scan`` that vmaps and differentiates:
-the switching time is a smooth function of the state wherever the crossing
-is transversal.
+The step count and the record grid are unchanged. Per member every choice
+is a select; a branch (``lax.cond``) is skipped only where no member of the
+batch needs it, also under ``jax.vmap`` (``batch_any``). So the rollout
+stays a ``lax.scan`` that vmaps and differentiates. The switching time is a
+smooth function of the state wherever the crossing is transversal, and is
+differentiated implicitly (``locate``), not through the search.
 
 This module holds the control flow only. The two rollout paths supply
 their own RK4 stages and probes: the scalar kernel (``_kernel``) and the

@@ -12,7 +12,7 @@ to measured signals. Every block has the denominator D - N, so each law is
 realized as ONE multi-input, single-output linear system per axis, with that
 common denominator. N/D coprime implies no root of D - N is shared by all the
 numerators, so the joint realization is minimal and needs no pole-zero
-cancellation (design/model.md asks for cancellation when blocks are realized
+cancellation (cancellation is needed only when blocks are realized
 one by one; the first-order filter gives H1 = 1 + 1/(Ts), H2 = 1/T here too).
 
 D - N usually has roots at s = 0 (a filter with unit DC gain gives

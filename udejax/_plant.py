@@ -1,10 +1,10 @@
 """The 2-link planar arm of Table I: kinematics and joint-space dynamics (1).
 
-Conventions (design/model.md): q1 is measured from the x1 axis, q2 relative
+Conventions (the README's model section): q1 is measured from the x1 axis, q2 relative
 to link 1; the arm moves in a vertical plane with gravity along -x2. Each
 link's centre of mass sits at ``lc_i = l_i / 2`` and ``I_i`` is taken about it.
 
-Plant uncertainty beyond Table I (issue 7), both zero by default:
+Plant uncertainty beyond Table I, both zero by default:
 
 - ``payload`` m_p [kg], a point mass at the end-effector. It rides on link 2
   at distance l2 from the elbow, so link 2 with its payload has mass
@@ -17,7 +17,7 @@ Plant uncertainty beyond Table I (issue 7), both zero by default:
   M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f with B = diag(b), and the energy
   obeys dE/dt = q̇ᵀ(τ + Jᵀ f) - q̇ᵀ B q̇.
 
-The UDE controller never sees any of this (design/model.md): it knows only M_x0.
+The UDE controller never sees any of this: it knows only M_x0.
 The computed-torque baseline (_baseline.py) sees a nominal Arm, its `model`.
 
 Shapes: ``q, qdot: (2,)`` [rad, rad/s]; ``x: (2,)`` end-effector position [m].

@@ -1,4 +1,4 @@
-"""Sampled-data control: the controller runs at its own rate (issue 7).
+"""Sampled-data control: the controller runs at its own rate.
 
 By default (``Scenario.sampling = None``) the controller is continuous, as in
 the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)``:

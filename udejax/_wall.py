@@ -1,4 +1,4 @@
-"""The compliant, push-only wall x1 = position (design/model.md).
+"""The compliant, push-only wall x1 = position.
 
 Kelvin–Voigt contact: with penetration δ = x1 - position, the normal force is
 f_n = max(0, k δ + b δ̇) while δ > 0, else 0. The force on the arm is
