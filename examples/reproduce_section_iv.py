@@ -68,7 +68,7 @@ LAYOUTS = {
     11: ("x1_run", "x2_run", "e1_run", "e2_run"),
 }
 
-_summary_batch = jax.jit(jax.vmap(u.summary))
+_summary_batch = jax.jit(u.summary)  # a batched Trajectory gives one value per member
 
 
 # ---------------------------------------------------------------------------

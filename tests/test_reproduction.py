@@ -7,7 +7,6 @@ the paper, the test asserts what the simulation does and says so: the README
 lists these disagreements with their numbers.
 """
 
-import jax
 import numpy as np
 import pytest
 
@@ -21,7 +20,7 @@ def _run(case, t_final):
     out = {}
     for batch in u.section_iv_cases(t_final=t_final)[case].batches:
         traj = u.simulate_batch([s for _, s in batch])
-        m = jax.vmap(u.summary, in_axes=(0, None))(traj, batch[0][1].wall)
+        m = u.summary(traj, batch[0][1].wall)
         for k, v in m.items():
             out.setdefault(k, []).append(np.asarray(v))
     return {k: np.concatenate(v) for k, v in out.items()}
@@ -169,7 +168,7 @@ def test_D_butterworth_in_contact_disagrees_with_the_paper():
     damped. Documented in the README. (4 s runs, Butterworth batch only.)"""
     batch = u.section_iv_cases(t_final=4.0)["D"].batches[0]
     traj = u.simulate_batch([s for _, s in batch])
-    m = jax.vmap(u.summary, in_axes=(0, None))(traj, batch[0][1].wall)
+    m = u.summary(traj, batch[0][1].wall)
     force_var = np.asarray(m["force_variation"])
     assert force_var[2] > 100 * force_var[:2].max()  # T1 = 0.001 chatters
     impacts = np.asarray(m["impacts_per_contact"])

@@ -81,6 +81,13 @@ def in_contact(depth, push):
     return (depth > 0) & (push > 0)
 
 
+def contact_mode(depth, push, mode=None):
+    """The mode a right-hand side uses: the law's (``in_contact``) for
+    ``mode`` None or -1, else the mode held (1 or True in contact, 0 out)."""
+    law = in_contact(depth, push)
+    return law if mode is None else jnp.where(mode < 0, law, mode > 0)
+
+
 def switching_value(depth, push):
     """g = min(δ, k_w δ + b_w δ̇): contact iff g > 0; the root that is bracketed."""
     return jnp.minimum(depth, push)

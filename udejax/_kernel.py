@@ -223,7 +223,7 @@ def _materialise(values, split: bool):
 def _measure(k: Constants, trig, w1, w2, mode=None):
     """What the arm's state gives at the end-effector, from its sin/cos.
 
-    Returns ``(s12, c12, J12, J22, x, ẋ, f, (δ, push))``: sin and cos of
+    Returns ``(s12, c12, J12, J22, x, ẋ, f, (δ, push, mode))``: sin and cos of
     q1 + q2, the Jacobian's second column (its first is (-x2, x1)), the
     pairs x [m], ẋ [m/s] and the wall's force f [N] (_wall.py: push-only
     Kelvin-Voigt along x1, tanh friction along x2), and the penetration
@@ -241,9 +241,7 @@ def _measure(k: Constants, trig, w1, w2, mode=None):
     position, k_w, b_w, mu, inv_slip = k.wall
     depth = x[0] - position
     push = k_w * depth + b_w * xdot[0]
-    contact = _events.in_contact(depth, push)
-    if mode is not None:  # -1: the law's; else the mode given
-        contact = jnp.where(mode < 0, contact, mode > 0)
+    contact = _events.contact_mode(depth, push, mode)
     fn = jnp.where(contact, push, 0.0)
     f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
     return s12, c12, j12, j22, x, xdot, f, (depth, push, contact)

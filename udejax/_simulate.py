@@ -35,7 +35,7 @@ from ._plant import forward_dynamics, forward_kinematics, jacobian
 from ._pytree import is_concrete, pytree_dataclass
 from ._reference import reference_derivatives
 from ._scenario import Scenario, check_scenario
-from ._events import batch_any, dense_weights, event_step, in_contact
+from ._events import batch_any, contact_mode, dense_weights, event_step
 from ._wall import contact_force, penetration
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
@@ -390,8 +390,8 @@ def _trajectory(recs, bad) -> Trajectory:
 # ------------------------------------------------------- the reference path
 #
 # The closed loop exactly as _controller and _plant state it, in vectors and
-# matrices, with RK4 as a scan over its four stages. It is slower and exists
-# to check the fast path (tests/test_kernel.py) and for readers.
+# matrices, with the same contact-switch handling (_events.py). It is slower
+# and exists to check the fast path (tests/test_kernel.py) and for readers.
 def _rk4(s, blocks, t, y, dt, mode):
     """One RK4 step of ``closed_loop`` with the contact mode held, in the
     form ``_events.resolve`` takes: ``(y_end, stages_k, mode, stages)``."""
@@ -405,8 +405,7 @@ def _rk4(s, blocks, t, y, dt, mode):
         return jax.tree_util.tree_map(lambda a, b: a + c * b, v, kv)
 
     depth, _, push = first = contact(y)
-    law = in_contact(depth, push)
-    held = law if mode is None else jnp.where(mode < 0, law, mode > 0)
+    held = contact_mode(depth, push, mode)
     k1 = closed_loop(s, blocks, t, y, held)[0]
     y2 = add(y, 0.5 * dt, k1)
     k2 = closed_loop(s, blocks, t + 0.5 * dt, y2, held)[0]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._events import contact_mode
 from ._pytree import as_float, pytree_dataclass
 
 
@@ -55,10 +56,7 @@ def normal_force(wall: Wall, x, xdot, mode=None) -> jax.Array:
     within the step; the rollout splits steps where the mode changes.
     """
     depth, push = penetration(wall, x, xdot)
-    contact = (depth > 0) & (push > 0)
-    if mode is not None:
-        contact = jnp.where(mode < 0, contact, mode > 0)
-    return jnp.where(contact, push, 0.0)
+    return jnp.where(contact_mode(depth, push, mode), push, 0.0)
 
 
 def contact_force(wall: Wall, x, xdot, mode=None) -> jax.Array:
