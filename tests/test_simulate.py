@@ -153,8 +153,9 @@ def _cost(p, t_final=2.5):
     return 1e4 * jnp.mean(tr.e**2) + 0.1 * jnp.mean(tr.f**2)
 
 
-@pytest.mark.slow
 def test_gradients_match_central_finite_differences():
+    # jax.grad goes through the rollout's jvp rule: three perturbed scalars,
+    # so Jacobian columns by forward mode, transposed.
     p = jnp.array([10.0, np.pi / 2, 0.5])
     cost = jax.jit(_cost)
     h = 1e-5
@@ -164,6 +165,56 @@ def test_gradients_match_central_finite_differences():
     np.testing.assert_allclose(rev, fd, rtol=1e-4)
     # Forward mode (jax.jacfwd) is checked against the same differences by
     # tests/test_gradient.py, through forward_gradient.
+
+
+@pytest.mark.slow  # reverse mode through the scan: about 30 s of compile
+def test_grad_by_forward_columns_equals_reverse_mode_through_the_scan(monkeypatch):
+    """The jvp rule's two ways, forward columns and the scan's own jvp (which
+    grad transposes into reverse mode), give the same gradient."""
+    from udejax import _simulate
+
+    p = jnp.array([10.0, np.pi / 2, 0.5])
+    short = lambda q: _cost(q, t_final=0.5)  # noqa: E731
+    columns = np.asarray(jax.jit(jax.grad(short))(p))
+    monkeypatch.setattr(_simulate, "FORWARD_COLUMNS", 0)
+    jax.clear_caches()  # the rule is read when the gradient is traced
+    reverse = np.asarray(jax.jit(jax.grad(short))(p))
+    jax.clear_caches()
+    assert np.all(np.abs(columns) > 1e-8)
+    np.testing.assert_allclose(columns, reverse, rtol=1e-9)
+
+
+def _end_cost(k, a, t_final=0.3):
+    s = u.paper_scenario(Kd=u.sinusoid(a, np.pi / 2, k), t_final=t_final, x0=jnp.array([1.1, 1.0]))
+    tr = u.simulate(s)
+    return jnp.sum(tr.x[-1] ** 2) + 1e-2 * jnp.max(jnp.abs(tr.f[:, 0]))
+
+
+def test_vmap_and_grad_compose_either_way_and_match_a_loop():
+    ks, amps = jnp.array([15.0, 20.0, 30.0]), jnp.array([5.0, 10.0, 12.0])
+    loop = np.array([jax.grad(_end_cost, argnums=(0, 1))(k, a) for k, a in zip(ks, amps)])
+    vmap_of_grad = np.asarray(jax.vmap(jax.grad(_end_cost, argnums=(0, 1)))(ks, amps)).T
+    grad_of_vmap = np.asarray(jax.grad(lambda k, a: jnp.sum(jax.vmap(_end_cost)(k, a)),
+                                       argnums=(0, 1))(ks, amps)).T
+    assert np.abs(loop).min() > 1e-8 and np.ptp(loop[:, 0]) > 1e-8  # members differ
+    np.testing.assert_allclose(vmap_of_grad, loop, rtol=1e-9, atol=1e-14)
+    np.testing.assert_allclose(grad_of_vmap, loop, rtol=1e-9, atol=1e-14)
+    # A vmap of a vmap runs too (the outer one batches the batch path).
+    k2, a2 = ks[:2, None] + jnp.array([0.0, 1.0]), jnp.broadcast_to(amps[:2, None], (2, 2))
+    nested = jax.vmap(jax.vmap(lambda k, a: _end_cost(k, a, 0.05)))(k2, a2)
+    flat = [_end_cost(k, a, 0.05) for k, a in zip(k2.ravel(), a2.ravel())]
+    np.testing.assert_allclose(np.asarray(nested).ravel(), flat, rtol=1e-12)
+
+
+@pytest.mark.slow  # each second-order program compiles for about a minute
+def test_second_derivatives_match_differences_of_the_gradient():
+    cost = lambda a: _end_cost(20.0, a, 0.1)  # noqa: E731
+    g = jax.jit(jax.grad(cost))
+    h = 1e-4
+    fd = (g(10.0 + h) - g(10.0 - h)) / (2 * h)
+    assert abs(fd) > 1e-9
+    for second in (jax.grad(jax.grad(cost)), jax.hessian(cost)):
+        np.testing.assert_allclose(float(second(10.0)), float(fd), rtol=1e-4)
 
 
 def test_float32_rollout_and_its_error(paper):

@@ -1,12 +1,13 @@
 """Forward-mode gradients of a rollout cost, with the directions as a batch.
 
-``jax.jacfwd(cost)`` pushes k tangents through the single-rollout loop as a
-vmapped axis, which XLA compiles into many more kernels per step than the
-rollout itself (about 10x as many on a CPU). ``forward_gradient`` instead
-rolls out k copies of the scenario as one batch (``_simulate._rollout_batch``,
-batch last) and seeds member j with the j-th unit direction: the primal and
-all k tangents then share the step's kernels. ``benchmarks/run.py`` measures
-both against one rollout.
+``forward_gradient`` rolls out k copies of the scenario as one batch
+(``_simulate._rollout_batch``, batch last) and seeds member j with the j-th
+unit direction: the primal and all k tangents then share the step's
+kernels. ``jax.grad`` and ``jax.jacfwd`` through ``simulate`` now do the
+same inside the rollout's jvp rule (``_simulate.rollout``), so the two give
+the same gradient at about the same cost; ``forward_gradient`` remains for
+costs with auxiliary outputs and for callers who want the mode spelled out.
+``benchmarks/run.py`` measures both against one rollout.
 
 It is jit-compiled inside, keyed on ``make_scenario``, ``cost`` and
 ``has_aux`` (by identity) and on the shape and dtype of ``params``: a loop

@@ -11,6 +11,10 @@ user gets (``simulate``, ``simulate_batch``) goes through ``_kernel``, the
 same loop in scalars with the batch last; tests/test_kernel.py holds the two
 together to 1e-9 m.
 
+``rollout`` is the one rollout that ``simulate`` compiles: it carries its
+own rules for vmap (the batch path) and for jvp (forward-mode Jacobian
+columns), described where it is defined.
+
 Steps are grouped in blocks of ``record_every``; one sample is kept per block
 (memory grows with the number of samples, not steps), and each block is
 ``jax.checkpoint``-ed so that reverse-mode gradients store one state per
@@ -343,7 +347,7 @@ def _rollout(s: Scenario, checkpoint: bool = True, events: bool = True) -> Traje
     return _trajectory(recs, bad)
 
 
-def _rollout_batch(s: Scenario, batched) -> Trajectory:
+def _rollout_batch(s: Scenario, batched, split: bool = True) -> Trajectory:
     """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
 
     ``batched`` is a Scenario-shaped pytree of bools: True leaves carry a
@@ -371,7 +375,9 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
     y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = _integrate(
         k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
-        split=True,  # measured faster from B = 4 (forward_gradient) to 4096
+        # Measured faster from B = 4 to 4096; for two or three members the
+        # unsplit step is (see _tangent_columns).
+        split=split,
     )
     return _trajectory(recs, bad)
 
@@ -385,6 +391,128 @@ def _trajectory(recs, bad) -> Trajectory:
             for name, v in recs.items()
         }
     return Trajectory(diverged=bad, **recs)
+
+
+# ------------------------------------------- one rollout under vmap and grad
+#
+# ``simulate`` is one rollout, but users batch it with jax.vmap and
+# differentiate it with jax.grad. Left to JAX, both are slow: vmap turns the
+# packed state (d,) into (B, d), an array of structures whose every row is
+# a strided access, and reverse mode through the scan costs about 30 forward
+# rollouts. ``rollout`` therefore carries two rules of its own:
+#
+# - under vmap (custom_vmap), the members go through ``_rollout_batch``, the
+#   structure-of-arrays batch path, with the leaves vmap did not batch
+#   shared, as ``run_batch`` would;
+# - under jvp, and so under grad (custom_jvp), the derivative with respect to
+#   the perturbed leaves (JAX reports the others as symbolic zeros) comes
+#   from forward mode: ``_tangent_columns`` rolls out one batch member per
+#   perturbed scalar, each seeded with its unit direction, which gives the
+#   trajectory's Jacobian columns J (k, N, ...). The tangent is then J · ṗ,
+#   linear in ṗ with J a constant, so reverse mode transposes it to Jᵀ ḡ
+#   for nothing. With more than FORWARD_COLUMNS perturbed scalars the
+#   batch would cost more than reverse mode, and the rule falls back to the
+#   plain jvp of the scan, which grad transposes into checkpointed reverse
+#   mode.
+
+# Most perturbed scalars for which the jvp rule builds Jacobian columns by
+# forward mode; beyond it, reverse mode through the scan (see above).
+FORWARD_COLUMNS = 16
+
+
+def _zero_tangent(x):
+    """A dense zero tangent for the leaf ``x`` (float0 for non-float leaves)."""
+    if jnp.issubdtype(jnp.result_type(x), jnp.inexact):
+        return jnp.zeros_like(x)
+    return np.zeros(jnp.shape(x), jax.dtypes.float0)
+
+
+def _tangent_columns(s: Scenario, perturbed: tuple):
+    """``(traj, columns)``: the rollout of ``s`` and its derivatives.
+
+    ``perturbed``: one bool per leaf of ``s`` (static); the k scalars of the
+    perturbed leaves, raveled in leaf order, are the directions. Rolls out k
+    copies of ``s`` as one batch, member j with its j-th scalar seeded, and
+    returns the Trajectory and a Trajectory of its derivatives with a
+    leading axis k, ``(k, N, ...)`` (None for the ``diverged`` flag).
+
+    This is plain JAX code, so that a jvp rule built on it composes with
+    every transformation (grad of grad, jacfwd of jacfwd); under vmap it is
+    batched as any code is, not through the batch path.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(s)
+    sizes = [int(np.prod(jnp.shape(v), dtype=int)) if p else 0 for v, p in zip(leaves, perturbed)]
+    k = sum(sizes)
+    dtype = jnp.result_type(*(v for v, p in zip(leaves, perturbed) if p))
+    eye = jnp.eye(k, dtype=dtype)
+    moving, seeds, offset = [], [], 0
+    for v, p, n in zip(leaves, perturbed, sizes):
+        if p:
+            moving.append(jnp.broadcast_to(v, (k,) + jnp.shape(v)))
+            seeds.append(eye[:, offset:offset + n].reshape((k,) + jnp.shape(v)))
+            offset += n
+    member_flags = treedef.unflatten(list(perturbed))
+
+    def run(moving):
+        # Only the perturbed leaves are jvp inputs: the others stay closed
+        # over, so their tangents are symbolic zeros and cost nothing.
+        it = iter(moving)
+        full = [next(it) if p else v for v, p in zip(leaves, perturbed)]
+        return _rollout_batch(treedef.unflatten(full), member_flags)
+
+    traj, tangent = jax.jvp(run, (moving,), (seeds,))
+    first = jax.tree_util.tree_map(lambda v: v[0], traj)  # every member's primal is the same
+    columns = jax.tree_util.tree_map(
+        lambda c: None if c.dtype == jax.dtypes.float0 else c, tangent)
+    return first, columns
+
+
+@jax.custom_batching.custom_vmap
+def _batchable(s: Scenario) -> Trajectory:
+    return _rollout(s)
+
+
+@_batchable.def_vmap
+def _(size, in_batched, s):
+    # in_batched is the Scenario-shaped tree of bools _rollout_batch takes:
+    # the leaves vmap did not batch stay shared by the members.
+    traj = _rollout_batch(s, in_batched[0])
+    return traj, jax.tree_util.tree_map(lambda _: True, traj)
+
+
+# custom_vmap alone does not differentiate; the custom_jvp above it does,
+# and its rule never calls _batchable, so every derivative is plain JAX.
+rollout = jax.custom_jvp(_batchable)
+
+
+def _rollout_jvp(primals, tangents):
+    (s,), (ts,) = primals, tangents
+    is_zero = lambda v: isinstance(v, jax.custom_derivatives.SymbolicZero)  # noqa: E731
+    leaves, treedef = jax.tree_util.tree_flatten(s)
+    t_leaves = treedef.flatten_up_to(ts)
+    perturbed = tuple(not is_zero(t) for t in t_leaves)
+    k = sum(int(np.prod(jnp.shape(v), dtype=int)) for v, p in zip(leaves, perturbed) if p)
+    if k == 0:
+        traj = rollout(s)
+        return traj, jax.tree_util.tree_map(_zero_tangent, traj)
+    if k > FORWARD_COLUMNS:
+        dense = treedef.unflatten([_zero_tangent(v) if is_zero(t) else t
+                                   for v, t in zip(leaves, t_leaves)])
+        return jax.jvp(_rollout, (s,), (dense,))
+    traj, columns = _tangent_columns(s, perturbed)
+    direction = jnp.concatenate([jnp.ravel(t) for t, p in zip(t_leaves, perturbed) if p])
+
+    def contract(v, c):
+        if c is None:
+            return _zero_tangent(v)
+        return jnp.tensordot(direction.astype(c.dtype), c, axes=1)
+
+    return traj, jax.tree_util.tree_map(contract, traj, columns, is_leaf=lambda c: c is None)
+
+
+rollout.defjvp(_rollout_jvp, symbolic_zeros=True)
+rollout.__doc__ = """One rollout of ``s``, as ``_rollout``, that vmaps through the batch
+path and differentiates in forward mode for few parameters (see above)."""
 
 
 # ------------------------------------------------------- the reference path
@@ -464,14 +592,19 @@ def _reference_rollout(s: Scenario) -> Trajectory:
     return Trajectory(diverged=bad, **recs)
 
 
-_rollout_jit = jax.jit(_rollout)
+_rollout_jit = jax.jit(rollout)
 
 
 def simulate(scenario: Scenario, check: bool = True) -> Trajectory:
     """Roll out ``scenario`` and return its Trajectory.
 
     jit-compiled; a second call with a scenario of the same structure does
-    not recompile. Works under ``jax.vmap``, ``jax.grad`` and ``jax.jacfwd``.
+    not recompile. Works under ``jax.vmap``, ``jax.grad``, ``jax.jacfwd``
+    and their compositions. Under ``jax.vmap`` the members run as one
+    batch through the same path as ``simulate_batch``. Under ``jax.grad``
+    and ``jax.jacfwd``, for up to FORWARD_COLUMNS (16) perturbed scalars,
+    the rollout's Jacobian is built in forward mode, one batch member per
+    scalar; beyond that, reverse mode through the checkpointed scan.
 
     With concrete inputs and ``check=True`` it first validates the scenario
     (``check_scenario``, ``check_step_size``), raising ValueError naming the
