@@ -89,11 +89,11 @@ def build_parser(target: str):
     p.add_argument("--learning-rate", type=_positive_float, default=0.15,
                    help="Adam's initial rate, cosine-decayed over --steps (default 0.15)")
     p.add_argument("--gradient-mode", choices=GRADIENT_MODES, default="forward",
-                   help="forward: forward_gradient (default); reverse: checkpointed jax.grad")
+                   help="forward: forward_gradient (default); grad: jax.value_and_grad through simulate")
     p.add_argument("--grid", type=int, default=0,
                    help="also run a vmapped grid search with N points per tuned parameter")
     p.add_argument("--measure-gradients", action="store_true",
-                   help="time forward against reverse mode first")
+                   help="time the two gradient modes first")
     p.add_argument("--no-progress", action="store_true", help="do not print a line per iteration")
     if target in COMMITTED:
         p.add_argument("--refresh-committed", action="store_true",

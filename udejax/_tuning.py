@@ -22,9 +22,10 @@ The optimiser is Adam (per-coordinate step sizes, so the very different
 scales of ∂J/∂s and ∂J/∂log ω need no hand tuning) with a cosine-decayed
 learning rate, run from several starts at once under ``jax.vmap`` because J
 is not convex in ω. The best iterate whose penalty is 0 is kept. Gradients
-of the rollout come from forward mode (``jax.jacfwd``, 2–4 tangents through
-the scan); the penalty's from reverse mode. ``measure_gradient_modes``
-times both against checkpointed reverse mode.
+of the rollout come from forward mode (``forward_gradient``: the 2–4 tuned
+directions as members of one batch); the penalty's from reverse mode.
+``measure_gradient_modes`` times that against ``jax.value_and_grad``
+through ``simulate``.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ from ._stability import check_stability, stability_penalty
 PARAMETERS = ("amplitude", "frequency", "offset", "phase")
 TARGETS = ("Kd", "Cd")
 FORCE_METRICS = ("force", "deformation")
-GRADIENT_MODES = ("forward", "reverse")
+GRADIENT_MODES = ("forward", "grad")
 DEFAULT_TUNE = ("amplitude", "frequency")
 # Index of each schedule parameter in θ; θ[4] is log α.
 _INDEX = {"amplitude": 0, "frequency": 1, "offset": 2, "phase": 3}
@@ -208,8 +209,9 @@ def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
 
     Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
     bad)``; the gradient is zero for entries that are not tuned. ``mode``:
-    "forward" (``forward_gradient`` over the tuned entries) or "reverse"
-    (``jax.grad``; each record block of the scan is checkpointed). A diverged
+    "forward" (``forward_gradient`` over the tuned entries) or "grad"
+    (``jax.value_and_grad`` through ``simulate``, whose jvp rule also builds
+    the Jacobian by forward mode for so few parameters). A diverged
     rollout gives J = inf and a zero gradient.
     """
     idx = jnp.asarray(problem.tuned_index)
@@ -224,7 +226,7 @@ def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
             lambda v: _scenario_of(theta.at[idx].set(v), problem),
             lambda traj: _trajectory_terms(traj, problem), v0, has_aux=True,
         )
-    elif mode == "reverse":
+    elif mode == "grad":
         (j_sim, aux), jac = jax.value_and_grad(sub, has_aux=True)(v0)
     else:
         raise ValueError(f"gradient mode: must be one of {GRADIENT_MODES}, got {mode!r}")
@@ -663,7 +665,7 @@ def _grid_cost(thetas, log_alphas, problem):
 
 def measure_gradient_modes(problem: TuningProblem, starts: int = 1, repeats: int = 1) -> dict:
     """Seconds per call (after compiling) and to compile, for J and ∂J/∂θ at
-    ``starts`` points, in forward (jacfwd) and reverse (checkpointed grad) mode.
+    ``starts`` points, by ``forward_gradient`` and by ``jax.value_and_grad``.
     Also the largest relative difference of the two gradients."""
     thetas = start_points(problem, starts)
     out, grads = {}, {}
@@ -677,6 +679,6 @@ def measure_gradient_modes(problem: TuningProblem, starts: int = 1, repeats: int
         run = (time.perf_counter() - t) / repeats
         grads[mode] = np.asarray(r[1])
         out[mode] = dict(compile_s=first - run, run_s=run)
-    g1, g2 = grads["forward"], grads["reverse"]
+    g1, g2 = grads["forward"], grads["grad"]
     out["max_rel_diff"] = float(np.max(np.abs(g1 - g2)) / max(np.max(np.abs(g1)), 1e-300))
     return out
