@@ -329,26 +329,38 @@ def _check_rest_start(s: Scenario) -> None:
     )
 
 
-def _check_values(s: Scenario) -> None:
-    arm_rules = dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0", payload=">=0")
-    for group, rules in (
-        ("arm", arm_rules),
-        ("model", arm_rules),
-        ("wall", dict(position="any", stiffness=">=0", damping=">=0", friction=">=0", slip_velocity=">0")),
-    ):
+_ARM_RULES = dict(m1=">0", m2=">0", l1=">0", l2=">0", I1=">0", I2=">0", g=">=0", payload=">=0")
+_WALL_RULES = dict(position="any", stiffness=">=0", damping=">=0", friction=">=0", slip_velocity=">0")
+
+
+def _rules(group: str, rules: dict):
+    def check(s: Scenario) -> None:
         obj = getattr(s, group)
         for name, rule in rules.items():
             v = float(getattr(obj, name))
             ok = np.isfinite(v) and (rule == "any" or (v > 0 if rule == ">0" else v >= 0))
             if not ok:
                 raise ValueError(f"Scenario.{group}.{name}: must be finite and {rule}, got {v}")
-    for group in ("arm", "model"):
+
+    return check
+
+
+def _joint_friction(group: str):
+    def check(s: Scenario) -> None:
         b = np.asarray(getattr(s, group).friction)
         if not np.all(np.isfinite(b) & (b >= 0)):
             raise ValueError(f"Scenario.{group}.friction: joint friction must be finite and >= 0, "
                              f"got {b.tolist()}")
+
+    return check
+
+
+def _check_sampling(s: Scenario) -> None:
     if s.sampling is not None:
         check_sampling_values(s)
+
+
+def _check_nominal_and_initial(s: Scenario) -> None:
     mx0 = np.asarray(s.Mx0)
     if not np.all(np.isfinite(mx0) & (mx0 > 0)):
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")
@@ -357,16 +369,152 @@ def _check_values(s: Scenario) -> None:
     for name, arr in (("q0", s.q0), ("qdot0", s.qdot0)):
         if not np.all(np.isfinite(np.asarray(arr))):
             raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
+
+
+def _check_filter_values(s: Scenario) -> None:
     _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
+
+
+def _check_start(s: Scenario) -> None:
     if s.start == "rest" and s.controller == "ude":
         _check_rest_start(s)
-    for name in ("Md", "Cd", "Kd"):
+
+
+def _schedule_positive(name: str):
+    def check(s: Scenario) -> None:
         low, t_at = getattr(s, name).minimum(s.t_final)
         if not (np.isfinite(low) and low > 0):
             raise ValueError(
                 f"Scenario.{name}: the schedule must stay > 0, but reaches {low:.6g} at "
                 f"t = {t_at:.4g} s"
             )
-    ts = np.linspace(0.0, s.t_final, 2001)
-    pts = np.asarray(jax.vmap(s.reference)(jnp.asarray(ts)))
-    _check_reachable(s.arm, pts, "Scenario.reference", ts)
+
+    return check
+
+
+def _reference_times(s: Scenario) -> np.ndarray:
+    """(2001,) times [s] at which the reference must be within reach."""
+    return np.linspace(0.0, s.t_final, 2001)
+
+
+def _reference_points(s: Scenario) -> np.ndarray:
+    """(2001, 2) [m]: the reference at ``_reference_times``."""
+    return np.asarray(jax.vmap(s.reference)(jnp.asarray(_reference_times(s))))
+
+
+def _check_reference(s: Scenario, points: np.ndarray | None = None) -> None:
+    """``points``: ``_reference_points(s)``, if already computed."""
+    pts = _reference_points(s) if points is None else points
+    _check_reachable(s.arm, pts, "Scenario.reference", _reference_times(s))
+
+
+# The value checks in the order they run, each with the leaves it reads (a
+# field, or a dotted part of one; static settings are shared by a batch):
+# a batch runs each once per distinct value of those (``first_failing_member``),
+# so a leaf missing here would let a bad member through.
+_VALUE_CHECKS = (
+    (tuple(f"arm.{name}" for name in _ARM_RULES), _rules("arm", _ARM_RULES)),
+    (tuple(f"model.{name}" for name in _ARM_RULES), _rules("model", _ARM_RULES)),
+    (("wall",), _rules("wall", _WALL_RULES)),
+    (("arm.friction",), _joint_friction("arm")),
+    (("model.friction",), _joint_friction("model")),
+    (("sampling", "filter"), _check_sampling),
+    (("Mx0", "tau_d", "q0", "qdot0"), _check_nominal_and_initial),
+    (("filter",), _check_filter_values),
+    (("filter", "tau_d"), _check_start),
+    (("Md",), _schedule_positive("Md")),
+    (("Cd",), _schedule_positive("Cd")),
+    (("Kd",), _schedule_positive("Kd")),
+    (("reference", "arm.l1", "arm.l2"), _check_reference),
+)
+
+
+def _check_values(s: Scenario) -> None:
+    for _, check in _VALUE_CHECKS:
+        check(s)
+
+
+# ------------------------------------------------------------ batched checks
+
+
+def _reads(path: str, reads: tuple) -> bool:
+    """Whether the leaf at ``path`` (``jax.tree_util.keystr``: ".arm.l1")
+    is among ``reads`` ("arm" or "arm.l1")."""
+    return any(path == f".{r}" or path.startswith(f".{r}.") for r in reads)
+
+
+def _distinct(columns: list, size: int):
+    """``(first, group)``: the first member of each distinct value of
+    ``columns`` (each ``(B, ...)``), ascending, and for each of the B
+    members the index of its value in ``first``. Values are told apart
+    bitwise."""
+    if not columns:
+        return np.zeros(1, int), np.zeros(size, int)
+    key = np.concatenate(
+        [np.ascontiguousarray(c).reshape(size, -1).view(np.uint8) for c in columns], axis=1)
+    key = np.ascontiguousarray(key).view(np.dtype((np.void, key.shape[1]))).reshape(size)
+    _, first, inverse = np.unique(key, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return first[order], rank[inverse.reshape(size)]
+
+
+def first_failing_member(batch: Scenario, batched, stop: int | None = None):
+    """The lowest-index member of a ``share_scenarios`` batch, among the
+    first ``stop`` (all by default), that ``check_scenario``'s value checks
+    refuse: ``(i, error)``, the ValueError they raise for member i alone,
+    or None. When no leaf is batched, member 0 stands for all.
+
+    Shapes and static settings are not checked here (the members share
+    them). Each value check runs once per distinct value of the leaves it
+    reads, on the first member that has it, in ``check_scenario``'s order;
+    the reference is evaluated for every distinct reference in one call.
+    """
+    with_paths, treedef = jax.tree_util.tree_flatten_with_path(batch)
+    paths = [jax.tree_util.keystr(p) for p, _ in with_paths]
+    flags = jax.tree_util.tree_leaves(batched)
+    # Batched leaves as numpy rows: a member is rebuilt for each value checked.
+    leaves = [np.asarray(v) if f else v for (_, v), f in zip(with_paths, flags)]
+    size = next((v.shape[0] for v, f in zip(leaves, flags) if f), 1)
+    stop = size if stop is None else min(stop, size)
+
+    def member(i):
+        return jax.tree_util.tree_unflatten(
+            treedef, [v[i] if f else v for v, f in zip(leaves, flags)])
+
+    def distinct(reads):
+        return _distinct([v for v, f, p in zip(leaves, flags, paths) if f and _reads(p, reads)],
+                         size)
+
+    found = None
+    for reads, check in _VALUE_CHECKS:
+        first, _ = distinct(reads)
+        first = first[first < (stop if found is None else found[0])]
+        if not first.size:
+            continue
+        if check is _check_reference:
+            points, group = _all_reference_points(batch, batched, member, *distinct(("reference",)))
+            run = lambda i: _check_reference(member(i), points[group[i]])  # noqa: E731
+        else:
+            run = lambda i: check(member(i))  # noqa: E731
+        for i in first.tolist():
+            try:
+                run(i)
+            except ValueError as err:
+                found = (i, err)
+                break
+    return found
+
+
+def _all_reference_points(batch, batched, member, first, group):
+    """``(points, group)``: ``_reference_points`` of each distinct reference
+    ``(G, 2001, 2)``, those of members ``first: (G,)``, evaluated in one call,
+    and ``group: (B,)`` which of them each member has."""
+    if first.size == 1:
+        return _reference_points(member(int(first[0])))[None], group
+    refs = jax.tree_util.tree_map(lambda v, b: v[first] if b else v, batch.reference,
+                                  batched.reference)
+    axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched.reference)
+    ts = jnp.asarray(_reference_times(batch))
+    return np.asarray(jax.vmap(lambda r: jax.vmap(r)(ts), in_axes=(axes,))(refs)), group
