@@ -22,28 +22,35 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ._scenario import Scenario, check_scenario
-from ._simulate import Trajectory, _rollout_batch, check_step_size
+from ._scenario import Scenario, check_scenario, first_failing_member
+from ._simulate import Trajectory, _rollout_batch, first_step_size_failure
 
 # The name of the mesh axis that a sweep's batch is split over.
 BATCH_AXIS = "batch"
 
 
-def _check_same_structure(scenarios) -> None:
-    first = jax.tree_util.tree_structure(scenarios[0])
+def _check_same_structure(scenarios) -> list:
+    """Raise unless every member has scenario 0's structure and leaf shapes;
+    returns each member's leaves."""
+    first_leaves, first = jax.tree_util.tree_flatten(scenarios[0])
+    shapes = [jnp.shape(a) for a in first_leaves]
+    columns = [first_leaves]
     for i, s in enumerate(scenarios[1:], start=1):
-        if jax.tree_util.tree_structure(s) != first:
+        leaves, treedef = jax.tree_util.tree_flatten(s)
+        if treedef != first:
             raise ValueError(
                 f"stack_scenarios: scenario {i} differs in structure from scenario 0 "
                 "(schedule or filter type, filter order, feedback, start, t_final, dt or "
                 "record_every); such members need separate batches"
             )
-        for a, b in zip(jax.tree_util.tree_leaves(scenarios[0]), jax.tree_util.tree_leaves(s)):
-            if jnp.shape(a) != jnp.shape(b):
+        for a, b in zip(shapes, leaves):
+            if jnp.shape(b) != a:
                 raise ValueError(
                     f"stack_scenarios: scenario {i} has a leaf of shape {jnp.shape(b)} where "
-                    f"scenario 0 has {jnp.shape(a)}"
+                    f"scenario 0 has {a}"
                 )
+        columns.append(leaves)
+    return columns
 
 
 def stack_scenarios(scenarios) -> Scenario:
@@ -68,19 +75,34 @@ def share_scenarios(scenarios) -> tuple[Scenario, Scenario]:
     where the members' values differ, and are scenario 0's where all members
     agree; ``batched`` is the same tree of bools (True: stacked).
     """
-    scenarios = list(scenarios)
+    batch, batched, _ = _share(list(scenarios))
+    return batch, batched
+
+
+def _share(scenarios: list):
+    """``share_scenarios``, and the first member of each distinct set of leaf
+    dtypes (ascending): what the members' structure checks can still differ
+    in, once their structure and shapes agree."""
     if not scenarios:
         raise ValueError("simulate_batch: no scenarios given")
-    _check_same_structure(scenarios)
-    columns = zip(*(jax.tree_util.tree_leaves(s) for s in scenarios))
-    leaves, flags = [], []
-    for column in columns:
-        values = [np.asarray(v) for v in column]
-        shared = all(np.array_equal(values[0], v) for v in values[1:])
+    leaves, flags, dtypes = [], [], []
+    for column in zip(*_check_same_structure(scenarios)):
+        # Members made by .replace share the leaves they did not change:
+        # those need no comparison.
+        shared = all(v is column[0] for v in column[1:])
+        if not shared:
+            values = [np.asarray(v) for v in column]
+            dtypes.append([v.dtype for v in values])
+            stacked = np.stack(values)
+            shared = bool(np.all(stacked == stacked[:1]))
         leaves.append(jnp.asarray(column[0]) if shared else jnp.stack([jnp.asarray(v) for v in column]))
         flags.append(not shared)
     treedef = jax.tree_util.tree_structure(scenarios[0])
-    return jax.tree_util.tree_unflatten(treedef, leaves), jax.tree_util.tree_unflatten(treedef, flags)
+    kinds = {}
+    for i, kind in enumerate(zip(*dtypes) if dtypes else [()] * len(scenarios)):
+        kinds.setdefault(kind, i)
+    return (jax.tree_util.tree_unflatten(treedef, leaves), jax.tree_util.tree_unflatten(treedef, flags),
+            sorted(kinds.values()))
 
 
 def default_mesh() -> Mesh:
@@ -148,6 +170,35 @@ def run_batch(batch: Scenario, batched: Scenario, mesh: Mesh | None = None) -> T
     return jax.tree_util.tree_map(lambda v: v[:size], traj)
 
 
+def _check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> None:
+    """``check_scenario`` and ``check_step_size`` for every member, raising
+    what the lowest-index failing member alone raises, prefixed with its index.
+
+    ``kinds``: ``_share``'s members whose structure checks stand for the
+    rest. Each check is done for the members below the lowest failure found
+    so far: the structure checks, then the value checks
+    (``first_failing_member``), then the step size (``first_step_size_failure``).
+    A member that fails several of them gets the error of the first in
+    ``check_scenario``'s order, as alone.
+    """
+    found = None
+    for i in kinds:
+        try:
+            check_scenario(scenarios[i], numeric=False)
+        except ValueError as err:
+            found = (i, err)
+            break
+    stop = len(scenarios) if found is None else found[0]
+    if stop:
+        found = first_failing_member(batch, batched, stop) or found
+        stop = len(scenarios) if found is None else found[0]
+    if stop:
+        found = first_step_size_failure(batch, batched, stop) or found
+    if found is not None:
+        i, err = found
+        raise ValueError(f"scenario {i}: {err}") from None
+
+
 def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> Trajectory:
     """Roll out a list of scenarios as one batch.
 
@@ -162,23 +213,13 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
     (``default_mesh()``). A single scenario is allowed (B = 1).
     """
     scenarios = list(scenarios)
+    batch, batched, kinds = _share(scenarios)
     if check:
-        for i, s in enumerate(scenarios):
-            try:
-                check_scenario(s)
-                check_step_size(s)
-            except ValueError as err:
-                raise ValueError(f"scenario {i}: {err}") from None
-    if len(scenarios) == 1:
-        # Give the one member a batch axis of 1 on a leaf every scenario has.
-        batch, batched = share_scenarios(scenarios)
-        batch = batch.replace(q0=batch.q0[None])
+        _check_members(scenarios, batch, batched, kinds)
+    if not any(jax.tree_util.tree_leaves(batched)):
+        # Give the members a batch axis on a leaf every scenario has.
+        batch = batch.replace(q0=jnp.broadcast_to(batch.q0, (len(scenarios),) + batch.q0.shape))
         batched = batched.replace(q0=True)
-    else:
-        batch, batched = share_scenarios(scenarios)
-        if not any(jax.tree_util.tree_leaves(batched)):
-            batch = batch.replace(q0=jnp.broadcast_to(batch.q0, (len(scenarios),) + batch.q0.shape))
-            batched = batched.replace(q0=True)
     traj = run_batch(batch, batched, default_mesh() if mesh is None else mesh)
     bad = np.flatnonzero(np.asarray(traj.diverged))
     if bad.size:
