@@ -170,6 +170,15 @@ def test_bad_sampled_data_and_computed_torque_members_are_named():
     assert _batch_error(members) == f"scenario 3: {_single_error(members[3])}"
 
 
+def test_a_rest_start_with_an_unstable_controller_mode_is_named():
+    rest = _base(start="rest")
+    # D - N = s² + 2 s + (2 - c): an unstable controller mode for c > 2.
+    members = [rest.replace(filter=u.rational([1.0, c], [1.0, 3.0, 2.0])) for c in (1.0, 1.5, 3.0, 1.2)]
+    alone = _single_error(members[2])
+    assert alone.startswith("Scenario.start")
+    assert _batch_error(members) == f"scenario 2: {alone}"
+
+
 def test_two_bad_members_name_the_first():
     base = _base()
     members = [base.replace(Kd=base.Kd.replace(offset=base.Kd.offset + k)) for k in range(5)]

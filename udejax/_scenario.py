@@ -296,15 +296,17 @@ def _check_structure(s: Scenario) -> None:
         )
 
 
-def _check_rest_start(s: Scenario) -> None:
+def _check_rest_start(s: Scenario, modes: np.ndarray | None = None) -> None:
     """Refuse start="rest" when a non-integrating controller mode has Re >= 0.
 
     The rest start puts those modes at the equilibrium of constant inputs,
     the state a constant history from t = -inf would leave them in; an
     unstable or marginal mode has no such history, and starting there puts
     the arm on a diverging branch (literal (33): D - N = s² - 0.033).
+    ``modes``: those of ``s``'s controller [1/s], if already computed.
     """
-    modes = ude_blocks(s.filter, s.feedback, s.tau_d).non_integrating_modes()
+    if modes is None:
+        modes = ude_blocks(s.filter, s.feedback, s.tau_d).non_integrating_modes()
     # A mode on the imaginary axis comes out of eigvals with Re ~ ±1e-17:
     # count it as marginal (Re = 0), as the traced Routh test does.
     tol = 1e-9 * (1.0 + np.abs(modes))
@@ -375,9 +377,9 @@ def _check_filter_values(s: Scenario) -> None:
     _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
 
 
-def _check_start(s: Scenario) -> None:
+def _check_start(s: Scenario, modes: np.ndarray | None = None) -> None:
     if s.start == "rest" and s.controller == "ude":
-        _check_rest_start(s)
+        _check_rest_start(s, modes)
 
 
 def _schedule_positive(name: str):
@@ -469,7 +471,8 @@ def first_failing_member(batch: Scenario, batched, stop: int | None = None):
     Shapes and static settings are not checked here (the members share
     them). Each value check runs once per distinct value of the leaves it
     reads, on the first member that has it, in ``check_scenario``'s order;
-    the reference is evaluated for every distinct reference in one call.
+    the reference and the rest start's controller modes are evaluated for
+    every distinct value in one call (``_BATCHED_PARTS``).
     """
     with_paths, treedef = jax.tree_util.tree_flatten_with_path(batch)
     paths = [jax.tree_util.keystr(p) for p, _ in with_paths]
@@ -493,28 +496,57 @@ def first_failing_member(batch: Scenario, batched, stop: int | None = None):
         first = first[first < (stop if found is None else found[0])]
         if not first.size:
             continue
-        if check is _check_reference:
-            points, group = _all_reference_points(batch, batched, member, *distinct(("reference",)))
-            run = lambda i: _check_reference(member(i), points[group[i]])  # noqa: E731
-        else:
-            run = lambda i: check(member(i))  # noqa: E731
+        args = lambda i: ()  # noqa: E731
+        if check in _BATCHED_PARTS:
+            part_reads, evaluate = _BATCHED_PARTS[check]
+            args = evaluate(batch, batched, member, *distinct(part_reads))
         for i in first.tolist():
             try:
-                run(i)
+                check(member(i), *args(i))
             except ValueError as err:
                 found = (i, err)
                 break
     return found
 
 
-def _all_reference_points(batch, batched, member, first, group):
-    """``(points, group)``: ``_reference_points`` of each distinct reference
-    ``(G, 2001, 2)``, those of members ``first: (G,)``, evaluated in one call,
-    and ``group: (B,)`` which of them each member has."""
+def _reference_part(batch, batched, member, first, group):
+    """For member i, ``(points,)``: its ``_reference_points``. They are
+    evaluated for every distinct reference, members ``first: (G,)``, in
+    one call; ``group: (B,)``: which of them each member has."""
     if first.size == 1:
-        return _reference_points(member(int(first[0])))[None], group
-    refs = jax.tree_util.tree_map(lambda v, b: v[first] if b else v, batch.reference,
-                                  batched.reference)
-    axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched.reference)
-    ts = jnp.asarray(_reference_times(batch))
-    return np.asarray(jax.vmap(lambda r: jax.vmap(r)(ts), in_axes=(axes,))(refs)), group
+        points = _reference_points(member(int(first[0])))[None]
+    else:
+        refs = jax.tree_util.tree_map(lambda v, b: v[first] if b else v, batch.reference,
+                                      batched.reference)
+        axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched.reference)
+        ts = jnp.asarray(_reference_times(batch))
+        points = np.asarray(jax.vmap(lambda r: jax.vmap(r)(ts), in_axes=(axes,))(refs))
+    return lambda i: (points[group[i]],)
+
+
+def _rest_part(batch, batched, member, first, group):
+    """For member i, ``(modes,)``: its controller's non-integrating modes,
+    realized for every distinct (filter, tau_d), members ``first``, in one
+    call; ``(None,)`` when the start needs none."""
+    if batch.start != "rest" or batch.controller != "ude":
+        return lambda i: (None,)
+    if first.size == 1:
+        rep = member(int(first[0]))
+        modes = ude_blocks(rep.filter, rep.feedback, rep.tau_d).non_integrating_modes()[None]
+    else:
+        pick = lambda v, b: v[first] if b else v  # noqa: E731
+        filters = jax.tree_util.tree_map(pick, batch.filter, batched.filter)
+        tau_d = pick(batch.tau_d, batched.tau_d)
+        axes = jax.tree_util.tree_map(lambda b: 0 if b else None, (batched.filter, batched.tau_d))
+        blocks = jax.vmap(lambda f, t: ude_blocks(f, batch.feedback, t), in_axes=axes)(filters, tau_d)
+        m = blocks.A.shape[-1] - blocks.n_integrators
+        modes = np.linalg.eigvals(np.asarray(blocks.A[:, :m, :m], dtype=float))
+    return lambda i: (modes[group[i]],)
+
+
+# The value checks whose costly part, in JAX, is evaluated for a whole batch
+# at once: check -> (the leaves that part reads, how to evaluate it).
+_BATCHED_PARTS = {
+    _check_reference: (("reference",), _reference_part),
+    _check_start: (("filter", "tau_d"), _rest_part),
+}
