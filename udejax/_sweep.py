@@ -9,7 +9,9 @@ whole batch. The batch runs through the structure-of-arrays fast path of
 ``jax.shard_map``.
 
 Every member is checked first, so a bad input still raises naming its field
-and member; a member that diverges only sets its own ``diverged`` flag.
+and member; the checks, too, run on the batch (once per distinct value of
+what each reads, the step-size linearisation in one compiled call). A
+member that diverges only sets its own ``diverged`` flag.
 """
 
 from __future__ import annotations
@@ -175,11 +177,11 @@ def _check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> No
     what the lowest-index failing member alone raises, prefixed with its index.
 
     ``kinds``: ``_share``'s members whose structure checks stand for the
-    rest. Each check is done for the members below the lowest failure found
-    so far: the structure checks, then the value checks
-    (``first_failing_member``), then the step size (``first_step_size_failure``).
-    A member that fails several of them gets the error of the first in
-    ``check_scenario``'s order, as alone.
+    rest. The checks run in the order that checking one member runs them:
+    structure, values (``first_failing_member``), step size
+    (``first_step_size_failure``), each only on the members below the
+    lowest failure found so far. So the member named is the lowest that
+    fails any check, and its error is the first it fails, as alone.
     """
     found = None
     for i in kinds:
@@ -205,8 +207,12 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
     Returns a Trajectory whose fields have a leading batch axis:
     ``t (B, N)``, ``x (B, N, 2)``, ..., ``diverged (B,)``, member i being
     what ``simulate(scenarios[i])`` gives (to rounding). With ``check``, every
-    member is validated first; errors name the member. Members that diverge
-    are flagged (and warned about), the others are unaffected.
+    member is validated first (``check_scenario``, ``check_step_size``), as
+    one batch: the ValueError is the one the lowest-index failing member
+    raises alone, prefixed ``scenario i: ``; a member that fails several
+    checks reports the first of them in the single-member order. Members
+    whose structure differs from scenario 0's are refused first. Members
+    that diverge are flagged (and warned about), the others are unaffected.
 
     ``mesh``: a ``jax.sharding.Mesh`` with one axis named ``"batch"`` to split
     the batch over its devices; by default every local device
