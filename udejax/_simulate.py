@@ -635,7 +635,7 @@ def check_step_size(s: Scenario) -> float:
     the wall, at 64 times over the horizon, and finds the fastest decaying
     mode. Returns the largest stable step (times a 0.8 safety factor) [s].
     This is an estimate, since the loop is nonlinear and time-varying; the
-    ``diverged`` flag covers what it misses.
+    ``diverged`` flag catches what it misses.
     """
     jacs = np.asarray(_linearised_modes(s, _mode_times(s)), dtype=float)
     limit, lam = _fastest_modes(jacs[None])
