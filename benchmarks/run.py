@@ -1,33 +1,39 @@
-"""udejax's speed, side by side with what a user would write instead.
+"""udejax's speed on every path a user can take, side by side with baselines.
 
     python benchmarks/run.py [--quick | --full] [--json PATH] [--refresh-committed]
 
 One process measures, in the same run so that ratios are fair on a shared
-and noisy machine (every rollout timing is the median of several runs after
-a warm-up, each gradient mode one run after its compiling one; compile time
-is reported apart):
+and noisy machine (every timing is the median of several runs after a
+warm-up; compile time is reported apart):
 
-- rollout throughput, in env-steps per second (one RK4 step, dt = 1e-4 s, of
-  one rollout), of the paper scenario swept over its stiffness offset, at
-  batch sizes 1, 16, 256, 1024 and 4096: B = 1 through ``udejax.simulate``,
-  larger batches through ``udejax.run_batch`` on one device and split over
-  every local device (one per CPU core: this script sets
+- **the paths** a user takes for a batch, at B = 256 and 1024 over the same
+  horizon, each as the README writes it: ``jax.jit(jax.vmap(simulate))``,
+  ``simulate_batch`` with its checks and without, and ``run_batch`` (the
+  batch path they all reach), on one device; ``run_batch`` over every local
+  device too (one per CPU core: this script sets
   ``--xla_force_host_platform_device_count`` unless XLA_FLAGS is given);
-- the NumPy baseline (``baselines.rk4_batch``, vectorised over the batch) at
-  the same batch sizes, and ``solve_ivp`` for one rollout;
-- the cost of the gradient of a tuning cost (tracking + peak force) with
-  respect to 4 schedule parameters, as a ratio to one forward rollout:
-  ``jax.jacfwd``, ``udejax.forward_gradient`` and ``jax.grad`` with and
-  without per-block checkpointing, each in a process of its own so that its
-  peak RSS is its own, at 16 s (and 160 s with ``--full``);
+  and the NumPy baseline (``baselines.rk4_batch``, vectorised over the batch)
+  at the same batch sizes;
+- **one rollout** of the paper's 16 s: ``simulate`` with checks and
+  without, float64 and float32, and ``solve_ivp``;
+- **throughput** of ``run_batch`` at B = 16 to 4096, on one device and on
+  all, in env-steps per second (one RK4 step, dt = 1e-4 s, of one rollout),
+  the paper scenario swept over its stiffness offset;
+- **gradients** of the README's example cost (noncontact tracking + peak
+  force, in K_d's amplitude and frequency) at 4 s and 16 s, as multiples of
+  the forward cost: ``jax.value_and_grad`` as the README calls it (not
+  jitted) and jitted, ``jax.jacfwd``, ``forward_gradient``, and reverse mode
+  through the scan with and without per-block checkpointing (what ``jax.grad``
+  falls back to beyond 16 parameters), each mode in a process of its own so
+  that its peak RSS is its own;
 - float32 against float64: speed, and the error on the trajectory.
 
 Before timing, the baselines and the fast path are checked against udejax's
-reference path on a horizon with wall contact. Prints a table and writes
+reference path on a horizon with wall contact. Prints tables and writes
 ``out/benchmarks/run.json`` (``--refresh-committed``: the committed
-``benchmarks/results/run.json`` that the README quotes). The default takes about 4 minutes on a
-2-core CPU; ``--quick`` about 2 (115 s measured on a 2-core machine; it
-varies); ``--full`` adds the 160 s gradients (about 10 more minutes).
+``benchmarks/results/run.json`` that the README quotes). The default takes
+about 10 minutes on a 2-core CPU, ``--quick`` about 3; ``--full`` adds
+gradients over 160 s.
 """
 
 from __future__ import annotations
@@ -63,48 +69,43 @@ DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by
 COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what the README quotes
 OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
 
-# Horizons [s] per batch size, so that one timed run takes about 0.3-3 s.
+# Horizons [s], so that one timed run takes about 0.3-3 s.
 MODES = {
     "default": dict(
-        batches=[1, 16, 256, 1024, 4096],
-        jax_horizon={1: 16.0, 16: 2.0, 256: 0.5, 1024: 0.2, 4096: 0.05},
-        numpy_horizon={1: 0.2, 16: 0.2, 256: 0.05, 1024: 0.02, 4096: 0.01},
-        repeats=3, numpy_repeats=3,
-        f32_batches=[1, 1024],
-        check_horizon=4.0, check_batch=3,
-        ivp_horizon=1.0, ivp_repeats=3,
-        # One timed run after the compiling one: the reverse modes take
-        # 10-30 s each, and a second run would push the whole past 5 min.
-        grad_horizons=[16.0], grad_repeats=1,
+        path_batches=[256, 1024], path_horizon=1.0, numpy_horizon={256: 0.05, 1024: 0.02},
+        batches=[16, 256, 1024, 4096], jax_horizon={16: 2.0, 256: 0.5, 1024: 0.2, 4096: 0.05},
+        single_horizon=16.0, repeats=3, f32_batches=[1024],
+        check_horizon=4.0, check_batch=3, ivp_horizon=1.0,
+        # One timed run after the compiling one for the reverse modes (10-30 s
+        # each); three for the others.
+        grad_horizons=[4.0, 16.0], grad_repeats=3,
     ),
     "quick": dict(
-        batches=[1, 16, 256, 1024],
-        jax_horizon={1: 4.0, 16: 0.5, 256: 0.1, 1024: 0.05},
-        numpy_horizon={1: 0.05, 16: 0.05, 256: 0.02, 1024: 0.01},
-        repeats=3, numpy_repeats=3,
-        f32_batches=[1],
-        check_horizon=2.0, check_batch=2,
-        ivp_horizon=0.5, ivp_repeats=3,
+        path_batches=[256, 1024], path_horizon=0.1, numpy_horizon={256: 0.02, 1024: 0.01},
+        batches=[16, 1024], jax_horizon={16: 0.5, 1024: 0.05},
+        single_horizon=4.0, repeats=3, f32_batches=[],
+        check_horizon=2.0, check_batch=2, ivp_horizon=0.5,
         grad_horizons=[2.0], grad_repeats=3,
     ),
 }
-MODES["full"] = dict(MODES["default"], grad_horizons=[16.0, 160.0])
-
-GRAD_MODES = ("forward", "jacfwd", "forward_gradient", "grad", "grad_no_checkpoint")
+MODES["full"] = dict(MODES["default"], grad_horizons=[4.0, 16.0, 160.0])
 
 
 # ------------------------------------------------------------------ helpers
 
 
 def _median_time(fn, repeats):
-    """Warm up once, then the median and all of ``repeats`` wall times [s] of ``fn()``."""
+    """Warm up once, then the median and all of ``repeats`` wall times [s] of ``fn()``;
+    also the warm-up's time (compile + one run) [s]."""
+    t0 = time.perf_counter()
     fn()
+    first = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return statistics.median(times), times
+    return statistics.median(times), times, first
 
 
 def _offsets(batch):
@@ -122,51 +123,86 @@ def _one_device_mesh():
     return jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.BATCH_AXIS,))
 
 
-# ------------------------------------------------------------------ udejax
+def _record(impl, batch, horizon, median, times, first, devices=1, dtype="float64", **extra):
+    steps = batch * int(round(horizon / 1e-4))
+    return dict(impl=impl, devices=devices, dtype=dtype, batch=batch, horizon_s=horizon,
+                compile_s=max(first - median, 0.0), run_s=median, runs_s=times,
+                steps_per_s=steps / median, **extra)
+
+
+# ------------------------------------------------------------------ the paths
+
+
+def time_paths(batch, horizon, repeats, mesh_all):
+    """Every way to roll out ``batch`` members, as a user writes it, one device each.
+
+    ``jax.vmap(simulate)`` under jit, ``simulate_batch`` with and without its
+    checks, ``run_batch`` (the batch path they reach) on one device and on
+    ``mesh_all``. Each returns the whole trajectory's x, so that each does
+    the same work.
+    """
+    jax.clear_caches()
+    one = _one_device_mesh()
+    members = _members(batch, horizon)
+    batch_s, batched = u.share_scenarios(members)
+    out = []
+
+    def timed(impl, fn, devices=1, **extra):
+        median, times, first = _median_time(lambda: jax.block_until_ready(fn()), repeats)
+        out.append(_record(impl, batch, horizon, median, times, first, devices, **extra))
+
+    timed("run_batch", lambda: u.run_batch(batch_s, batched, one).x)
+    if mesh_all.size > 1:
+        timed("run_batch", lambda: u.run_batch(batch_s, batched, mesh_all).x, mesh_all.size)
+    base = u.paper_scenario(t_final=horizon)
+    offsets = jnp.asarray(base.Kd.offset + _offsets(batch))
+
+    def one_member(k):
+        return u.simulate(base.replace(Kd=base.Kd.replace(offset=k))).x
+
+    vmapped = jax.jit(jax.vmap(one_member))  # one jit: it runs on the default device
+    timed("jit(vmap(simulate))", lambda: vmapped(offsets))
+    timed("simulate_batch", lambda: u.simulate_batch(members, mesh=one).x, checks=True)
+    timed("simulate_batch", lambda: u.simulate_batch(members, check=False, mesh=one).x,
+          checks=False)
+    return out
 
 
 def time_single(horizon, dtype, repeats):
-    """One rollout through ``udejax.simulate``'s compiled function (no checks)."""
+    """One rollout as a user calls it: ``udejax.simulate``, checks on and off."""
     jax.clear_caches()
     s = u.paper_scenario(t_final=horizon).astype(dtype)
-    t0 = time.perf_counter()
-    compiled = _simulate._rollout_jit.lower(s).compile()
-    compile_s = time.perf_counter() - t0
-    median, times = _median_time(lambda: compiled(s).x.block_until_ready(), repeats)
-    return dict(impl="udejax", devices=1, dtype=jnp.dtype(dtype).name, batch=1, horizon_s=horizon,
-                compile_s=compile_s, run_s=median, runs_s=times, steps_per_s=s.n_steps / median)
+    out = []
+    for check in (True, False):
+        median, times, first = _median_time(
+            lambda: u.simulate(s, check=check).x.block_until_ready(), repeats)
+        out.append(_record("simulate", 1, horizon, median, times, first,
+                           dtype=jnp.dtype(dtype).name, checks=check))
+    return out
 
 
 def time_batch(batch, horizon, dtype, repeats, mesh):
     """``batch`` members through ``udejax.run_batch`` over ``mesh``."""
     jax.clear_caches()
     batch_s, batched = u.share_scenarios(_members(batch, horizon, dtype))
-    t0 = time.perf_counter()
-    u.run_batch(batch_s, batched, mesh).x.block_until_ready()  # compiles
-    first = time.perf_counter() - t0
-    median, times = _median_time(lambda: u.run_batch(batch_s, batched, mesh).x.block_until_ready(),
-                                 repeats)
-    n_steps = int(round(horizon / 1e-4))
-    return dict(impl="udejax", devices=mesh.size, dtype=jnp.dtype(dtype).name, batch=batch,
-                horizon_s=horizon, compile_s=first - median, run_s=median, runs_s=times,
-                steps_per_s=batch * n_steps / median)
+    median, times, first = _median_time(
+        lambda: u.run_batch(batch_s, batched, mesh).x.block_until_ready(), repeats)
+    return _record("run_batch", batch, horizon, median, times, first, mesh.size,
+                   jnp.dtype(dtype).name)
 
 
 def time_numpy(batch, horizon, repeats):
-    median, times = _median_time(lambda: baselines.rk4_batch(_offsets(batch), horizon), repeats)
-    steps = batch * int(round(horizon / baselines.DT))
-    return dict(impl="numpy", devices=1, dtype="float64", batch=batch, horizon_s=horizon,
-                compile_s=0.0, run_s=median, runs_s=times, steps_per_s=steps / median)
+    median, times, first = _median_time(lambda: baselines.rk4_batch(_offsets(batch), horizon),
+                                        repeats)
+    return _record("numpy", batch, horizon, median, times, median)
 
 
 def time_solve_ivp(horizon, repeats, method="RK45"):
     """One solve_ivp rollout; its rate in RK4-equivalent steps (dt = 1e-4 s) per second."""
     t_eval = np.arange(int(round(horizon / 1e-3)) + 1) * 1e-3
-    median, times = _median_time(lambda: baselines.solve_ivp_single(0.0, t_eval, method=method),
-                                 repeats)
-    return dict(impl=f"solve_ivp[{method}]", devices=1, dtype="float64", batch=1,
-                horizon_s=horizon, compile_s=0.0, run_s=median, runs_s=times,
-                steps_per_s=horizon / baselines.DT / median)
+    median, times, _ = _median_time(lambda: baselines.solve_ivp_single(0.0, t_eval, method=method),
+                                    repeats)
+    return _record(f"solve_ivp[{method}]", 1, horizon, median, times, median)
 
 
 # --------------------------------------------------------------- agreement
@@ -193,64 +229,87 @@ def check_agreement(horizon, batch):
 
 # ---------------------------------------------------------------- gradients
 
+GRAD_MODES = ("readme_forward", "readme_value_and_grad", "forward", "value_and_grad", "jacfwd",
+              "forward_gradient", "reverse", "reverse_no_checkpoint")
 
-def _grad_problem(horizon):
-    """The tuning cost of 4 schedule parameters and the point to differentiate at."""
-    base = u.paper_scenario(t_final=horizon)
 
-    def make(p):
-        return base.replace(Kd=u.sinusoid(p[0], p[1], 20.0), Cd=u.sinusoid(p[2], p[3], 1.0))
+def _readme_cost(horizon):
+    """The README's example cost in (amplitude, frequency), as it is written there."""
+    def cost(amplitude, frequency):
+        s = u.paper_scenario(Kd=u.sinusoid(amplitude, frequency, 20.0), t_final=horizon)
+        traj = u.simulate(s)
+        tracking = jnp.sum(u.noncontact_rms_error(traj) ** 2)  # [m²]
+        return 1e6 * tracking + u.peak_contact_force(traj) ** 2
 
-    def metric(traj):
-        return (1.5e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2)
-                + 1.5 * u.peak_contact_force(traj) ** 2)
-
-    return make, metric, jnp.array([10.0, np.pi / 2, 0.5, np.pi / 2])
+    return cost
 
 
 def _grad_fn(mode, horizon):
-    make, metric, p = _grad_problem(horizon)
+    """``(fn, args)``: one gradient mode of the README's cost at its point.
 
-    def cost(q, checkpoint=True):
-        return metric(_simulate._rollout(make(q), checkpoint=checkpoint))
+    ``readme_*`` are the README's calls, not jitted (``simulate`` checks its
+    input each call); the others are jitted. ``reverse*`` differentiate the
+    scan itself in reverse mode (``_simulate._rollout``, no jvp rule): what
+    ``jax.grad`` does beyond ``_simulate.FORWARD_COLUMNS`` parameters.
+    """
+    cost = _readme_cost(horizon)
+    point = (10.0, np.pi / 2)
 
+    def make(p):
+        return u.paper_scenario(Kd=u.sinusoid(p[0], p[1], 20.0), t_final=horizon)
+
+    def metric(traj):
+        return 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + u.peak_contact_force(traj) ** 2
+
+    def scan_cost(p, checkpoint=True):
+        return metric(_simulate._rollout(make(p), checkpoint=checkpoint))
+
+    vector = jnp.asarray(point)
     fns = {
-        "forward": cost,
-        "jacfwd": jax.jacfwd(cost),
-        "forward_gradient": lambda q: u.forward_gradient(make, metric, q),
-        "grad": jax.grad(cost),
-        "grad_no_checkpoint": jax.grad(lambda q: cost(q, checkpoint=False)),
+        "readme_forward": (cost, point),
+        "readme_value_and_grad": (jax.value_and_grad(cost, argnums=(0, 1)), point),
+        "forward": (jax.jit(cost), point),
+        "value_and_grad": (jax.jit(jax.value_and_grad(cost, argnums=(0, 1))), point),
+        "jacfwd": (jax.jit(jax.jacfwd(cost, argnums=(0, 1))), point),
+        "forward_gradient": (lambda p: u.forward_gradient(make, metric, p), (vector,)),
+        "reverse": (jax.jit(jax.value_and_grad(scan_cost)), (vector,)),
+        "reverse_no_checkpoint": (
+            jax.jit(jax.value_and_grad(lambda p: scan_cost(p, checkpoint=False))), (vector,)),
     }
-    return jax.jit(fns[mode]), p
+    return fns[mode]
 
 
 _GRAD_CHILD = """
 import json, statistics, sys, time
 sys.path.insert(0, {here!r})
-import jax, run
-fn, p = run._grad_fn({mode!r}, {horizon!r})
+import jax, numpy as np, run
+fn, args = run._grad_fn({mode!r}, {horizon!r})
 t0 = time.perf_counter()
-jax.block_until_ready(fn(p))
+value = jax.block_until_ready(fn(*args))
 first = time.perf_counter() - t0
 times = []
 for _ in range({repeats!r}):
     t0 = time.perf_counter()
-    jax.block_until_ready(fn(p))
+    jax.block_until_ready(fn(*args))
     times.append(time.perf_counter() - t0)
 run_s = statistics.median(times)
+# The gradient, to check that the modes agree (empty for a forward cost).
+grad = [float(v) for leaf in jax.tree_util.tree_leaves(value)[1:] for v in np.ravel(leaf)]
 # VmHWM, not ru_maxrss: the latter keeps the parent's size from before exec.
 hwm = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM"))
-print(json.dumps(dict(run_s=run_s, runs_s=times, compile_s=first - run_s, peak_rss_mib=hwm / 1024)))
+print(json.dumps(dict(run_s=run_s, runs_s=times, compile_s=first - run_s, peak_rss_mib=hwm / 1024,
+                      gradient=grad)))
 """
 
 
 def time_gradient(mode, horizon, repeats):
     """Run time [s] and peak RSS [MiB] of one gradient mode, in a fresh process.
 
-    A process of its own gives each mode's own peak memory; it runs on one
+    A process of its own gives each mode its own peak memory; it runs on one
     device, like the rollout it is compared with.
     """
-    code = _GRAD_CHILD.format(here=HERE, mode=mode, horizon=horizon, repeats=repeats)
+    reps = 1 if mode.startswith("reverse") else repeats
+    code = _GRAD_CHILD.format(here=HERE, mode=mode, horizon=horizon, repeats=reps)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=3600)
@@ -261,11 +320,14 @@ def time_gradient(mode, horizon, repeats):
 
 
 def time_gradients(horizon, repeats):
-    """Every gradient mode at ``horizon`` [s], with its ratio to the forward rollout."""
+    """Every gradient mode at ``horizon`` [s], with its ratio to its forward cost:
+    the README's calls to the README's forward call, the jitted ones to the
+    jitted forward cost."""
     out = {mode: time_gradient(mode, horizon, repeats) for mode in GRAD_MODES}
-    for r in out.values():
-        if "run_s" in r and "run_s" in out["forward"]:
-            r["over_forward"] = r["run_s"] / out["forward"]["run_s"]
+    for mode, r in out.items():
+        base = out["readme_forward" if mode.startswith("readme") else "forward"]
+        if "run_s" in r and "run_s" in base:
+            r["over_forward"] = r["run_s"] / base["run_s"]
     return out
 
 
@@ -283,65 +345,87 @@ def _git_commit():
         return None
 
 
-def _ratios(results):
-    by = {(r["impl"], r["devices"], r["dtype"], r["batch"]): r["steps_per_s"] for r in results}
+def _ratios(results, paths):
+    """The ratios the README quotes, from rates measured in this run."""
+    by = {(r["impl"], r["devices"], r["dtype"], r["batch"]): r for r in results}
     n_dev = max(r["devices"] for r in results)
-    out = {"udejax_over_numpy": {}, "all_devices_over_one": {}, "float32_over_float64": {}}
-    for (impl, dev, dtype, b), rate in by.items():
-        if impl != "udejax" or dtype != "float64":
-            continue
-        best = by.get(("udejax", n_dev, "float64", b), rate)
-        if dev == 1 and ("numpy", 1, "float64", b) in by:
-            out["udejax_over_numpy"][str(b)] = max(rate, best) / by[("numpy", 1, "float64", b)]
-        if dev == n_dev and n_dev > 1 and ("udejax", 1, "float64", b) in by:
-            out["all_devices_over_one"][str(b)] = rate / by[("udejax", 1, "float64", b)]
-    for (impl, dev, dtype, b), rate in by.items():
-        if impl == "udejax" and dtype == "float32" and ("udejax", dev, "float64", b) in by:
-            out["float32_over_float64"][f"B={b}, devices={dev}"] = rate / by[("udejax", dev, "float64", b)]
-    single = by[("udejax", 1, "float64", 1)]
+    out = {"paths": {}, "all_devices_over_one": {}, "float32_over_float64": {}}
+    for b, rows in paths.items():
+        rate = {(r["impl"], r["devices"], r.get("checks")): r["steps_per_s"] for r in rows}
+        numpy = by[("numpy", 1, "float64", b)]["steps_per_s"]
+        batch = rate[("run_batch", 1, None)]
+        out["paths"][str(b)] = dict(
+            vmap_over_run_batch=rate[("jit(vmap(simulate))", 1, None)] / batch,
+            vmap_over_numpy=rate[("jit(vmap(simulate))", 1, None)] / numpy,
+            simulate_batch_checked_over_run_batch=rate[("simulate_batch", 1, True)] / batch,
+            simulate_batch_unchecked_over_run_batch=rate[("simulate_batch", 1, False)] / batch,
+            run_batch_over_numpy=batch / numpy,
+            run_batch_all_devices_over_numpy=rate.get(("run_batch", n_dev, None), batch) / numpy,
+        )
+    for (impl, dev, dtype, b), r in by.items():
+        if impl == "run_batch" and dtype == "float64" and dev == n_dev and n_dev > 1:
+            one = by.get(("run_batch", 1, "float64", b))
+            if one:
+                out["all_devices_over_one"][str(b)] = r["steps_per_s"] / one["steps_per_s"]
+        if dtype == "float32" and (impl, dev, "float64", b) in by:
+            key = f"{impl} B={b}, devices={dev}"
+            out["float32_over_float64"][key] = r["steps_per_s"] / by[(impl, dev, "float64", b)]["steps_per_s"]
+    single = next(r for r in results if r["impl"] == "simulate" and r["dtype"] == "float64"
+                  and not r["checks"])
     ivp = next(r for r in results if r["impl"].startswith("solve_ivp"))
-    out["udejax_single_over_solve_ivp"] = single / ivp["steps_per_s"]
-    out["udejax_single_16s_rollout_s"] = next(
-        r["run_s"] * 16.0 / r["horizon_s"] for r in results
-        if r["impl"] == "udejax" and r["batch"] == 1 and r["dtype"] == "float64")
+    out["simulate_over_solve_ivp"] = single["steps_per_s"] / ivp["steps_per_s"]
     return out
 
 
-def _print_report(results, ratios, agreement, grads):
-    print(f"\n{'impl':<18}{'devices':>8}{'dtype':>9}{'B':>6}{'horizon s':>11}{'compile s':>11}"
-          f"{'run s':>9}{'env-steps/s':>15}")
+def _print_report(results, paths, ratios, agreement, grads):
+    head = (f"{'path':<22}{'devices':>8}{'dtype':>9}{'checks':>7}{'B':>6}{'horizon s':>10}"
+            f"{'compile s':>10}{'run s':>9}{'M env-steps/s':>15}")
+
+    def row(r):
+        checks = {True: "on", False: "off", None: ""}[r.get("checks")]
+        print(f"{r['impl']:<22}{r['devices']:>8}{r['dtype']:>9}{checks:>7}{r['batch']:>6}"
+              f"{r['horizon_s']:>10.3g}{r['compile_s']:>10.2f}{r['run_s']:>9.3f}"
+              f"{r['steps_per_s'] / 1e6:>15.3f}")
+
+    print("\nthe paths a user takes, side by side:\n" + head)
+    for rows in paths.values():
+        for r in rows:
+            row(r)
+    for b, q in ratios["paths"].items():
+        print(f"B={b}: vmap / run_batch {q['vmap_over_run_batch']:.2f}x, vmap / NumPy "
+              f"{q['vmap_over_numpy']:.1f}x, simulate_batch (checks on) / run_batch "
+              f"{q['simulate_batch_checked_over_run_batch']:.2f}x (off: "
+              f"{q['simulate_batch_unchecked_over_run_batch']:.2f}x), run_batch / NumPy "
+              f"{q['run_batch_over_numpy']:.1f}x (all devices {q['run_batch_all_devices_over_numpy']:.1f}x)")
+    print("\none rollout, throughput and baselines:\n" + head)
     for r in results:
-        print(f"{r['impl']:<18}{r['devices']:>8}{r['dtype']:>9}{r['batch']:>6}{r['horizon_s']:>11.3g}"
-              f"{r['compile_s']:>11.2f}{r['run_s']:>9.3f}{r['steps_per_s']:>15,.0f}")
-    print("\nudejax (best of 1 and all devices) / NumPy: "
-          + ", ".join(f"B={b}: {v:.1f}x" for b, v in ratios["udejax_over_numpy"].items()))
+        row(r)
     if ratios["all_devices_over_one"]:
-        print("all devices / one device:                   "
+        print("run_batch, all devices / one: "
               + ", ".join(f"B={b}: {v:.2f}x" for b, v in ratios["all_devices_over_one"].items()))
-    print("float32 / float64:                          "
+    print("float32 / float64: "
           + ", ".join(f"{b}: {v:.2f}x" for b, v in ratios["float32_over_float64"].items()))
-    print(f"one 16 s rollout: {ratios['udejax_single_16s_rollout_s']:.3f} s, "
-          f"{ratios['udejax_single_over_solve_ivp']:.0f}x solve_ivp[RK45]")
+    print(f"simulate (checks off) / solve_ivp[RK45]: {ratios['simulate_over_solve_ivp']:.0f}x")
     print(f"\nagreement over {agreement['horizon_s']} s (wall contact: {agreement['wall_contact']}), "
           "max |Δx| [m] from udejax's reference path:")
     for k, v in agreement.items():
         if k.endswith("_max_abs_m"):
             print(f"  {k[: -len('_max_abs_m')]:<22}{v:.3e}")
     for horizon, g in grads.items():
-        print(f"\ngradient of a tuning cost in 4 parameters, {horizon} s horizon:")
-        print(f"  {'mode':<20}{'run s':>9}{'x forward':>11}{'compile s':>11}{'peak RSS MiB':>14}")
+        print(f"\ngradient of the README's cost (2 parameters), {horizon} s horizon:")
+        print(f"  {'mode':<24}{'run s':>9}{'x forward':>11}{'compile s':>11}{'peak RSS MiB':>14}")
         for mode, r in g.items():
             if "error" in r:
-                print(f"  {mode:<20}failed: {r['error']}")
+                print(f"  {mode:<24}failed: {r['error']}")
                 continue
-            print(f"  {mode:<20}{r['run_s']:>9.3f}{r.get('over_forward', float('nan')):>11.2f}"
+            print(f"  {mode:<24}{r['run_s']:>9.3f}{r.get('over_forward', float('nan')):>11.2f}"
                   f"{r['compile_s']:>11.1f}{r['peak_rss_mib']:>14.0f}")
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     group = parser.add_mutually_exclusive_group()
-    group.add_argument("--quick", action="store_true", help="a short run (about 2 minutes on a 2-core machine)")
+    group.add_argument("--quick", action="store_true", help="a short run (about 3 minutes on a 2-core machine)")
     group.add_argument("--full", action="store_true", help="also the 160 s gradients")
     parser.add_argument("--json", default=DEFAULT_JSON,
                         help="where to write the results (default: the repository's "
@@ -358,10 +442,11 @@ def main(argv=None):
     cfg = MODES[mode]
     started = time.perf_counter()
     all_devices = u.default_mesh()
+    load_before = list(os.getloadavg())
 
     print(f"devices: {jax.local_devices()}", flush=True)
-    n_stages = (1 + sum(1 + (b in cfg["f32_batches"]) for b in cfg["batches"]) + len(cfg["batches"])
-                + 1 + len(cfg["grad_horizons"]))
+    n_stages = (1 + 2 * len(cfg["path_batches"]) + 2 + len(cfg["batches"])
+                + len(cfg["f32_batches"]) + 1 + len(cfg["grad_horizons"]))
     done = iter(range(1, n_stages + 1))
 
     def stage(what):
@@ -372,31 +457,36 @@ def main(argv=None):
     stage(f"agreement check ({cfg['check_horizon']} s)")
     agreement = check_agreement(cfg["check_horizon"], cfg["check_batch"])
 
-    results = []
-    for b in cfg["batches"]:
-        h = cfg["jax_horizon"][b]
-        dtypes = [jnp.float64] + ([jnp.float32] if b in cfg["f32_batches"] else [])
-        for dtype in dtypes:
-            stage(f"udejax B={b} {jnp.dtype(dtype).name}")
-            if b == 1:
-                results.append(time_single(h, dtype, cfg["repeats"]))
-                continue
-            results.append(time_batch(b, h, dtype, cfg["repeats"], _one_device_mesh()))
-            if all_devices.size > 1:
-                results.append(time_batch(b, h, dtype, cfg["repeats"], all_devices))
-    for b in cfg["batches"]:
+    results, paths = [], {}
+    for b in cfg["path_batches"]:
+        stage(f"the paths, B={b}, {cfg['path_horizon']} s")
+        paths[b] = time_paths(b, cfg["path_horizon"], cfg["repeats"], all_devices)
         stage(f"numpy B={b}")
-        results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["numpy_repeats"]))
+        results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["repeats"]))
+    for dtype in (jnp.float64, jnp.float32):
+        stage(f"one rollout, {cfg['single_horizon']} s, {jnp.dtype(dtype).name}")
+        results.extend(time_single(cfg["single_horizon"], dtype, cfg["repeats"]))
+    for b in cfg["batches"]:
+        stage(f"run_batch B={b}")
+        results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float64, cfg["repeats"],
+                                  _one_device_mesh()))
+        if all_devices.size > 1:
+            results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float64, cfg["repeats"],
+                                      all_devices))
+    for b in cfg["f32_batches"]:
+        stage(f"run_batch B={b} float32")
+        for mesh in (_one_device_mesh(), all_devices):
+            results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float32, cfg["repeats"], mesh))
     stage("solve_ivp")
-    results.append(time_solve_ivp(cfg["ivp_horizon"], cfg["ivp_repeats"]))
+    results.append(time_solve_ivp(cfg["ivp_horizon"], cfg["repeats"]))
 
     grads = {}
     for horizon in cfg["grad_horizons"]:
         stage(f"gradients, {horizon} s")
         grads[horizon] = time_gradients(horizon, cfg["grad_repeats"])
 
-    ratios = _ratios(results)
-    _print_report(results, ratios, agreement, grads)
+    ratios = _ratios(results, paths)
+    _print_report(results, paths, ratios, agreement, grads)
     total = time.perf_counter() - started
     print(f"\ntotal wall time {total:.1f} s")
 
@@ -409,11 +499,12 @@ def main(argv=None):
                      jax=jax.__version__, devices=[str(d) for d in jax.local_devices()],
                      numpy=np.__version__, scipy=scipy.__version__,
                      xla_flags=os.environ.get("XLA_FLAGS"),
-                     load_average_before=list(os.getloadavg())),
+                     load_average_before=load_before, load_average_after=list(os.getloadavg())),
         settings=dict(dt_s=baselines.DT, record_every=10, offsets_span_N_per_m=OFFSET_SPAN,
+                      forward_columns=_simulate.FORWARD_COLUMNS,
                       timing="median of `repeats` runs after one warm-up; compile apart", **cfg),
-        agreement=agreement, results=results, ratios=ratios,
-        gradients={str(h): g for h, g in grads.items()},
+        agreement=agreement, paths={str(b): rows for b, rows in paths.items()}, results=results,
+        ratios=ratios, gradients={str(h): g for h, g in grads.items()},
         total_wall_s=total,
     )
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
