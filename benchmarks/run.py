@@ -72,16 +72,18 @@ OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
 # Horizons [s], so that one timed run takes about 0.3-3 s.
 MODES = {
     "default": dict(
-        path_batches=[256, 1024], path_horizon=1.0, numpy_horizon={256: 0.05, 1024: 0.02},
+        path_batches=[256, 1024], path_horizon=1.0, path_repeats=5,
+        numpy_horizon={256: 0.05, 1024: 0.02},
         batches=[16, 256, 1024, 4096], jax_horizon={16: 2.0, 256: 0.5, 1024: 0.2, 4096: 0.05},
-        single_horizon=16.0, repeats=3, f32_batches=[1024],
+        single_horizon=16.0, repeats=5, f32_batches=[1024],
         check_horizon=4.0, check_batch=3, ivp_horizon=1.0,
         # One timed run after the compiling one for the reverse modes (10-30 s
         # each); three for the others.
         grad_horizons=[4.0, 16.0], grad_repeats=3,
     ),
     "quick": dict(
-        path_batches=[256, 1024], path_horizon=0.1, numpy_horizon={256: 0.02, 1024: 0.01},
+        path_batches=[256, 1024], path_horizon=0.1, path_repeats=3,
+        numpy_horizon={256: 0.02, 1024: 0.01},
         batches=[16, 1024], jax_horizon={16: 0.5, 1024: 0.05},
         single_horizon=4.0, repeats=3, f32_batches=[],
         check_horizon=2.0, check_batch=2, ivp_horizon=0.5,
@@ -133,52 +135,65 @@ def _record(impl, batch, horizon, median, times, first, devices=1, dtype="float6
 # ------------------------------------------------------------------ the paths
 
 
+def _interleaved(fns, repeats):
+    """``{name: (median, times, first)}`` for each ``fns[name]()``: one warm-up
+    each (``first``: compile + one run [s]), then ``repeats`` rounds that time
+    every function in turn, so that the machine's drift hits each alike."""
+    first, times = {}, {name: [] for name in fns}
+    for name, fn in fns.items():
+        t0 = time.perf_counter()
+        fn()
+        first[name] = time.perf_counter() - t0
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - t0)
+    return {name: (statistics.median(times[name]), times[name], first[name]) for name in fns}
+
+
 def time_paths(batch, horizon, repeats, mesh_all):
-    """Every way to roll out ``batch`` members, as a user writes it, one device each.
+    """Every way to roll out ``batch`` members, as a user writes it.
 
     ``jax.vmap(simulate)`` under jit, ``simulate_batch`` with and without its
-    checks, ``run_batch`` (the batch path they reach) on one device and on
-    ``mesh_all``. Each returns the whole trajectory's x, so that each does
-    the same work.
+    checks, and ``run_batch`` (the batch path they reach), each on one
+    device and returning the whole Trajectory, so that each does the same
+    work; and ``run_batch`` over ``mesh_all``.
     """
     jax.clear_caches()
     one = _one_device_mesh()
     members = _members(batch, horizon)
     batch_s, batched = u.share_scenarios(members)
-    out = []
-
-    def timed(impl, fn, devices=1, **extra):
-        median, times, first = _median_time(lambda: jax.block_until_ready(fn()), repeats)
-        out.append(_record(impl, batch, horizon, median, times, first, devices, **extra))
-
-    timed("run_batch", lambda: u.run_batch(batch_s, batched, one).x)
-    if mesh_all.size > 1:
-        timed("run_batch", lambda: u.run_batch(batch_s, batched, mesh_all).x, mesh_all.size)
     base = u.paper_scenario(t_final=horizon)
     offsets = jnp.asarray(base.Kd.offset + _offsets(batch))
 
     def one_member(k):
-        return u.simulate(base.replace(Kd=base.Kd.replace(offset=k))).x
+        return u.simulate(base.replace(Kd=base.Kd.replace(offset=k)))
 
     vmapped = jax.jit(jax.vmap(one_member))  # one jit: it runs on the default device
-    timed("jit(vmap(simulate))", lambda: vmapped(offsets))
-    timed("simulate_batch", lambda: u.simulate_batch(members, mesh=one).x, checks=True)
-    timed("simulate_batch", lambda: u.simulate_batch(members, check=False, mesh=one).x,
-          checks=False)
-    return out
+    paths = {
+        ("run_batch", 1, None): lambda: u.run_batch(batch_s, batched, one),
+        ("jit(vmap(simulate))", 1, None): lambda: vmapped(offsets),
+        ("simulate_batch", 1, True): lambda: u.simulate_batch(members, mesh=one),
+        ("simulate_batch", 1, False): lambda: u.simulate_batch(members, check=False, mesh=one),
+    }
+    if mesh_all.size > 1:
+        paths[("run_batch", mesh_all.size, None)] = lambda: u.run_batch(batch_s, batched, mesh_all)
+    timed = _interleaved({key: (lambda fn=fn: jax.block_until_ready(fn()))
+                          for key, fn in paths.items()}, repeats)
+    return [_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
+                    **({} if checks is None else dict(checks=checks)))
+            for impl, devices, checks in paths]
 
 
 def time_single(horizon, dtype, repeats):
     """One rollout as a user calls it: ``udejax.simulate``, checks on and off."""
     jax.clear_caches()
     s = u.paper_scenario(t_final=horizon).astype(dtype)
-    out = []
-    for check in (True, False):
-        median, times, first = _median_time(
-            lambda: u.simulate(s, check=check).x.block_until_ready(), repeats)
-        out.append(_record("simulate", 1, horizon, median, times, first,
-                           dtype=jnp.dtype(dtype).name, checks=check))
-    return out
+    timed = _interleaved({check: (lambda c=check: u.simulate(s, check=c).x.block_until_ready())
+                          for check in (True, False)}, repeats)
+    return [_record("simulate", 1, horizon, *timed[check], dtype=jnp.dtype(dtype).name,
+                    checks=check) for check in (True, False)]
 
 
 def time_batch(batch, horizon, dtype, repeats, mesh):
@@ -460,7 +475,7 @@ def main(argv=None):
     results, paths = [], {}
     for b in cfg["path_batches"]:
         stage(f"the paths, B={b}, {cfg['path_horizon']} s")
-        paths[b] = time_paths(b, cfg["path_horizon"], cfg["repeats"], all_devices)
+        paths[b] = time_paths(b, cfg["path_horizon"], cfg["path_repeats"], all_devices)
         stage(f"numpy B={b}")
         results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["repeats"]))
     for dtype in (jnp.float64, jnp.float32):

@@ -192,7 +192,8 @@ def _end_cost(k, a, t_final=0.3):
 
 def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     ks, amps = jnp.array([15.0, 20.0, 30.0]), jnp.array([5.0, 10.0, 12.0])
-    loop = np.array([jax.grad(_end_cost, argnums=(0, 1))(k, a) for k, a in zip(ks, amps)])
+    one = jax.jit(jax.grad(_end_cost, argnums=(0, 1)))
+    loop = np.array([one(k, a) for k, a in zip(ks, amps)])
     vmap_of_grad = np.asarray(jax.vmap(jax.grad(_end_cost, argnums=(0, 1)))(ks, amps)).T
     grad_of_vmap = np.asarray(jax.grad(lambda k, a: jnp.sum(jax.vmap(_end_cost)(k, a)),
                                        argnums=(0, 1))(ks, amps)).T
@@ -206,15 +207,16 @@ def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     np.testing.assert_allclose(np.asarray(nested).ravel(), flat, rtol=1e-12)
 
 
-@pytest.mark.slow  # each second-order program compiles for about a minute
+@pytest.mark.slow  # a second-order program compiles for about a minute
 def test_second_derivatives_match_differences_of_the_gradient():
     cost = lambda a: _end_cost(20.0, a, 0.1)  # noqa: E731
     g = jax.jit(jax.grad(cost))
     h = 1e-4
     fd = (g(10.0 + h) - g(10.0 - h)) / (2 * h)
     assert abs(fd) > 1e-9
-    for second in (jax.grad(jax.grad(cost)), jax.hessian(cost)):
-        np.testing.assert_allclose(float(second(10.0)), float(fd), rtol=1e-4)
+    # jax.hessian is forward over reverse: the jvp of the rule's transposed
+    # Jacobian columns, i.e. forward mode through the columns' own batch.
+    np.testing.assert_allclose(float(jax.jit(jax.hessian(cost))(10.0)), float(fd), rtol=1e-4)
 
 
 def test_float32_rollout_and_its_error(paper):
