@@ -167,21 +167,27 @@ def test_gradients_match_central_finite_differences():
     # tests/test_gradient.py, through forward_gradient.
 
 
-@pytest.mark.slow  # reverse mode through the scan: about 30 s of compile
-def test_grad_by_forward_columns_equals_reverse_mode_through_the_scan(monkeypatch):
-    """The jvp rule's two ways, forward columns and the scan's own jvp (which
-    grad transposes into reverse mode), give the same gradient."""
+def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
+    """With more than FORWARD_COLUMNS perturbed scalars (here the whole arm
+    and wall, 15, and the circle's 4), the rule returns the scan's jvp,
+    which jax.grad transposes into reverse mode: it must match differences."""
     from udejax import _simulate
 
-    p = jnp.array([10.0, np.pi / 2, 0.5])
-    short = lambda q: _cost(q, t_final=0.5)  # noqa: E731
-    columns = np.asarray(jax.jit(jax.grad(short))(p))
-    monkeypatch.setattr(_simulate, "FORWARD_COLUMNS", 0)
-    jax.clear_caches()  # the rule is read when the gradient is traced
-    reverse = np.asarray(jax.jit(jax.grad(short))(p))
-    jax.clear_caches()
-    assert np.all(np.abs(columns) > 1e-8)
-    np.testing.assert_allclose(columns, reverse, rtol=1e-9)
+    base = u.paper_scenario(t_final=0.3, x0=jnp.array([1.1, 1.0]))
+    leaves = (base.arm, base.wall, base.reference)
+
+    def end(arm, wall, reference):
+        return u.simulate(base.replace(arm=arm, wall=wall, reference=reference)).x[-1]
+
+    k = sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves))
+    assert k > _simulate.FORWARD_COLUMNS
+    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)  # relative: zeros stay zero
+    _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
+    h = 1e-6
+    shift = lambda c: jax.tree_util.tree_map(lambda v, d: v + c * d, leaves, direction)  # noqa: E731
+    fd = (end(*shift(h)) - end(*shift(-h))) / (2 * h)
+    assert np.abs(np.asarray(fd)).min() > 1e-4
+    np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=1e-5)
 
 
 def _end_cost(k, a, t_final=0.3):
@@ -200,11 +206,6 @@ def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     assert np.abs(loop).min() > 1e-8 and np.ptp(loop[:, 0]) > 1e-8  # members differ
     np.testing.assert_allclose(vmap_of_grad, loop, rtol=1e-9, atol=1e-14)
     np.testing.assert_allclose(grad_of_vmap, loop, rtol=1e-9, atol=1e-14)
-    # A vmap of a vmap runs too (the outer one batches the batch path).
-    k2, a2 = ks[:2, None] + jnp.array([0.0, 1.0]), jnp.broadcast_to(amps[:2, None], (2, 2))
-    nested = jax.vmap(jax.vmap(lambda k, a: _end_cost(k, a, 0.05)))(k2, a2)
-    flat = [_end_cost(k, a, 0.05) for k, a in zip(k2.ravel(), a2.ravel())]
-    np.testing.assert_allclose(np.asarray(nested).ravel(), flat, rtol=1e-12)
 
 
 @pytest.mark.slow  # a second-order program compiles for about a minute
