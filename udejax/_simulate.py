@@ -348,7 +348,7 @@ def _rollout(s: Scenario, checkpoint: bool = True, events: bool = True) -> Traje
     return _trajectory(recs, bad)
 
 
-def _rollout_batch(s: Scenario, batched, split: bool = True) -> Trajectory:
+def _rollout_batch(s: Scenario, batched) -> Trajectory:
     """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
 
     ``batched`` is a Scenario-shaped pytree of bools: True leaves carry a
@@ -376,9 +376,8 @@ def _rollout_batch(s: Scenario, batched, split: bool = True) -> Trajectory:
     y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = _integrate(
         k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
-        # Measured faster from B = 4 to 4096; for two or three members the
-        # unsplit step is (see _tangent_columns).
-        split=split,
+        # Measured faster from B = 2 (the jvp rule's two columns) to 4096.
+        split=True,
     )
     return _trajectory(recs, bad)
 
@@ -438,7 +437,7 @@ def _tangent_columns(s: Scenario, perturbed: tuple):
     leading axis k, ``(k, N, ...)`` (None for the ``diverged`` flag).
 
     This is plain JAX code, so that a jvp rule built on it composes with
-    every transformation (grad of grad, jacfwd of jacfwd); under vmap it is
+    every transformation (grad of grad, jax.hessian); under vmap it is
     batched as any code is, not through the batch path.
     """
     leaves, treedef = jax.tree_util.tree_flatten(s)
