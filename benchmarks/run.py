@@ -97,17 +97,8 @@ MODES["full"] = dict(MODES["default"], grad_horizons=[4.0, 16.0, 160.0])
 
 
 def _median_time(fn, repeats):
-    """Warm up once, then the median and all of ``repeats`` wall times [s] of ``fn()``;
-    also the warm-up's time (compile + one run) [s]."""
-    t0 = time.perf_counter()
-    fn()
-    first = time.perf_counter() - t0
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times), times, first
+    """``(median, times, first)`` of ``fn()``, as ``_interleaved`` times one function."""
+    return _interleaved({0: fn}, repeats)[0]
 
 
 def _offsets(batch):
