@@ -1,5 +1,19 @@
 """udejax: a differentiable JAX simulator of UDE-based variable impedance control.
 
+``import udejax as u`` gives what a user needs to build, run, batch,
+differentiate and certify a scenario (``u.Scenario``, ``u.simulate``,
+``u.simulate_batch``, ``u.forward_gradient``, ``u.check_stability``, ...).
+The rest lives in public submodules, by purpose:
+
+- ``udejax.plant``: the arm and the wall.
+- ``udejax.control``: the UDE filter, the control laws, the closed loop.
+- ``udejax.schedules``: the impedance schedules and the reference x_d(t).
+- ``udejax.metrics``: metrics of a rollout.
+- ``udejax.analysis``: the linearised contact model, filter maps, Theorem 1.
+- ``udejax.tune``: tuning an impedance schedule.
+- ``udejax.batch``: the batch path, on one device or a mesh.
+- ``udejax.plotting``: matplotlib figures.
+
 Float64 is switched on at import, unless the environment variable
 ``JAX_ENABLE_X64`` is set, in which case JAX's own setting is left alone
 (``JAX_ENABLE_X64=0`` gives float32). ``Scenario.astype(jnp.float32)`` gives
@@ -8,96 +22,119 @@ a float32 rollout in a float64 session.
 ``udejax.plotting`` is imported on first use, so that ``import udejax`` does
 not import matplotlib (about a second, and a dependency a headless sweep
 does not need).
+
+The flat names of earlier releases (``udejax.run_batch``, ...) still resolve,
+with a DeprecationWarning naming the new spelling; they go in the next release.
 """
 
-import os as _os
+from . import _x64  # first: float64 must be on before any module makes an array
 
-import jax as _jax
-
-if "JAX_ENABLE_X64" not in _os.environ:
-    _jax.config.update("jax_enable_x64", True)
-
-from ._cases import Case as Case, section_iv_cases as section_iv_cases  # noqa: E402
-from ._baseline import computed_torque as computed_torque  # noqa: E402
-from ._baseline import impedance_acceleration as impedance_acceleration  # noqa: E402
-from ._controller import control as control, control_inputs as control_inputs  # noqa: E402
-from ._controller import impedance as impedance  # noqa: E402
-from ._contact_model import ContactStability as ContactStability  # noqa: E402
-from ._contact_model import contact_matrix as contact_matrix, contact_modes as contact_modes  # noqa: E402
-from ._contact_model import contact_pose as contact_pose, contact_times as contact_times  # noqa: E402
-from ._contact_model import contact_stability as contact_stability  # noqa: E402
-from ._contact_model import first_order_band as first_order_band  # noqa: E402
-from ._contact_model import normal_inertia as normal_inertia, rk4_max_step as rk4_max_step  # noqa: E402
-from ._filters import Filter as Filter, StateSpace as StateSpace  # noqa: E402
-from ._gradient import forward_gradient as forward_gradient  # noqa: E402
-from ._filters import butterworth as butterworth, first_order as first_order  # noqa: E402
-from ._filters import internal_model as internal_model, rational as rational  # noqa: E402
-from ._filters import realize as realize, ude_blocks as ude_blocks  # noqa: E402
-from ._filter_maps import AXES as MAP_AXES, FilterMap as FilterMap  # noqa: E402
-from ._filter_maps import filter_map as filter_map, map_scenarios as map_scenarios  # noqa: E402
-from ._metrics import contact_events as contact_events, control_peak as control_peak  # noqa: E402
-from ._metrics import contact_impacts as contact_impacts  # noqa: E402
-from ._metrics import ContactChatter as ContactChatter, contact_chatter as contact_chatter  # noqa: E402
-from ._metrics import contact_phase as contact_phase, strikes as strikes  # noqa: E402
-from ._metrics import free_rms_error as free_rms_error, MIN_STEADY_TIME as MIN_STEADY_TIME  # noqa: E402
-from ._metrics import impacts_per_contact as impacts_per_contact  # noqa: E402
-from ._metrics import control_rms as control_rms, first_contact_time as first_contact_time  # noqa: E402
-from ._metrics import error_rate as error_rate, force_variation as force_variation  # noqa: E402
-from ._metrics import in_contact as in_contact, max_wall_deformation as max_wall_deformation  # noqa: E402
-from ._metrics import noncontact_rms_error as noncontact_rms_error  # noqa: E402
-from ._metrics import SUMMARY_KEYS as SUMMARY_KEYS, summary as summary  # noqa: E402
-from ._metrics import peak_contact_force as peak_contact_force  # noqa: E402
-from ._metrics import velocity_overshoot as velocity_overshoot  # noqa: E402
-from ._metrics import velocity_target as velocity_target  # noqa: E402
-from ._plant import Arm as Arm, table1_arm as table1_arm  # noqa: E402
-from ._plant import cartesian_dynamics as cartesian_dynamics  # noqa: E402
-from ._plant import coriolis_matrix as coriolis_matrix  # noqa: E402
-from ._plant import forward_dynamics as forward_dynamics, friction_torque as friction_torque  # noqa: E402
-from ._plant import link2_moments as link2_moments  # noqa: E402
-from ._plant import forward_kinematics as forward_kinematics  # noqa: E402
-from ._plant import gravity as gravity, inverse_kinematics as inverse_kinematics  # noqa: E402
-from ._plant import jacobian as jacobian, jacobian_dot as jacobian_dot  # noqa: E402
-from ._plant import kinetic_energy as kinetic_energy, mass_matrix as mass_matrix  # noqa: E402
-from ._plant import potential_energy as potential_energy, reach as reach  # noqa: E402
-from ._reference import Circle as Circle, FunctionReference as FunctionReference  # noqa: E402
-from ._reference import circle as circle  # noqa: E402
-from ._reference import reference_derivatives as reference_derivatives  # noqa: E402
-from ._scenario import Scenario as Scenario, check_scenario as check_scenario  # noqa: E402
-from ._scenario import paper_scenario as paper_scenario  # noqa: E402
-from ._scenario import CONTROLLERS as CONTROLLERS  # noqa: E402
-from ._sampled import Sampling as Sampling, sampled_control as sampled_control  # noqa: E402
-from ._sampled import filter_bandwidth as filter_bandwidth  # noqa: E402
-from ._schedules import Constant as Constant, FromFunction as FromFunction  # noqa: E402
-from ._schedules import Sampled as Sampled, Schedule as Schedule  # noqa: E402
-from ._schedules import Sinusoid as Sinusoid, constant as constant  # noqa: E402
-from ._schedules import derivatives as derivatives, from_function as from_function  # noqa: E402
-from ._schedules import sampled as sampled, sinusoid as sinusoid  # noqa: E402
-from ._simulate import MAX_JOINT_RATE as MAX_JOINT_RATE, State as State  # noqa: E402
-from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size  # noqa: E402
-from ._simulate import closed_loop as closed_loop, controller_blocks as controller_blocks  # noqa: E402
-from ._simulate import initial_state as initial_state, simulate as simulate  # noqa: E402
-from ._stability import StabilityReport as StabilityReport, WorstPoint as WorstPoint  # noqa: E402
-from ._stability import alpha_interval as alpha_interval  # noqa: E402
-from ._stability import check_stability as check_stability  # noqa: E402
-from ._stability import stability_penalty as stability_penalty  # noqa: E402
-from ._stability import stability_times as stability_times  # noqa: E402
-from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios  # noqa: E402
-from ._sweep import unstack as unstack  # noqa: E402
-from ._sweep import BATCH_AXIS as BATCH_AXIS, default_mesh as default_mesh  # noqa: E402
-from ._sweep import run_batch as run_batch, share_scenarios as share_scenarios  # noqa: E402
-from ._tuning import DEFAULT_TUNE as DEFAULT_TUNE, FORCE_METRICS as FORCE_METRICS  # noqa: E402
-from ._tuning import GRADIENT_MODES as GRADIENT_MODES, PARAMETERS as PARAMETERS  # noqa: E402
-from ._tuning import GridResult as GridResult, TuningResult as TuningResult  # noqa: E402
-from ._tuning import TuningProblem as TuningProblem, TuningWeights as TuningWeights  # noqa: E402
-from ._tuning import grid_search as grid_search, tune_schedule as tune_schedule  # noqa: E402
-from ._tuning import measure_gradient_modes as measure_gradient_modes  # noqa: E402
-from ._wall import Wall as Wall, contact_force as contact_force  # noqa: E402
-from ._wall import normal_force as normal_force, paper_wall as paper_wall  # noqa: E402
+from . import analysis as analysis
+from . import batch as batch
+from . import control as control
+from . import metrics as metrics
+from . import plant as plant
+from . import schedules as schedules
+from . import tune as tune
+from ._cases import Case as Case, section_iv_cases as section_iv_cases
+from ._filters import Filter as Filter, butterworth as butterworth, first_order as first_order
+from ._filters import internal_model as internal_model, rational as rational
+from ._gradient import forward_gradient as forward_gradient
+from ._metrics import noncontact_rms_error as noncontact_rms_error
+from ._metrics import peak_contact_force as peak_contact_force, summary as summary
+from ._plant import Arm as Arm, table1_arm as table1_arm
+from ._reference import Circle as Circle, circle as circle
+from ._sampled import Sampling as Sampling
+from ._scenario import Scenario as Scenario, check_scenario as check_scenario
+from ._scenario import paper_scenario as paper_scenario
+from ._schedules import Schedule as Schedule, constant as constant, from_function as from_function
+from ._schedules import sampled as sampled, sinusoid as sinusoid
+from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size
+from ._simulate import simulate as simulate
+from ._stability import StabilityReport as StabilityReport, check_stability as check_stability
+from ._stability import stability_penalty as stability_penalty
+from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios
+from ._sweep import unstack as unstack
+from ._wall import Wall as Wall, paper_wall as paper_wall
 
 __version__ = "0.1.0"
 
+__all__ = [
+    # scenario
+    "Scenario", "paper_scenario", "check_scenario", "Sampling",
+    # rollout
+    "simulate", "Trajectory", "check_step_size", "simulate_batch", "stack_scenarios", "unstack",
+    "forward_gradient",
+    # the parts a scenario is built from
+    "Arm", "table1_arm", "Wall", "paper_wall",
+    "Filter", "first_order", "butterworth", "internal_model", "rational",
+    "Schedule", "constant", "sinusoid", "sampled", "from_function", "Circle", "circle",
+    # certify
+    "check_stability", "stability_penalty", "StabilityReport",
+    # results
+    "summary", "section_iv_cases", "Case", "noncontact_rms_error", "peak_contact_force",
+    # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
+    "analysis", "batch", "control", "metrics", "plant", "schedules", "tune",
+]
+
 # Public submodules, imported when first used (``udejax.plotting``).
 _LAZY_SUBMODULES = ("plotting",)
+
+# Where each flat name of earlier releases lives now, as submodule: names
+# (under the same name there, but ``MAP_AXES``, now ``analysis.AXES``).
+_MOVED = {
+    "plant": (
+        "forward_kinematics", "jacobian", "jacobian_dot", "mass_matrix", "coriolis_matrix", "gravity",
+        "friction_torque", "forward_dynamics", "cartesian_dynamics", "inverse_kinematics",
+        "kinetic_energy", "potential_energy", "reach", "link2_moments", "contact_force", "normal_force",
+    ),
+    "control": (
+        "StateSpace", "realize", "ude_blocks", "control_inputs", "impedance", "computed_torque",
+        "impedance_acceleration", "controller_blocks", "closed_loop", "initial_state", "State",
+        "CONTROLLERS", "sampled_control", "filter_bandwidth", "MAX_JOINT_RATE",
+    ),
+    "schedules": (
+        "Constant", "Sinusoid", "Sampled", "FromFunction", "derivatives", "FunctionReference",
+        "reference_derivatives",
+    ),
+    "metrics": (
+        "free_rms_error", "max_wall_deformation", "force_variation", "in_contact",
+        "first_contact_time", "contact_phase", "contact_events", "contact_impacts",
+        "impacts_per_contact", "strikes", "contact_chatter", "ContactChatter", "control_peak",
+        "control_rms", "error_rate", "velocity_overshoot", "velocity_target", "SUMMARY_KEYS",
+        "MIN_STEADY_TIME",
+    ),
+    "analysis": (
+        "ContactStability", "contact_matrix", "contact_modes", "contact_pose", "contact_times",
+        "contact_stability", "first_order_band", "normal_inertia", "rk4_max_step", "FilterMap",
+        "filter_map", "map_scenarios", "WorstPoint", "alpha_interval", "stability_times",
+    ),
+    "tune": (
+        "tune_schedule", "grid_search", "TuningProblem", "TuningWeights", "TuningResult",
+        "GridResult", "DEFAULT_TUNE", "FORCE_METRICS", "GRADIENT_MODES", "PARAMETERS",
+        "measure_gradient_modes",
+    ),
+    "batch": ("share_scenarios", "run_batch", "BATCH_AXIS", "default_mesh"),
+}
+# old flat name -> (submodule, name there)
+_DEPRECATED = {old: (sub, old) for sub, names in _MOVED.items() for old in names}
+_DEPRECATED["MAP_AXES"] = ("analysis", "AXES")
+
+
+class _ControlModule(type(control)):
+    """``udejax.control``, callable as the control law it was before it was a
+    submodule (the one flat name a submodule took over): for one release,
+    ``udejax.control(...)`` still runs ``udejax.control.control(...)``."""
+
+    def __call__(self, *args, **kwargs):
+        import warnings
+
+        warnings.warn(f"{__name__}.control(...) is now {__name__}.control.control(...); the old "
+                      "spelling will be removed in the next release", DeprecationWarning, stacklevel=2)
+        return self.control(*args, **kwargs)
+
+
+control.__class__ = _ControlModule
 
 
 def __getattr__(name):
@@ -105,8 +142,15 @@ def __getattr__(name):
         import importlib
 
         return importlib.import_module(f"{__name__}.{name}")
+    if name in _DEPRECATED:
+        import warnings
+
+        sub, new = _DEPRECATED[name]
+        warnings.warn(f"{__name__}.{name} is now {__name__}.{sub}.{new}; the old name will be "
+                      "removed in the next release", DeprecationWarning, stacklevel=2)
+        return getattr(globals()[sub], new)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def __dir__():
-    return sorted(set(globals()) | set(_LAZY_SUBMODULES))
+    return sorted(set(__all__) | set(_LAZY_SUBMODULES) | {"__version__"})
