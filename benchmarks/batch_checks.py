@@ -45,15 +45,16 @@ def main() -> None:
     first = _seconds(lambda: u.simulate_batch(members).x.block_until_ready())
     print(f"B = {args.batch}, {args.horizon:g} s: first simulate_batch(check=True) {first:.2f} s")
 
-    batch, batched = u.share_scenarios(members)
+    batch, batched = u.batch.share_scenarios(members)
 
     def checks():
         b, flags, kinds = _sweep._share(members)
         _sweep._check_members(members, b, flags, kinds)
 
     runs = {
-        "run_batch": lambda: u.run_batch(batch, batched).x.block_until_ready(),
-        "share + run_batch": lambda: u.run_batch(*u.share_scenarios(members)).x.block_until_ready(),
+        "run_batch": lambda: u.batch.run_batch(batch, batched).x.block_until_ready(),
+        "share + run_batch":
+            lambda: u.batch.run_batch(*u.batch.share_scenarios(members)).x.block_until_ready(),
         "simulate_batch, checked": lambda: u.simulate_batch(members).x.block_until_ready(),
         "simulate_batch, unchecked": lambda: u.simulate_batch(members, check=False).x.block_until_ready(),
         "checks alone": checks,

@@ -113,7 +113,7 @@ def _members(batch, horizon, dtype=jnp.float64):
 
 
 def _one_device_mesh():
-    return jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.BATCH_AXIS,))
+    return jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
 
 
 def _record(impl, batch, horizon, median, times, first, devices=1, dtype="float64", **extra):
@@ -154,7 +154,7 @@ def time_paths(batch, horizon, repeats, mesh_all):
     jax.clear_caches()
     one = _one_device_mesh()
     members = _members(batch, horizon)
-    batch_s, batched = u.share_scenarios(members)
+    batch_s, batched = u.batch.share_scenarios(members)
     base = u.paper_scenario(t_final=horizon)
     offsets = jnp.asarray(base.Kd.offset + _offsets(batch))
 
@@ -163,13 +163,13 @@ def time_paths(batch, horizon, repeats, mesh_all):
 
     vmapped = jax.jit(jax.vmap(one_member))  # one jit: it runs on the default device
     paths = {
-        ("run_batch", 1, None): lambda: u.run_batch(batch_s, batched, one),
+        ("run_batch", 1, None): lambda: u.batch.run_batch(batch_s, batched, one),
         ("jit(vmap(simulate))", 1, None): lambda: vmapped(offsets),
         ("simulate_batch", 1, True): lambda: u.simulate_batch(members, mesh=one),
         ("simulate_batch", 1, False): lambda: u.simulate_batch(members, check=False, mesh=one),
     }
     if mesh_all.size > 1:
-        paths[("run_batch", mesh_all.size, None)] = lambda: u.run_batch(batch_s, batched, mesh_all)
+        paths[("run_batch", mesh_all.size, None)] = lambda: u.batch.run_batch(batch_s, batched, mesh_all)
     timed = _interleaved({key: (lambda fn=fn: jax.block_until_ready(fn()))
                           for key, fn in paths.items()}, repeats)
     return [_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
@@ -188,11 +188,11 @@ def time_single(horizon, dtype, repeats):
 
 
 def time_batch(batch, horizon, dtype, repeats, mesh):
-    """``batch`` members through ``udejax.run_batch`` over ``mesh``."""
+    """``batch`` members through ``udejax.batch.run_batch`` over ``mesh``."""
     jax.clear_caches()
-    batch_s, batched = u.share_scenarios(_members(batch, horizon, dtype))
+    batch_s, batched = u.batch.share_scenarios(_members(batch, horizon, dtype))
     median, times, first = _median_time(
-        lambda: u.run_batch(batch_s, batched, mesh).x.block_until_ready(), repeats)
+        lambda: u.batch.run_batch(batch_s, batched, mesh).x.block_until_ready(), repeats)
     return _record("run_batch", batch, horizon, median, times, first, mesh.size,
                    jnp.dtype(dtype).name)
 
@@ -447,7 +447,7 @@ def main(argv=None):
     mode = "quick" if args.quick else "full" if args.full else "default"
     cfg = MODES[mode]
     started = time.perf_counter()
-    all_devices = u.default_mesh()
+    all_devices = u.batch.default_mesh()
     load_before = list(os.getloadavg())
 
     print(f"devices: {jax.local_devices()}", flush=True)

@@ -4,7 +4,7 @@ Prints the stability certificate (``udejax.check_stability``) for every
 impedance schedule of Sections IV-B and IV-C and for one schedule that fails,
 then draws the feasible α interval against the frequency ω of
 K_d(t) = a sin(ωt) + b (Section IV-C's family: M_d = 0.001, C_d = 0.5,
-a = 2, b = 10), computed by ``udejax.alpha_interval`` vmapped over ω. The
+a = 2, b = 10), computed by ``udejax.analysis.alpha_interval`` vmapped over ω. The
 figure shows how fast a stiffness schedule may vary before Theorem 1 no
 longer covers it.
 
@@ -67,7 +67,7 @@ def stiffness_sweep(frequencies, a=2.0, b=10.0, M=0.001, C=0.5, points=1025):
 
     def interval(w):
         ts = tau * jnp.minimum(T_FINAL, 2 * jnp.pi / w)
-        return ud.alpha_interval(ud.constant(M), ud.constant(C), ud.sinusoid(a, w, b), ts)
+        return ud.analysis.alpha_interval(ud.constant(M), ud.constant(C), ud.sinusoid(a, w, b), ts)
 
     return jax.jit(jax.vmap(interval))(jnp.asarray(frequencies))
 

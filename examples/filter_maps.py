@@ -5,7 +5,7 @@
                                    [--refresh-committed]
 
 Sweeps the paper's scenario (Section IV-B) over a 2-D grid per map, each map
-ONE batched rollout (``udejax.filter_map``): the filter's time constant
+ONE batched rollout (``udejax.analysis.filter_map``): the filter's time constant
 (first-order T, Butterworth T1) against
 
 - ``kw``: the wall stiffness k_w, 10 to 10⁴ N/m;
@@ -88,9 +88,9 @@ def check_paper_settings(t_final):
     rows = []
     for label, s in paper_settings(t_final):
         traj = u.simulate(s)
-        ch = u.contact_chatter(traj)
-        lin = u.contact_stability(s, u.contact_times(s))
-        rms = 1e3 * np.asarray(u.free_rms_error(traj))
+        ch = u.metrics.contact_chatter(traj)
+        lin = u.analysis.contact_stability(s, u.analysis.contact_times(s))
+        rms = 1e3 * np.asarray(u.metrics.free_rms_error(traj))
         rms_f0 = 1e3 * np.asarray(u.noncontact_rms_error(traj))
         rows.append(dict(
             setting=label, rebounds=float(ch.rebounds), ripple=float(ch.ripple),
@@ -180,7 +180,8 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
     os.makedirs(out, exist_ok=True)
     os.makedirs(figures, exist_ok=True)
     base = u.paper_scenario(t_final=t_final)
-    mx11 = float(u.normal_inertia(base.arm, u.contact_pose(base, u.contact_times(base)[0])))
+    pose = u.analysis.contact_pose(base, u.analysis.contact_times(base)[0])
+    mx11 = float(u.analysis.normal_inertia(base.arm, pose))
     summary = {"grid": n, "t_final": t_final, "M_x11_first_contact": mx11, "maps": {},
                "jax_devices": [str(d) for d in jax.devices()]}
     rows = []
@@ -199,10 +200,10 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
             key = f"{f_name}_{y_name}"
             t0 = time.perf_counter()
             if replot:
-                m = u.FilterMap.load(os.path.join(out, f"{key}.npz"))
+                m = u.analysis.FilterMap.load(os.path.join(out, f"{key}.npz"))
                 wall = math.nan  # not measured: the map was loaded
             else:
-                m = u.filter_map(base, f_name, xs, y_name, ys, t_final=t_final)
+                m = u.analysis.filter_map(base, f_name, xs, y_name, ys, t_final=t_final)
                 wall = time.perf_counter() - t0
                 m.save(os.path.join(out, f"{key}.npz"))
             stats = map_stats(m)
@@ -217,11 +218,11 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
                   f"prediction matches {100 * stats['match']:.1f} %; "
                   f"{time.perf_counter() - start_all:.0f} s elapsed", flush=True)
             drawn.append(m)
-            titles.append(f"{FILTER_TITLES[f_name]}, vs {u.MAP_AXES[y_name].label}")
+            titles.append(f"{FILTER_TITLES[f_name]}, vs {u.analysis.AXES[y_name].label}")
             marks.append(paper_marks(y_name, mx11)[f_name])
         fig = plot_filter_maps(drawn, titles, marks, damping=SAFE_DAMPING)
         fig.suptitle(f"Paper scenario, {t_final:g} s: chatter and tracking over the filter and "
-                     f"{u.MAP_AXES[y_name].label}", fontsize=13)
+                     f"{u.analysis.AXES[y_name].label}", fontsize=13)
         path = os.path.join(figures, f"filter_map_{name}.png")
         fig.savefig(path, dpi=DPI)
         summary["maps"][f"T_{y_name}"]["figure"] = path
@@ -234,7 +235,7 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
     summary["seconds_paper_settings"] = round(time.perf_counter() - t0, 2)
     for r in summary["paper_settings"]:
         verdict = "chatters" if r["rebounds"] > 0 else (
-            "settles" if r["steady_contact_s"] >= u.MIN_STEADY_TIME else "does not hold the wall")
+            "settles" if r["steady_contact_s"] >= u.metrics.MIN_STEADY_TIME else "does not hold the wall")
         print(f"  {r['setting']}: {verdict} (re-strikes {r['rebounds']:.0f}, ripple "
               f"{r['ripple']:.2f}); linear model {'stable' if r['linear_stable'] else 'UNSTABLE'} "
               f"(growth {r['linear_growth']:.1f} 1/s, damping {r['linear_damping']:.3f})")

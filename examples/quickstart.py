@@ -36,9 +36,9 @@ def main(out: str = OUT, t_final: float = 16.0) -> str:
 
     rms = 1e3 * np.asarray(u.noncontact_rms_error(traj))
     print(f"simulated {t_final:g} s in {seconds:.2f} s (compilation included)")
-    print(f"first contact at t = {float(u.first_contact_time(traj)):.3f} s")
+    print(f"first contact at t = {float(u.metrics.first_contact_time(traj)):.3f} s")
     print(f"peak contact force {float(u.peak_contact_force(traj)):.3f} N, max wall deformation "
-          f"{1e3 * float(u.max_wall_deformation(traj, scenario.wall)):.3f} mm")
+          f"{1e3 * float(u.metrics.max_wall_deformation(traj, scenario.wall)):.3f} mm")
     print(f"noncontact RMS error e1 = {rms[0]:.3f} mm, e2 = {rms[1]:.3f} mm")
     if bool(traj.diverged):
         print("the rollout DIVERGED")

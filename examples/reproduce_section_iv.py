@@ -85,9 +85,9 @@ class Batch:
         self.wall = float(self.scenarios[0].wall.position)
         for name in ("t", "x", "xdot", "xd", "xd_dot", "e", "f", "F", "diverged"):
             setattr(self, name, np.asarray(getattr(traj, name)))
-        self.contact = np.asarray(jax.vmap(u.in_contact)(traj))  # (B, N)
-        self.impacts = np.asarray(jax.vmap(u.contact_impacts)(traj))  # (B,)
-        self.impacts_per_contact = np.asarray(jax.vmap(u.impacts_per_contact)(traj))  # (B,)
+        self.contact = np.asarray(jax.vmap(u.metrics.in_contact)(traj))  # (B, N)
+        self.impacts = np.asarray(jax.vmap(u.metrics.contact_impacts)(traj))  # (B,)
+        self.impacts_per_contact = np.asarray(jax.vmap(u.metrics.impacts_per_contact)(traj))  # (B,)
         self.show_peak_control = False  # plot_case sets it for figures without forces
 
     def __len__(self):
@@ -459,7 +459,7 @@ def case_rows(case, trajs):
         walls = jax.tree_util.tree_map(lambda *w: jnp.stack([jnp.asarray(x) for x in w]),
                                        *[s.wall for _, s in members])
         metrics = _summary_batch(traj, walls)
-        metrics = {k: np.asarray(metrics[k]) for k in u.SUMMARY_KEYS}
+        metrics = {k: np.asarray(metrics[k]) for k in u.metrics.SUMMARY_KEYS}
         for i, (label, s) in enumerate(members):
             row = {"case": case.name, "label": label}
             for key, value in metrics.items():

@@ -14,7 +14,7 @@ Three studies on the paper's scenario (Section IV-B), each a batched rollout:
    (U[0, 1] kg) and wall stiffness (log-uniform 300 to 3000 N/m), through one
    contact phase (3 s): tracking error, peak force, wall deformation and
    divergence, per controller, as a table.
-3. Divergence map of the sampled-data UDE (``udejax.sampled_control``):
+3. Divergence map of the sampled-data UDE (``udejax.control.sampled_control``):
    first-order filter T against the controller rate, through first contact
    (2 s). Cells whose rate is below the filter bandwidth are run anyway
    (``check=False``): the map shows where that rule of thumb is too strict
@@ -120,7 +120,7 @@ def monte_carlo(n, seed=0, t_final=3.0, progress=_silent):
         walls = u.stack_scenarios(scs).wall
         # One value per member, from the whole batch at once.
         metrics = dict(rms=_norm_rms(traj), peak_force=np.asarray(u.peak_contact_force(traj)),
-                       deformation=np.asarray(u.max_wall_deformation(traj, walls)),
+                       deformation=np.asarray(u.metrics.max_wall_deformation(traj, walls)),
                        diverged=np.asarray(traj.diverged))
         for i, r in enumerate(rows):
             for k, v in metrics.items():
@@ -136,7 +136,8 @@ def divergence_map(Ts, periods, t_final=2.0, progress=_silent):
     diverged = np.zeros((len(periods), len(Ts)), bool)
     refused = np.zeros_like(diverged)
     for i, period in enumerate(periods):
-        scs = [base.replace(filter=u.first_order(T), sampling=u.sampled_control(period=period)) for T in Ts]
+        sampling = u.control.sampled_control(period=period)
+        scs = [base.replace(filter=u.first_order(T), sampling=sampling) for T in Ts]
         for j, s in enumerate(scs):
             try:
                 u.check_scenario(s)

@@ -11,11 +11,11 @@ def impedance_residual(s, tr):
     with ẍ from the true plant (1) at the recorded torques."""
 
     def accel(q, qd, tau, f):
-        J = u.jacobian(s.arm, q)
-        qdd = u.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
-        return J @ qdd + u.jacobian_dot(s.arm, q, qd) @ qd
+        J = u.plant.jacobian(s.arm, q)
+        qdd = u.plant.forward_dynamics(s.arm, q, qd, tau + J.T @ f)
+        return J @ qdd + u.plant.jacobian_dot(s.arm, q, qd) @ qd
 
     xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
-    _, vd, ad = jax.vmap(lambda t: u.reference_derivatives(s.reference, t))(tr.t)
-    md, cd, kd = jax.vmap(lambda t: u.impedance(s, t))(tr.t)
+    _, vd, ad = jax.vmap(lambda t: u.schedules.reference_derivatives(s.reference, t))(tr.t)
+    md, cd, kd = jax.vmap(lambda t: u.control.impedance(s, t))(tr.t)
     return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))

@@ -97,7 +97,7 @@ def test_batched_bounds_equal_each_members_check_step_size():
     base = _base()
     members = [base.replace(Kd=base.Kd.replace(offset=base.Kd.offset + dk), filter=u.first_order(t))
                for dk, t in ((0.0, 0.01), (40.0, 0.01), (0.0, 0.002), (10.0, 0.05))]
-    batch, batched = u.share_scenarios(members)
+    batch, batched = u.batch.share_scenarios(members)
     bound, lam = _simulate.step_size_bounds(batch, batched)
     single = np.array([u.check_step_size(s) for s in members])
     np.testing.assert_allclose(bound, single, rtol=1e-12)
@@ -117,7 +117,7 @@ def test_the_batched_step_check_fails_where_the_single_one_does():
         members = [base.replace(wall=u.paper_wall(stiffness=k), dt=float(dt), t_final=10 * float(dt),
                                 record_every=1) for k in walls]
         assert [_single_error(s) is not None for s in members[:expect + 1]] == [False] * expect + [True]
-        batch, batched = u.share_scenarios(members)
+        batch, batched = u.batch.share_scenarios(members)
         rho = _simulate._spectral_radius_bound(_simulate._member_modes(batch, batched)[1])
         assert dt * rho[0] <= 0.8 * _simulate.RK4_MIN_RADIUS < dt * rho[expect]
         found = _simulate.first_step_size_failure(batch, batched)
@@ -156,14 +156,14 @@ def test_one_bad_member_in_the_middle_is_named_with_its_own_error(name):
 
 
 def test_bad_sampled_data_and_computed_torque_members_are_named():
-    sampled = _base(sampling=u.sampled_control(period=1e-3))
+    sampled = _base(sampling=u.control.sampled_control(period=1e-3))
     members = [sampled.replace(filter=u.first_order(t)) for t in (0.01, 0.02, 1e-4, 0.03)]
     # 2π/period is below this filter's bandwidth: the sampling check comes
     # before the step size, which the filter fails too.
     alone = _single_error(members[2])
     assert "Scenario.sampling.period" in alone
     assert _batch_error(members) == f"scenario 2: {alone}"
-    noisy = [sampled.replace(sampling=u.sampled_control(noise_x=v)) for v in (0.0, 1e-3, -1e-3)]
+    noisy = [sampled.replace(sampling=u.control.sampled_control(noise_x=v)) for v in (0.0, 1e-3, -1e-3)]
     assert _batch_error(noisy) == f"scenario 2: {_single_error(noisy[2])}"
     ct = _base(controller="computed_torque")
     members = [ct.replace(model=u.table1_arm(m2=m)) for m in (0.85, 0.9, 0.8, -0.5)]

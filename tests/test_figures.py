@@ -61,7 +61,7 @@ def _filter_map(damping):
 
     shape = damping.shape
     zeros, ones = np.zeros(shape), np.ones(shape)
-    return u.FilterMap(
+    return u.analysis.FilterMap(
         x_name="T", y_name="kw", x_values=np.array([1e-4, 1e-3, 1e-2]), y_values=np.array([1e2, 1e3, 1e4]),
         rebounds=np.where(damping < 0.15, 5.0, 0.0), ripple=zeros, frequency=zeros, steady_time=ones,
         rms_error=np.full(shape + (2,), 1e-3), noncontact_rms=np.full(shape + (2,), 1e-3),

@@ -18,7 +18,7 @@ SOFT, STIFF = 100.0, 1e4  # [N/m]
 WIDE, NARROW = 1e-3, 2e-2  # first-order T [s]
 TOO_WIDE = 1e-6  # [s]: a mode near -1/(μT) ~ -1e6 1/s, beyond RK4 at dt = 1e-4 s
 
-chatter = jax.jit(u.contact_chatter)
+chatter = jax.jit(u.metrics.contact_chatter)
 
 
 @pytest.fixture(scope="module")
@@ -30,14 +30,14 @@ def base():
 def small_map(base):
     """A 3 × 2 map: T in (WIDE, NARROW, TOO_WIDE) against k_w in (SOFT, STIFF),
     at the base step forced (the map would otherwise refine it for TOO_WIDE)."""
-    return u.filter_map(base, "T", [WIDE, NARROW, TOO_WIDE], "kw", [SOFT, STIFF],
+    return u.analysis.filter_map(base, "T", [WIDE, NARROW, TOO_WIDE], "kw", [SOFT, STIFF],
                         t_final=T_FINAL, dt=base.dt)
 
 
 @pytest.fixture(scope="module")
 def singles(base):
     """The wide filter on the soft and the stiff wall, each its own simulate call."""
-    members = u.map_scenarios(base, "T", [WIDE], "kw", [SOFT, STIFF])
+    members = u.analysis.map_scenarios(base, "T", [WIDE], "kw", [SOFT, STIFF])
     return [(s, u.simulate(s, check=False)) for s in members]
 
 
@@ -66,7 +66,7 @@ def test_rebounds_count_re_strikes_after_the_transient_per_phase():
     tr = _synthetic()
     ch = chatter(tr, settle=0.1)
     # strikes: 0.30, 0.34 (transient), 0.52, 0.62, 0.95 (a new phase): 2 late ones in 2 phases
-    assert int(u.contact_impacts(tr)) == 5
+    assert int(u.metrics.contact_impacts(tr)) == 5
     assert float(ch.rebounds) == pytest.approx(1.0)
     assert bool(ch.chatters) and not bool(ch.diverged)
     # With a transient longer than the first flight, that flight is forgiven too.
@@ -77,11 +77,11 @@ def test_rebounds_count_re_strikes_after_the_transient_per_phase():
 def test_free_rms_error_leaves_out_the_flights():
     tr = _synthetic()
     # The flights have e1 = 0.01 like free motion, so mark them: e1 = 1 in flights.
-    inside, _ = u.contact_phase(tr)
-    flight = np.asarray(inside & ~u.in_contact(tr))
+    inside, _ = u.metrics.contact_phase(tr)
+    flight = np.asarray(inside & ~u.metrics.in_contact(tr))
     assert flight.sum() == 60  # three 20 ms flights
     tr = tr.replace(e=tr.e.at[:, 0].set(jnp.where(jnp.asarray(flight), 1.0, tr.e[:, 0])))
-    np.testing.assert_allclose(u.free_rms_error(tr), [0.01, 0.002], rtol=1e-12)
+    np.testing.assert_allclose(u.metrics.free_rms_error(tr), [0.01, 0.002], rtol=1e-12)
     assert float(u.noncontact_rms_error(tr)[0]) > 0.3  # counts every f = 0 sample
 
 
@@ -118,25 +118,25 @@ def test_chatter_metric_from_physics_soft_wall_settles_stiff_wall_chatters(singl
 def _closed_loop_jacobian(s, t, depth=1e-4):
     """The whole nonlinear closed loop (joint space), linearised on the wall
     at the reference's height at time t, at rest: its state matrix."""
-    blocks = u.controller_blocks(s)
-    q = u.contact_pose(s, t)
-    q = u.inverse_kinematics(s.arm, u.forward_kinematics(s.arm, q) + jnp.array([depth, 0.0]), -1.0)
-    y = u.State(q, jnp.zeros(2), jnp.zeros((2, blocks.A.shape[0])))
+    blocks = u.control.controller_blocks(s)
+    q = u.analysis.contact_pose(s, t)
+    q = u.plant.inverse_kinematics(s.arm, u.plant.forward_kinematics(s.arm, q) + jnp.array([depth, 0.0]), -1.0)
+    y = u.control.State(q, jnp.zeros(2), jnp.zeros((2, blocks.A.shape[0])))
     flat, unravel = jax.flatten_util.ravel_pytree(y)
 
     def rhs(v):
-        return jax.flatten_util.ravel_pytree(u.closed_loop(s, blocks, jnp.asarray(t), unravel(v))[0])[0]
+        return jax.flatten_util.ravel_pytree(u.control.closed_loop(s, blocks, jnp.asarray(t), unravel(v))[0])[0]
 
     return jax.jacfwd(rhs)(flat)
 
 
 @pytest.mark.parametrize("filt", [u.first_order(0.01), u.butterworth(0.001)], ids=["T=0.01", "T1=0.001"])
 def test_contact_model_matches_the_linearised_simulation(filt):
-    """The two-axis Cartesian model against jax.jacfwd of udejax.closed_loop
+    """The two-axis Cartesian model against jax.jacfwd of udejax.control.closed_loop
     (joint space, gravity and Coriolis included) at first contact."""
     s = u.paper_scenario(filter=filt)
-    t = float(u.contact_times(s)[0])
-    model = np.asarray(u.contact_modes(s, t))
+    t = float(u.analysis.contact_times(s)[0])
+    model = np.asarray(u.analysis.contact_modes(s, t))
     full = np.linalg.eigvals(np.asarray(_closed_loop_jacobian(s, t)))
     assert model.shape == full.shape
     for lam in model:  # every mode has a partner within 2 % of its size
@@ -149,7 +149,7 @@ def test_contact_model_matches_the_linearised_simulation(filt):
 
 def test_first_order_normal_axis_is_the_cubic_of_the_docstring():
     T, Mx, Mx0, Md, Cd, Kd, kw, bw = 0.003, 2.5, 0.15, 0.0013, 1.3, 26.0, 1000.0, 1.0
-    A = u.contact_matrix(u.ude_blocks(u.first_order(T)), [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
+    A = u.analysis.contact_matrix(u.control.ude_blocks(u.first_order(T)), [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
     rho, mu = Md / Mx0, Mx / Mx0
     cubic = [mu * T * Md, Md + T * Cd + T * bw * (1 + rho), Cd + bw + T * (Kd + kw * (1 + rho)),
              Kd + kw]
@@ -157,19 +157,20 @@ def test_first_order_normal_axis_is_the_cubic_of_the_docstring():
                                np.sort_complex(np.roots(cubic)), rtol=1e-9)
     # Routh: unstable exactly when a2 a1 < a3 a0, i.e. inside first_order_band.
     assert (cubic[1] * cubic[2] < cubic[0] * cubic[3]) == (np.roots(cubic).real.max() > 0)
-    low, high = (float(v) for v in u.first_order_band(Mx, Mx0, Md, Cd, Kd, kw, bw))
+    low, high = (float(v) for v in u.analysis.first_order_band(Mx, Mx0, Md, Cd, Kd, kw, bw))
     assert 1e-4 < low < T < high < 1e-2
     for T_try, unstable in ((0.99 * low, False), (1.01 * low, True), (0.99 * high, True),
                             (1.01 * high, False)):
-        A = u.contact_matrix(u.ude_blocks(u.first_order(T_try)), [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
+        blocks = u.control.ude_blocks(u.first_order(T_try))
+        A = u.analysis.contact_matrix(blocks, [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
         assert (np.linalg.eigvals(np.asarray(A)).real.max() > 0) == unstable, T_try
     # A soft wall: no first-order T destabilises it.
-    assert np.isnan(u.first_order_band(Mx, Mx0, Md, Cd, Kd, 100.0, bw)[0])
+    assert np.isnan(u.analysis.first_order_band(Mx, Mx0, Md, Cd, Kd, 100.0, bw)[0])
 
 
 def test_rk4_step_limit():
-    assert float(u.rk4_max_step(jnp.array([-1000.0 + 0j]))) == pytest.approx(2.785293563e-3, rel=1e-8)
-    assert float(u.rk4_max_step(jnp.array([3.0 + 1j]))) == np.inf  # growing modes do not count
+    assert float(u.analysis.rk4_max_step(jnp.array([-1000.0 + 0j]))) == pytest.approx(2.785293563e-3, rel=1e-8)
+    assert float(u.analysis.rk4_max_step(jnp.array([3.0 + 1j]))) == np.inf  # growing modes do not count
 
 
 def test_linear_prediction_agrees_with_simulation(small_map):
@@ -199,9 +200,9 @@ def test_map_batched_result_agrees_with_single_rollouts(small_map, singles, base
         assert m.rebounds[row, 0] == float(ch.rebounds) and not m.diverged[row, 0]
         np.testing.assert_allclose(m.ripple[row, 0], float(ch.ripple), rtol=1e-6)
         np.testing.assert_allclose(m.steady_time[row, 0], float(ch.steady_time), rtol=1e-12)
-        np.testing.assert_allclose(m.rms_error[row, 0], u.free_rms_error(traj), rtol=1e-8)
+        np.testing.assert_allclose(m.rms_error[row, 0], u.metrics.free_rms_error(traj), rtol=1e-8)
         np.testing.assert_allclose(m.noncontact_rms[row, 0], u.noncontact_rms_error(traj), rtol=1e-8)
-        growth = max(float(np.max(np.asarray(u.contact_modes(s, t)).real)) for t in m.times)
+        growth = max(float(np.max(np.asarray(u.analysis.contact_modes(s, t)).real)) for t in m.times)
         np.testing.assert_allclose(m.growth[row, 0], growth, rtol=1e-9)
 
 
@@ -216,7 +217,7 @@ def test_a_diverged_member_shows_in_the_map_as_diverged(small_map):
 def test_map_saves_and_loads(small_map, tmp_path):
     path = tmp_path / "map.npz"
     small_map.save(path)
-    back = u.FilterMap.load(path)
+    back = u.analysis.FilterMap.load(path)
     assert (back.x_name, back.y_name, back.dt, back.t_final) == ("T", "kw", small_map.dt, T_FINAL)
     for name in ("rebounds", "ripple", "rms_error", "stable", "growth", "times"):
         np.testing.assert_array_equal(getattr(back, name), getattr(small_map, name))
@@ -233,12 +234,13 @@ def test_map_step_is_refined_for_the_fastest_mode():
 
 def test_map_rejects_bad_axes_and_values(base):
     with pytest.raises(ValueError, match="unknown axis 'Q'"):
-        u.map_scenarios(base, "Q", [1.0], "kw", [1.0])
+        u.analysis.map_scenarios(base, "Q", [1.0], "kw", [1.0])
     with pytest.raises(ValueError, match="both 'kw'"):
-        u.map_scenarios(base, "kw", [1.0], "kw", [1.0])
+        u.analysis.map_scenarios(base, "kw", [1.0], "kw", [1.0])
     with pytest.raises(ValueError, match=r"T = -0.01.*stable"):
-        u.map_scenarios(base, "T", [-0.01], "kw", [1000.0])
-    members = u.map_scenarios(base, "Md", [0.002], "mismatch", [0.5])
-    mx11 = float(u.normal_inertia(base.arm, u.contact_pose(base, u.contact_times(base)[0])))
+        u.analysis.map_scenarios(base, "T", [-0.01], "kw", [1000.0])
+    members = u.analysis.map_scenarios(base, "Md", [0.002], "mismatch", [0.5])
+    pose = u.analysis.contact_pose(base, u.analysis.contact_times(base)[0])
+    mx11 = float(u.analysis.normal_inertia(base.arm, pose))
     np.testing.assert_allclose(members[0].Mx0, [0.5 * mx11, 0.15])
     assert float(members[0].Md.offset) == 0.002 and float(members[0].Md.amplitude) == 0.001

@@ -74,7 +74,7 @@ def test_rhs_matches_closed_loop_at_random_states(arm):
     n = blocks.A.shape[0]
     for _ in range(20):
         t = rng.uniform(0, 16)
-        y = u.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
+        y = u.control.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
                     jnp.asarray(rng.normal(size=(2, n))))
         want, out = _simulate.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
@@ -100,7 +100,7 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
     for _ in range(20):
         t = rng.uniform(0, 16)
         q = jnp.asarray([rng.uniform(-2, 2), rng.uniform(0.3, 2.8) * rng.choice([-1, 1])])
-        y = u.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
+        y = u.control.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
         want, out = _simulate.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot])
         terms = _simulate._rows(layout, *(None if g is None else g[0]
@@ -131,7 +131,7 @@ def test_a_step_that_turns_a_joint_too_far_is_divergence():
 def test_sweep_shares_what_members_agree_on():
     base = u.paper_scenario(t_final=0.5)
     scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 20.0 + d)) for d in (0.0, 1.0, 2.0)]
-    batch, batched = u.share_scenarios(scs)
+    batch, batched = u.batch.share_scenarios(scs)
     assert batched.Kd.offset and not batched.Kd.amplitude and not batched.arm.m1
     assert batch.Kd.offset.shape == (3,) and batch.arm.m1.shape == ()
     # With shared time terms, the reference is one (n_t, 6) array for all.
@@ -177,19 +177,19 @@ def test_sweep_over_a_filter_batch_survives_a_diverging_member():
 
 def test_run_batch_refuses_a_batch_without_batched_leaves():
     s = u.paper_scenario(t_final=0.1)
-    _, flags = u.share_scenarios([s, s])
+    _, flags = u.batch.share_scenarios([s, s])
     with pytest.raises(ValueError, match="no leaf is batched"):
-        u.run_batch(s, flags)
+        u.batch.run_batch(s, flags)
 
 
 def test_a_mesh_needs_the_batch_axis():
     s = u.paper_scenario(t_final=0.1)
     scs = [s, s.replace(Kd=u.sinusoid(10.0, 1.0, 25.0))]
-    batch, batched = u.share_scenarios(scs)
+    batch, batched = u.batch.share_scenarios(scs)
     devices = np.array(jax.local_devices() * 2)[:2]
     mesh = jax.sharding.Mesh(devices, ("members",))
     with pytest.raises(ValueError, match="'batch'"):
-        u.run_batch(batch, batched, mesh)
+        u.batch.run_batch(batch, batched, mesh)
 
 
 _SHARDED = textwrap.dedent(
@@ -199,7 +199,7 @@ _SHARDED = textwrap.dedent(
     base = u.paper_scenario(t_final=0.5, wall=u.paper_wall(position=0.85))
     scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 15.0 + 2 * i),
                         wall=base.wall.replace(stiffness=500.0 * (i + 1))) for i in range(8)]
-    one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.BATCH_AXIS,))
+    one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
     out = dict(devices=len(jax.local_devices()))
     for n in (8, 6):  # 6 members over 4 devices are padded to 8, then trimmed
         sharded = u.simulate_batch(scs[:n])  # every local device: 4 here

@@ -26,47 +26,47 @@ def _traj():
 
 def test_contact_phase_and_events_ignore_a_bounce():
     tr = _traj()
-    entry, leave = u.contact_events(tr)
+    entry, leave = u.metrics.contact_events(tr)
     np.testing.assert_allclose(np.asarray(tr.t)[np.asarray(entry)], [0.30], atol=1e-12)
     np.testing.assert_allclose(np.asarray(tr.t)[np.asarray(leave)], [0.60], atol=1e-12)
-    assert float(u.first_contact_time(tr)) == np.float64(np.asarray(tr.t)[30])
+    assert float(u.metrics.first_contact_time(tr)) == np.float64(np.asarray(tr.t)[30])
 
 
 def test_impacts_count_bounces_within_one_contact_phase():
     tr = _traj()
-    assert int(u.contact_impacts(tr)) == 2  # the strike at 0.30 s and the bounce back at 0.34 s
-    np.testing.assert_allclose(u.impacts_per_contact(tr), 2.0)
+    assert int(u.metrics.contact_impacts(tr)) == 2  # the strike at 0.30 s and the bounce back at 0.34 s
+    np.testing.assert_allclose(u.metrics.impacts_per_contact(tr), 2.0)
 
 
 def test_tracking_force_deformation_and_control():
     tr = _traj()
     np.testing.assert_allclose(u.noncontact_rms_error(tr), [0.01, 0.02], rtol=1e-12)
-    np.testing.assert_allclose(u.max_wall_deformation(tr, u.paper_wall()), 0.001, rtol=1e-9)
+    np.testing.assert_allclose(u.metrics.max_wall_deformation(tr, u.paper_wall()), 0.001, rtol=1e-9)
     np.testing.assert_allclose(u.peak_contact_force(tr), 2.59, rtol=1e-12)
-    np.testing.assert_allclose(u.control_peak(tr), [10.0, 4.0])
+    np.testing.assert_allclose(u.metrics.control_peak(tr), [10.0, 4.0])
     rms = np.sqrt(((100 * 9 + 100) / 101, (100 * 16 + 1) / 101))
-    np.testing.assert_allclose(u.control_rms(tr), rms, rtol=1e-12)
+    np.testing.assert_allclose(u.metrics.control_rms(tr), rms, rtol=1e-12)
 
 
 def test_velocity_overshoot_and_error_rate():
     tr = _traj()
-    over = np.asarray(u.velocity_overshoot(tr, window=0.2))
+    over = np.asarray(u.metrics.velocity_overshoot(tr, window=0.2))
     # After entry the target is (0, ẋ_d2): |ẋ1 - 0| = 0.1 while in contact.
     np.testing.assert_allclose(over[0], [0.1, 0.0], atol=1e-12)
     # After exit ẋ strays by 0.05 from ẋ_d for 0.1 s.
     np.testing.assert_allclose(over[1], [0.05, 0.05], atol=1e-12)
-    free = ~np.asarray(u.in_contact(tr))
+    free = ~np.asarray(u.metrics.in_contact(tr))
     expect = 0.05 * np.sum(free & (np.asarray(tr.t) >= 0.6) & (np.asarray(tr.t) < 0.7)) / free.sum()
-    np.testing.assert_allclose(u.error_rate(tr), [expect, expect], rtol=1e-12)
+    np.testing.assert_allclose(u.metrics.error_rate(tr), [expect, expect], rtol=1e-12)
 
 
 def test_force_variation_is_total_variation_per_contact_second():
     tr = _traj()
-    c = np.asarray(u.in_contact(tr))
+    c = np.asarray(u.metrics.in_contact(tr))
     f1 = np.asarray(tr.f[:, 0])
     both = c[1:] & c[:-1]
     expect = np.abs(np.diff(f1))[both].sum() / (0.01 * both.sum())
-    np.testing.assert_allclose(u.force_variation(tr), expect, rtol=1e-12)
+    np.testing.assert_allclose(u.metrics.force_variation(tr), expect, rtol=1e-12)
     np.testing.assert_allclose(expect, 1.0, rtol=1e-9)  # f1 = -2 - t changes at 1 N/s
 
 
@@ -79,7 +79,7 @@ def test_summary_marks_a_diverged_run_nan():
 
 
 def test_summary_keys_are_listed_in_order():
-    assert tuple(u.summary(_traj(), u.paper_wall())) == u.SUMMARY_KEYS
+    assert tuple(u.summary(_traj(), u.paper_wall())) == u.metrics.SUMMARY_KEYS
 
 
 def _member(i):
@@ -135,7 +135,7 @@ def test_every_metric_on_a_batch_equals_it_member_by_member(wrap):
     public = {name for name in dir(u._metrics) if getattr(getattr(u._metrics, name), "__wrapped__", None)}
     assert public == {name for name, _ in METRICS}  # a new metric gets a case here
     for name, args in METRICS:
-        metric = getattr(u, name)
+        metric = getattr(u.metrics, name)
         got = metric(batch, *args)
         want = [metric(s, *args) for s in singles]
         got_leaves, want_leaves = jax.tree_util.tree_leaves(got), [jax.tree_util.tree_leaves(w) for w in want]
@@ -152,8 +152,8 @@ def test_a_batch_takes_a_wall_per_member_or_a_shared_one():
     batch = SimpleNamespace(**_stack(members, (3,)))
     walls = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[u.paper_wall(position=1.16 - 1e-3 * i)
                                                                 for i in range(3)])
-    got = u.max_wall_deformation(batch, walls)
-    want = [u.max_wall_deformation(SimpleNamespace(**m), u.paper_wall(position=1.16 - 1e-3 * i))
+    got = u.metrics.max_wall_deformation(batch, walls)
+    want = [u.metrics.max_wall_deformation(SimpleNamespace(**m), u.paper_wall(position=1.16 - 1e-3 * i))
             for i, m in enumerate(members)]
     np.testing.assert_allclose(got, want, rtol=1e-12)
     assert got.shape == (3,)

@@ -32,7 +32,7 @@ def test_overrides_and_inverse_kinematics_keep_the_elbow_branch():
     assert float(s.q0[1]) < 0  # same branch as the default pose, q2 <= 0
     assert s.feedback == "output" and float(s.Kd(3.0)) == 10.0
     moving = u.paper_scenario(xdot0=(0.1, -0.2))
-    np.testing.assert_allclose(u.jacobian(moving.arm, moving.q0) @ moving.qdot0, [0.1, -0.2], atol=1e-14)
+    np.testing.assert_allclose(u.plant.jacobian(moving.arm, moving.q0) @ moving.qdot0, [0.1, -0.2], atol=1e-14)
 
 
 def test_scenario_is_a_pytree_with_static_structure():
@@ -138,8 +138,8 @@ def test_zero_start_is_the_default():
     default = {f.name: f.default for f in dataclasses.fields(u.Scenario)}["start"]
     assert default == "zero" and u.paper_scenario().start == "zero"
     s = u.paper_scenario(filter=u.butterworth(0.01), x0=(0.9, 0.6))
-    z0 = np.asarray(u.initial_state(s, u.ude_blocks(s.filter)).z)
-    rest = np.asarray(u.initial_state(s.replace(start="rest"), u.ude_blocks(s.filter)).z)
+    z0 = np.asarray(u.control.initial_state(s, u.control.ude_blocks(s.filter)).z)
+    rest = np.asarray(u.control.initial_state(s.replace(start="rest"), u.control.ude_blocks(s.filter)).z)
     assert np.all(z0 == 0.0) and np.abs(rest).max() > 0  # the two starts differ here
 
 
@@ -204,7 +204,7 @@ def test_rest_start_holds_a_loop_at_rest_where_the_zero_start_kicks_it():
     term 1/T1² turns it into F(0) = -M_x0 x(0)/T1², over 10⁵ N."""
     x0 = np.array([0.8, 1.0])
     s = u.paper_scenario(
-        arm=u.table1_arm(g=0.0), reference=u.FunctionReference(lambda t: jnp.asarray(x0) + 0.0 * t),
+        arm=u.table1_arm(g=0.0), reference=u.schedules.FunctionReference(lambda t: jnp.asarray(x0) + 0.0 * t),
         Md=u.constant(0.001), Cd=u.constant(1.0), Kd=u.constant(20.0), filter=u.butterworth(0.001),
         feedback="output", t_final=0.02, record_every=1, start="rest",
     )

@@ -11,7 +11,7 @@ import udejax as u
 def test_sinusoid_value_and_derivatives_are_analytic():
     s = u.sinusoid(10.0, np.pi / 2, 20.0, phase=0.3)  # (31) with a phase
     for t in [0.0, 0.7, 3.1]:
-        v, d1, d2, d3 = u.derivatives(s, t, order=3)
+        v, d1, d2, d3 = u.schedules.derivatives(s, t, order=3)
         a = np.pi / 2 * t + 0.3
         np.testing.assert_allclose(v, 10 * np.sin(a) + 20, rtol=1e-14)
         np.testing.assert_allclose(d1, 10 * (np.pi / 2) * np.cos(a), rtol=1e-13)
@@ -24,7 +24,7 @@ def test_per_axis_and_constant_shapes():
     assert s.shape == (2,)
     np.testing.assert_allclose(s(0.5), [6.0, 7.0])
     c = u.constant([1.0, 3.0])
-    v, d = u.derivatives(c, 2.0)
+    v, d = u.schedules.derivatives(c, 2.0)
     np.testing.assert_allclose(v, [1.0, 3.0])
     np.testing.assert_allclose(d, [0.0, 0.0])
     assert u.constant(np.eye(2)).shape == (2, 2)
@@ -37,19 +37,19 @@ def test_sampled_spline_interpolates_and_is_smooth():
     # Between knots the natural spline follows sin closely, and so does its derivative.
     tm = jnp.linspace(0.5, 3.5, 31)
     np.testing.assert_allclose(jax.vmap(s)(tm), np.sin(tm) + 2.0, atol=2e-5)
-    d1 = jax.vmap(lambda t: u.derivatives(s, t)[1])(tm)
+    d1 = jax.vmap(lambda t: u.schedules.derivatives(s, t)[1])(tm)
     np.testing.assert_allclose(d1, np.cos(tm), atol=2e-3)
     # C²: the second derivative is continuous across a knot.
     k = float(ts[20])
-    left, right = (u.derivatives(s, k + d, order=2)[2] for d in (-1e-9, 1e-9))
+    left, right = (u.schedules.derivatives(s, k + d, order=2)[2] for d in (-1e-9, 1e-9))
     np.testing.assert_allclose(left, right, atol=1e-6)
 
 
 def test_sampled_derivative_is_whole_at_the_end_knots():
     s = u.sampled([0.0, 1.0], [1.0, 1.5])  # a straight line, slope 0.5
     for t in (0.0, 0.5, 1.0):
-        np.testing.assert_allclose(u.derivatives(s, t)[1], 0.5, rtol=1e-14)
-    np.testing.assert_allclose(u.derivatives(s, 2.0)[1], 0.0)  # held after the last knot
+        np.testing.assert_allclose(u.schedules.derivatives(s, t)[1], 0.5, rtol=1e-14)
+    np.testing.assert_allclose(u.schedules.derivatives(s, 2.0)[1], 0.0)  # held after the last knot
 
 
 def test_sampled_per_axis_and_bad_input():
@@ -65,7 +65,7 @@ def test_sampled_per_axis_and_bad_input():
 
 def test_from_function_schedule():
     s = u.from_function(lambda t: 3.0 + jnp.cos(2.0 * t), period=np.pi)
-    v, d = u.derivatives(s, 0.4)
+    v, d = u.schedules.derivatives(s, 0.4)
     np.testing.assert_allclose(d, -2.0 * np.sin(0.8), rtol=1e-13)
     low, _ = s.minimum(10.0)
     np.testing.assert_allclose(low, 2.0, atol=1e-4)

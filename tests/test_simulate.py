@@ -30,7 +30,7 @@ def test_paper_rollout_shapes_and_first_contact(paper):
     assert all(np.isfinite(np.asarray(getattr(tr, k))).all() for k in ("x", "F", "tau"))
     # First contact near t = 1.6 s (x_d1 = 1.16 at t = 1.59 s), and the wall is
     # only slightly deformed: K_d e = k_w δ gives δ ≈ 20 · 0.04 / 1000 = 0.8 mm.
-    assert 1.55 < float(u.first_contact_time(tr)) < 1.65
+    assert 1.55 < float(u.metrics.first_contact_time(tr)) < 1.65
     depth = np.asarray(tr.x[:, 0]) - 1.16
     assert 0.5e-3 < depth.max() < 1.2e-3
     np.testing.assert_allclose(tr.x[0], [0.8, 1.0], atol=1e-12)
@@ -39,7 +39,7 @@ def test_paper_rollout_shapes_and_first_contact(paper):
 
 def test_tau_is_jacobian_transpose_of_F(paper):
     s, tr = paper
-    tau = jax.vmap(lambda q, F: u.jacobian(s.arm, q).T @ F)(tr.q[::500], tr.F[::500])
+    tau = jax.vmap(lambda q, F: u.plant.jacobian(s.arm, q).T @ F)(tr.q[::500], tr.F[::500])
     np.testing.assert_allclose(tau, tr.tau[::500], atol=1e-10)
 
 
@@ -62,7 +62,7 @@ def test_impedance_model_holds_with_true_inertia_and_wide_filter():
     M_d, (16) leaves a residual of about Ṁ_d ẋ at any bandwidth.
     """
     arm = u.table1_arm()
-    Mx, _, _ = u.cartesian_dynamics(arm, jnp.array([np.pi / 2, -np.pi / 2]), jnp.zeros(2))
+    Mx, _, _ = u.plant.cartesian_dynamics(arm, jnp.array([np.pi / 2, -np.pi / 2]), jnp.zeros(2))
     worst = {}
     for T in (1e-3, 1e-4):
         s = u.paper_scenario(
@@ -91,7 +91,7 @@ def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
     and d/dt(M_d x), (16) filters C_d ė and M_d ẋ), and when their controllers
     start from the same history: a reference at rest at t = 0 with e(0) = 0.
     """
-    ref = u.FunctionReference(
+    ref = u.schedules.FunctionReference(
         lambda t: jnp.stack([0.8 + 0.2 * (1 - jnp.cos(jnp.pi / 2 * t)), 1.0 + 0 * t])
     )
     base = dict(
@@ -102,7 +102,7 @@ def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
         start="rest",
     )
     full = u.simulate(u.paper_scenario(**base))
-    assert 1.55 < float(u.first_contact_time(full)) < 1.65  # the comparison covers contact
+    assert 1.55 < float(u.metrics.first_contact_time(full)) < 1.65  # the comparison covers contact
     gaps = []
     for tau_d in (1e-3, 1e-4, 1e-5):
         out = u.simulate(u.paper_scenario(feedback="output", tau_d=tau_d, **base))

@@ -154,7 +154,7 @@ def test_signatures_and_reprs_use_the_public_names():
 
     import udejax as u
 
-    text = str(inspect.signature(u.tune_schedule)) + repr(u.TuningProblem())
+    text = str(inspect.signature(u.tune.tune_schedule)) + repr(u.tune.TuningProblem())
     assert "TuningProblem(" in text and "TuningWeights(" in text
     assert re.search(r"(?<!Tuning)(Problem|Weights)\b", text) is None, text
 

@@ -1,6 +1,6 @@
 """The command line shared by optimize_stiffness.py and optimize_damping.py.
 
-Every flag maps onto ``udejax.tune_schedule`` and ``udejax.grid_search``;
+Every flag maps onto ``udejax.tune.tune_schedule`` and ``udejax.tune.grid_search``;
 this module only parses, prints and writes files.
 """
 
@@ -12,7 +12,7 @@ import math
 import os
 import shutil
 
-from udejax import (
+from udejax.tune import (
     DEFAULT_TUNE,
     FORCE_METRICS,
     GRADIENT_MODES,

@@ -6,7 +6,7 @@
 
 K_d and M_d stay at the paper's (31) and (29). Defaults tune a and ω (as
 Section IV-C's cases C3 and C4 vary them) over the paper's 16 s horizon from 4 starts,
-20 Adam iterations. The machinery is ``udejax.tune_schedule``; the flags are in ``_cli.py``.
+20 Adam iterations. The machinery is ``udejax.tune.tune_schedule``; the flags are in ``_cli.py``.
 Writes into the repository's out/tune_damping unless --out says otherwise.
 """
 

@@ -93,7 +93,8 @@ def check_sampling_structure(s) -> None:
     steps); ValueError naming the field."""
     smp = s.sampling
     if not isinstance(smp, Sampling):
-        raise ValueError(f"Scenario.sampling: expected None or a Sampling (udejax.sampled_control(...)), "
+        raise ValueError("Scenario.sampling: expected None or a Sampling "
+                         "(udejax.control.sampled_control(...)), "
                          f"got {type(smp).__name__}")
     for name in ("noise_x", "noise_xdot", "noise_f"):
         if jnp.shape(getattr(smp, name)) != ():
