@@ -1,16 +1,21 @@
 """What a new user meets first: the import, the public namespace, the README's code.
 
-Each check runs in a fresh interpreter, since what ``import udejax`` pulls in
-cannot be seen from a session that has already imported it.
+The import's checks run in a fresh interpreter, since what ``import udejax``
+pulls in cannot be seen from a session that has already imported it.
 """
 
+import importlib
 import os
 import re
 import subprocess
 import sys
+import types
+import warnings
 from pathlib import Path
 
 import pytest
+
+import udejax as u
 
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
@@ -18,11 +23,73 @@ README = ROOT / "README.md"
 # slowest (a jax.value_and_grad of a 4 s rollout) takes about 25 s on a 2-core
 # machine, mostly compilation.
 BLOCK_BUDGET = 240.0
+# The -W form of pyproject's filter: udejax's own DeprecationWarnings are errors.
+DEPRECATED_IS_ERROR = "error:udejax.:DeprecationWarning"
+
+# The public submodules; plotting is imported on first use.
+SUBMODULES = ("analysis", "batch", "control", "metrics", "plant", "schedules", "tune")
+
+# The flat namespace of the release before the submodules, by the private
+# module each name came from ("private:flat" where it was renamed on export).
+OLD_NAMESPACE = {
+    "_baseline": "computed_torque impedance_acceleration",
+    "_cases": "Case section_iv_cases",
+    "_contact_model": "ContactStability contact_matrix contact_modes contact_pose contact_times "
+                      "contact_stability first_order_band normal_inertia rk4_max_step",
+    "_controller": "control control_inputs impedance",
+    "_filter_maps": "AXES:MAP_AXES FilterMap filter_map map_scenarios",
+    "_filters": "Filter StateSpace butterworth first_order internal_model rational realize ude_blocks",
+    "_gradient": "forward_gradient",
+    "_metrics": "contact_events control_peak contact_impacts ContactChatter contact_chatter contact_phase "
+                "strikes free_rms_error MIN_STEADY_TIME impacts_per_contact control_rms first_contact_time "
+                "error_rate force_variation in_contact max_wall_deformation noncontact_rms_error "
+                "SUMMARY_KEYS summary peak_contact_force velocity_overshoot velocity_target",
+    "_plant": "Arm table1_arm cartesian_dynamics coriolis_matrix forward_dynamics friction_torque "
+              "link2_moments forward_kinematics gravity inverse_kinematics jacobian jacobian_dot "
+              "kinetic_energy mass_matrix potential_energy reach",
+    "_reference": "Circle FunctionReference circle reference_derivatives",
+    "_sampled": "Sampling sampled_control filter_bandwidth",
+    "_scenario": "Scenario check_scenario paper_scenario CONTROLLERS",
+    "_schedules": "Constant FromFunction Sampled Schedule Sinusoid constant derivatives from_function "
+                  "sampled sinusoid",
+    "_simulate": "MAX_JOINT_RATE State Trajectory check_step_size closed_loop controller_blocks "
+                 "initial_state simulate",
+    "_stability": "StabilityReport WorstPoint alpha_interval check_stability stability_penalty "
+                  "stability_times",
+    "_sweep": "simulate_batch stack_scenarios unstack BATCH_AXIS default_mesh run_batch share_scenarios",
+    "_tuning": "DEFAULT_TUNE FORCE_METRICS GRADIENT_MODES PARAMETERS GridResult TuningResult TuningProblem "
+               "TuningWeights grid_search tune_schedule measure_gradient_modes",
+    "_wall": "Wall contact_force normal_force paper_wall",
+}
+
+
+def _old_names() -> dict:
+    """flat name -> (private module, name there), for all of OLD_NAMESPACE."""
+    out = {}
+    for module, names in OLD_NAMESPACE.items():
+        for entry in names.split():
+            private, _, flat = entry.partition(":")
+            out[flat or private] = (module, private)
+    return out
+
+
+OLD_NAMES = _old_names()
+
+
+def _origin(flat: str):
+    module, private = OLD_NAMES[flat]
+    return getattr(importlib.import_module(f"udejax.{module}"), private)
+
+
+def _core() -> list[str]:
+    return [n for n in u.__all__ if not isinstance(getattr(u, n), types.ModuleType)]
 
 
 def _python(code: str, timeout: float = 120.0, cwd=None) -> subprocess.CompletedProcess:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
+    # A deprecated udejax name in the README fails its block, as in the suite.
+    env["PYTHONWARNINGS"] = ",".join(filter(None, [env.get("PYTHONWARNINGS"), DEPRECATED_IS_ERROR]))
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           timeout=timeout, env=env, cwd=cwd or ROOT)
 
@@ -33,9 +100,9 @@ def test_import_does_not_load_matplotlib_and_plotting_loads_on_use():
         "import udejax as u\n"
         "assert 'matplotlib' not in sys.modules, 'import udejax loaded matplotlib'\n"
         "assert 'udejax.plotting' not in sys.modules, 'plotting was imported eagerly'\n"
-        "modules = [n for n in vars(u) if not n.startswith('_') and isinstance(vars(u)[n], types.ModuleType)]\n"
-        "assert modules == [], f'modules in the public namespace: {modules}'\n"
-        "assert 'plotting' in dir(u)\n"
+        "modules = sorted(n for n in vars(u) if not n.startswith('_') and isinstance(vars(u)[n], types.ModuleType))\n"
+        f"assert modules == {sorted(SUBMODULES)!r}, f'modules in the public namespace: {{modules}}'\n"
+        "assert 'plotting' in dir(u) and 'plotting' not in vars(u)\n"
         "assert callable(u.plotting.plot_trajectory)\n"
         "assert 'udejax.plotting' in sys.modules\n"
         "try:\n"
@@ -47,6 +114,109 @@ def test_import_does_not_load_matplotlib_and_plotting_loads_on_use():
         "print('ok')\n")
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "ok"
+
+
+def test_the_old_namespace_is_the_one_of_before():
+    """The data the deprecation checks read: 124 names, each found where it came from."""
+    assert len(OLD_NAMES) == 124
+    for flat in OLD_NAMES:
+        _origin(flat)
+
+
+def test_the_core_namespace_is_small_and_is_what_dir_lists():
+    core = _core()
+    assert len(core) <= 40, core
+    assert len(set(u.__all__)) == len(u.__all__)
+    # Nothing public in the module but the core names and the submodules.
+    public = {n for n in vars(u) if not n.startswith("_")}
+    assert public == set(u.__all__), public ^ set(u.__all__)
+    assert sorted(n for n in u.__all__ if n not in core) == sorted(SUBMODULES)
+    assert dir(u) == sorted(set(u.__all__) | {"plotting", "__version__"})
+    for name in ("Scenario", "simulate", "simulate_batch", "forward_gradient", "check_stability", "summary",
+                 "noncontact_rms_error", "peak_contact_force"):
+        assert name in core
+
+
+def test_no_core_name_is_deprecated():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in _core():
+            assert getattr(u, name) is _origin(name), name
+    assert not set(_core()) & set(u._DEPRECATED)
+    assert not set(dir(u)) & set(u._DEPRECATED)
+
+
+NEW_SPELLING = re.compile(r"udejax\.(\w+) is now udejax\.(\w+)\.(\w+); the old name will be removed "
+                          r"in the next release")
+
+
+@pytest.mark.parametrize("flat", sorted(set(OLD_NAMES) - set(_core()) - {"control"}))
+def test_an_old_flat_name_resolves_to_its_new_home_with_a_warning(flat):
+    with pytest.warns(DeprecationWarning) as record:
+        got = getattr(u, flat)
+    assert len(record) == 1
+    match = NEW_SPELLING.fullmatch(str(record[0].message))
+    assert match, str(record[0].message)
+    assert match.group(1) == flat
+    sub, new = match.group(2), match.group(3)
+    assert sub in SUBMODULES
+    assert new == (flat if flat != "MAP_AXES" else "AXES")  # no rename but the one undone
+    assert got is _origin(flat)
+    assert getattr(getattr(u, sub), new) is got
+    assert record[0].filename == __file__  # the warning points at the caller
+    assert flat not in dir(u)
+
+
+def test_the_old_control_law_is_the_control_submodule_called():
+    """``udejax.control`` was the control law; it is now the submodule, which
+    for one release still calls the law, with a DeprecationWarning."""
+    assert u.control is importlib.import_module("udejax.control")
+    assert u.control.control is _origin("control")
+    law = u.control.control
+    try:
+        u.control.control = lambda *args, **kwargs: ("law", args, kwargs)
+        with pytest.warns(DeprecationWarning, match=r"^udejax\.control\(\.\.\.\) is now "
+                                                    r"udejax\.control\.control\(\.\.\.\)"):
+            assert u.control(1, feedback="full") == ("law", (1,), {"feedback": "full"})
+    finally:
+        u.control.control = law
+
+
+@pytest.mark.parametrize("sub", SUBMODULES)
+def test_a_submodule_lists_its_names_and_they_are_the_old_objects(sub):
+    module = getattr(u, sub)
+    assert module.__doc__ and len(module.__doc__.strip()) > 40
+    names = module.__all__
+    assert len(set(names)) == len(names)
+    public = {n for n in vars(module) if not n.startswith("_")}
+    assert public == set(names), public ^ set(names)
+    renamed = {"AXES": "MAP_AXES"}
+    for name in names:
+        assert getattr(module, name) is _origin(renamed.get(name, name)), f"udejax.{sub}.{name}"
+
+
+def test_every_old_name_has_one_home():
+    """Each old flat name is in the core or in submodules, and a deprecated
+    one in exactly one submodule (where its warning points)."""
+    renamed = {"AXES": "MAP_AXES"}
+    homes = {}
+    for sub in SUBMODULES:
+        for name in getattr(u, sub).__all__:
+            homes.setdefault(renamed.get(name, name), []).append(sub)
+    assert set(homes) <= set(OLD_NAMES)
+    core = _core()
+    for flat in OLD_NAMES:
+        if flat in core:
+            continue
+        assert len(homes.get(flat, [])) == 1, (flat, homes.get(flat))
+        if flat != "control":  # the submodule of that name took it over
+            assert u._DEPRECATED[flat] == (homes[flat][0], "AXES" if flat == "MAP_AXES" else flat)
+    assert sorted(homes["control"]) == ["control"] and "control" not in u._DEPRECATED
+
+
+def test_an_unknown_name_is_an_attribute_error_naming_it():
+    with pytest.raises(AttributeError, match="no_such_name"):
+        u.no_such_name
 
 
 def readme_python_blocks() -> list[str]:

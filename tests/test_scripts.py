@@ -113,6 +113,8 @@ def test_a_default_run_leaves_git_status_unchanged(tmp_path):
     figure = OUT / "stability" / "alpha_vs_frequency.png"
     written_before = figure.stat().st_mtime_ns if figure.exists() else None
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])))
+    # A deprecated udejax name in the script fails it, as in the suite.
+    env["PYTHONWARNINGS"] = ",".join(filter(None, [env.get("PYTHONWARNINGS"), "error:udejax.:DeprecationWarning"]))
     r = subprocess.run([sys.executable, str(ROOT / "examples" / "check_stability.py")], cwd=tmp_path,
                        capture_output=True, text=True, timeout=300, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
