@@ -14,7 +14,7 @@ Three studies on the paper's scenario (Section IV-B), each a batched rollout:
    (U[0, 1] kg) and wall stiffness (log-uniform 300 to 3000 N/m), through one
    contact phase (3 s): tracking error, peak force, wall deformation and
    divergence, per controller, as a table.
-3. Divergence map of the sampled-data UDE (``udejax.control.sampled_control``):
+3. Divergence map of the sampled-data UDE (``udejax.controller.sampled_control``):
    first-order filter T against the controller rate, through first contact
    (2 s). Cells whose rate is below the filter bandwidth are run anyway
    (``check=False``): the map shows where that rule of thumb is too strict
@@ -136,7 +136,7 @@ def divergence_map(Ts, periods, t_final=2.0, progress=_silent):
     diverged = np.zeros((len(periods), len(Ts)), bool)
     refused = np.zeros_like(diverged)
     for i, period in enumerate(periods):
-        sampling = u.control.sampled_control(period=period)
+        sampling = u.controller.sampled_control(period=period)
         scs = [base.replace(filter=u.first_order(T), sampling=sampling) for T in Ts]
         for j, s in enumerate(scs):
             try:

@@ -17,5 +17,5 @@ def impedance_residual(s, tr):
 
     xdd = jax.vmap(accel)(tr.q, tr.qdot, tr.tau, tr.f)
     _, vd, ad = jax.vmap(lambda t: u.schedules.reference_derivatives(s.reference, t))(tr.t)
-    md, cd, kd = jax.vmap(lambda t: u.control.impedance(s, t))(tr.t)
+    md, cd, kd = jax.vmap(lambda t: u.controller.impedance(s, t))(tr.t)
     return np.abs(np.asarray(md * (xdd - ad) + cd * (tr.xdot - vd) + kd * tr.e - tr.f))

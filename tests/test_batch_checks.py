@@ -156,14 +156,14 @@ def test_one_bad_member_in_the_middle_is_named_with_its_own_error(name):
 
 
 def test_bad_sampled_data_and_computed_torque_members_are_named():
-    sampled = _base(sampling=u.control.sampled_control(period=1e-3))
+    sampled = _base(sampling=u.controller.sampled_control(period=1e-3))
     members = [sampled.replace(filter=u.first_order(t)) for t in (0.01, 0.02, 1e-4, 0.03)]
     # 2π/period is below this filter's bandwidth: the sampling check comes
     # before the step size, which the filter fails too.
     alone = _single_error(members[2])
     assert "Scenario.sampling.period" in alone
     assert _batch_error(members) == f"scenario 2: {alone}"
-    noisy = [sampled.replace(sampling=u.control.sampled_control(noise_x=v)) for v in (0.0, 1e-3, -1e-3)]
+    noisy = [sampled.replace(sampling=u.controller.sampled_control(noise_x=v)) for v in (0.0, 1e-3, -1e-3)]
     assert _batch_error(noisy) == f"scenario 2: {_single_error(noisy[2])}"
     ct = _base(controller="computed_torque")
     members = [ct.replace(model=u.table1_arm(m2=m)) for m in (0.85, 0.9, 0.8, -0.5)]

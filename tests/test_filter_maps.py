@@ -118,21 +118,21 @@ def test_chatter_metric_from_physics_soft_wall_settles_stiff_wall_chatters(singl
 def _closed_loop_jacobian(s, t, depth=1e-4):
     """The whole nonlinear closed loop (joint space), linearised on the wall
     at the reference's height at time t, at rest: its state matrix."""
-    blocks = u.control.controller_blocks(s)
+    blocks = u.controller.controller_blocks(s)
     q = u.analysis.contact_pose(s, t)
     q = u.plant.inverse_kinematics(s.arm, u.plant.forward_kinematics(s.arm, q) + jnp.array([depth, 0.0]), -1.0)
-    y = u.control.State(q, jnp.zeros(2), jnp.zeros((2, blocks.A.shape[0])))
+    y = u.controller.State(q, jnp.zeros(2), jnp.zeros((2, blocks.A.shape[0])))
     flat, unravel = jax.flatten_util.ravel_pytree(y)
 
     def rhs(v):
-        return jax.flatten_util.ravel_pytree(u.control.closed_loop(s, blocks, jnp.asarray(t), unravel(v))[0])[0]
+        return jax.flatten_util.ravel_pytree(u.controller.closed_loop(s, blocks, jnp.asarray(t), unravel(v))[0])[0]
 
     return jax.jacfwd(rhs)(flat)
 
 
 @pytest.mark.parametrize("filt", [u.first_order(0.01), u.butterworth(0.001)], ids=["T=0.01", "T1=0.001"])
 def test_contact_model_matches_the_linearised_simulation(filt):
-    """The two-axis Cartesian model against jax.jacfwd of udejax.control.closed_loop
+    """The two-axis Cartesian model against jax.jacfwd of udejax.controller.closed_loop
     (joint space, gravity and Coriolis included) at first contact."""
     s = u.paper_scenario(filter=filt)
     t = float(u.analysis.contact_times(s)[0])
@@ -149,7 +149,7 @@ def test_contact_model_matches_the_linearised_simulation(filt):
 
 def test_first_order_normal_axis_is_the_cubic_of_the_docstring():
     T, Mx, Mx0, Md, Cd, Kd, kw, bw = 0.003, 2.5, 0.15, 0.0013, 1.3, 26.0, 1000.0, 1.0
-    A = u.analysis.contact_matrix(u.control.ude_blocks(u.first_order(T)), [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
+    A = u.analysis.contact_matrix(u.controller.ude_blocks(u.first_order(T)), [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
     rho, mu = Md / Mx0, Mx / Mx0
     cubic = [mu * T * Md, Md + T * Cd + T * bw * (1 + rho), Cd + bw + T * (Kd + kw * (1 + rho)),
              Kd + kw]
@@ -161,7 +161,7 @@ def test_first_order_normal_axis_is_the_cubic_of_the_docstring():
     assert 1e-4 < low < T < high < 1e-2
     for T_try, unstable in ((0.99 * low, False), (1.01 * low, True), (0.99 * high, True),
                             (1.01 * high, False)):
-        blocks = u.control.ude_blocks(u.first_order(T_try))
+        blocks = u.controller.ude_blocks(u.first_order(T_try))
         A = u.analysis.contact_matrix(blocks, [[Mx]], [Mx0], Md, Cd, Kd, kw, bw)
         assert (np.linalg.eigvals(np.asarray(A)).real.max() > 0) == unstable, T_try
     # A soft wall: no first-order T destabilises it.

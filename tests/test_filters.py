@@ -40,7 +40,7 @@ CASES = [(n, "full") for n in FILTERS] + [
 @pytest.mark.parametrize("name, feedback", CASES)
 def test_block_frequency_response_matches_transfer_function(name, feedback):
     filt = FILTERS[name]
-    blocks = u.control.ude_blocks(filt, feedback, TAU_D)
+    blocks = u.controller.ude_blocks(filt, feedback, TAU_D)
     for s in FREQS:
         G = complex(np.polyval(np.asarray(filt.num), s) / np.polyval(np.asarray(filt.den), s))
         want = np.array(_expected(G, s, feedback))
@@ -51,7 +51,7 @@ def test_block_frequency_response_matches_transfer_function(name, feedback):
 def test_first_order_blocks_are_integral_plus_gain():
     """G_f = 1/(Ts+1): H1 = 1 + 1/(Ts) and H2 = 1/T, a pure gain."""
     T = 0.01
-    b = u.control.ude_blocks(u.first_order(T), "full")
+    b = u.controller.ude_blocks(u.first_order(T), "full")
     assert b.A.shape == (1, 1) and b.n_integrators == 1
     np.testing.assert_allclose(b.A, [[0.0]])
     np.testing.assert_allclose(b.D, [1.0, -1.0 / T])  # direct terms of H1, -H2
@@ -81,7 +81,7 @@ def test_internal_model_literal_dc_gain_and_exact_variant():
 
 @pytest.mark.parametrize("name", ["butterworth", "no_integrator", "third_order"])
 def test_rest_state_is_an_equilibrium_of_non_integrating_modes(name):
-    b = u.control.ude_blocks(FILTERS[name], "full")
+    b = u.controller.ude_blocks(FILTERS[name], "full")
     u0 = jnp.array([[0.7, -1.3], [2.0, 0.4]])
     z0 = b.rest_state(u0)
     zdot = z0 @ b.A.T + u0 @ b.B.T
@@ -95,18 +95,18 @@ def test_rest_state_of_an_unstable_controller_mode_is_nan_even_under_vmap():
     """Literal (33): D - N = s² - 0.033 has a mode at +0.18 1/s, so there is no
     rest to start from; the state comes back NaN, traced or not, per member."""
     u0 = jnp.array([[0.7, -1.3], [2.0, 0.4]])
-    lit = u.control.ude_blocks(FILTERS["internal_model"], "full")
+    lit = u.controller.ude_blocks(FILTERS["internal_model"], "full")
     np.testing.assert_allclose(np.sort(lit.non_integrating_modes().real), [-0.1806, 0.1806], atol=1e-4)
     assert np.isnan(np.asarray(lit.rest_state(u0))).all()
     den = FILTERS["internal_model"].den
     nums = jnp.array([[10.0, 2.5], [5.0, 2.0]])  # literal (33); "no_integrator"
 
     def rest(num):
-        return u.control.ude_blocks(u.Filter(num, den, 0), "full").rest_state(u0)
+        return u.controller.ude_blocks(u.Filter(num, den, 0), "full").rest_state(u0)
 
     z = jax.jit(jax.vmap(rest))(nums)
     assert np.isnan(np.asarray(z[0])).all()
-    np.testing.assert_allclose(z[1], u.control.ude_blocks(FILTERS["no_integrator"]).rest_state(u0), rtol=1e-12)
+    np.testing.assert_allclose(z[1], u.controller.ude_blocks(FILTERS["no_integrator"]).rest_state(u0), rtol=1e-12)
 
 
 def _random_polynomial(rng, n):
@@ -139,14 +139,14 @@ def test_realization_vmaps_and_differentiates_over_filter_constant():
     Ts = jnp.array([0.001, 0.01, 0.1])
 
     def response(T):
-        return u.control.ude_blocks(u.butterworth(T), "full").frequency_response(10.0j)
+        return u.controller.ude_blocks(u.butterworth(T), "full").frequency_response(10.0j)
 
     D = jax.jit(jax.vmap(response))(Ts)
     for T, row in zip(Ts, D):
-        np.testing.assert_allclose(row, u.control.ude_blocks(u.butterworth(float(T))).frequency_response(10.0j))
+        np.testing.assert_allclose(row, u.controller.ude_blocks(u.butterworth(float(T))).frequency_response(10.0j))
 
     def h1_magnitude(T):
-        return jnp.abs(u.control.ude_blocks(u.butterworth(T)).frequency_response(10.0j)[0])
+        return jnp.abs(u.controller.ude_blocks(u.butterworth(T)).frequency_response(10.0j)[0])
 
     g = jax.jit(jax.grad(h1_magnitude))(0.01)
     h = 1e-7

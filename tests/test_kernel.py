@@ -74,7 +74,7 @@ def test_rhs_matches_closed_loop_at_random_states(arm):
     n = blocks.A.shape[0]
     for _ in range(20):
         t = rng.uniform(0, 16)
-        y = u.control.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
+        y = u.controller.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
                     jnp.asarray(rng.normal(size=(2, n))))
         want, out = _simulate.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
@@ -100,7 +100,7 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
     for _ in range(20):
         t = rng.uniform(0, 16)
         q = jnp.asarray([rng.uniform(-2, 2), rng.uniform(0.3, 2.8) * rng.choice([-1, 1])])
-        y = u.control.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
+        y = u.controller.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
         want, out = _simulate.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot])
         terms = _simulate._rows(layout, *(None if g is None else g[0]

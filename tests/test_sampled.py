@@ -17,7 +17,7 @@ def test_continuous_time_is_the_default():
 
 def test_zoh_discretisation_is_exact_for_a_held_input():
     """Φ, Γ against a fine RK4 integration of ż = A z + B u over one period."""
-    blocks = u.control.ude_blocks(u.butterworth(0.01))
+    blocks = u.controller.ude_blocks(u.butterworth(0.01))
     period = 1e-3
     phi, gamma = _sampled.zoh(blocks, period)
     A, B = np.asarray(blocks.A), np.asarray(blocks.B)
@@ -35,7 +35,7 @@ def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
     cont = u.simulate(BASE)
     err = {}
     for period in (1e-3, 1e-4):  # 1 kHz; 10 kHz, the plant's own step
-        tr = u.simulate(BASE.replace(sampling=u.control.sampled_control(period=period)))
+        tr = u.simulate(BASE.replace(sampling=u.controller.sampled_control(period=period)))
         assert not bool(tr.diverged)
         err[period] = float(np.abs(np.asarray(tr.x - cont.x)).max())
     assert np.abs(np.asarray(cont.f)).max() > 1.0  # the runs include contact
@@ -47,7 +47,7 @@ def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
 
 def test_noise_is_reproducible_from_its_key_and_vmaps():
     noisy = lambda key: BASE.replace(  # noqa: E731
-        t_final=0.2, sampling=u.control.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
+        t_final=0.2, sampling=u.controller.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
     a, b, c = (u.simulate(noisy(key)) for key in (7, 7, 8))
     np.testing.assert_array_equal(a.x, b.x)
     assert np.abs(np.asarray(a.x - c.x)).max() > 1e-7
@@ -64,21 +64,21 @@ def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
     destabilise (the run diverges by t = 0.05 s)."""
     d, period = 3, 1e-3
     s = BASE.replace(controller="computed_torque", t_final=0.2, Md=u.constant(0.05),
-                     sampling=u.control.sampled_control(period=period, delay=d * period))
+                     sampling=u.controller.sampled_control(period=period, delay=d * period))
     tr = u.simulate(s)  # records every 1 ms = every sample
     assert not bool(tr.diverged)
     ks = np.arange(d, 200, 17)
-    want = jax.vmap(lambda t, q, qd, x, xd, f: u.control.computed_torque(s, t, q, qd, x, xd, f))(
+    want = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))(
         tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d], tr.xdot[ks - d], tr.f[ks - d])
     np.testing.assert_allclose(tr.F[ks], want, rtol=1e-10, atol=1e-9)
     # and not the law at the current state: the delay matters here
-    now = jax.vmap(lambda t, q, qd, x, xd, f: u.control.computed_torque(s, t, q, qd, x, xd, f))(
+    now = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))(
         tr.t[ks], tr.q[ks], tr.qdot[ks], tr.x[ks], tr.xdot[ks], tr.f[ks])
     assert np.abs(np.asarray(now - want)).max() > 1e-3
 
 
 def test_joint_torque_saturates_at_its_limit():
-    s = BASE.replace(t_final=0.2, sampling=u.control.sampled_control(torque_limit=(25.0, 8.0)))
+    s = BASE.replace(t_final=0.2, sampling=u.controller.sampled_control(torque_limit=(25.0, 8.0)))
     tr = u.simulate(s)
     tau = np.abs(np.asarray(tr.tau))
     assert tau[:, 0].max() <= 25.0 and tau[:, 1].max() <= 8.0
@@ -87,11 +87,11 @@ def test_joint_torque_saturates_at_its_limit():
 
 BAD = [
     (dict(filter=u.first_order(1e-4)), r"Scenario\.sampling\.period.*below the filter bandwidth"),
-    (dict(sampling=u.control.sampled_control(delay=1.5e-3)), r"Scenario\.sampling\.delay.*whole number"),
-    (dict(sampling=u.control.sampled_control(period=1.5e-4)), r"Scenario\.sampling\.period.*whole number"),
-    (dict(sampling=u.control.sampled_control(period=2e-3)), r"Scenario\.record_every.*controller periods"),
-    (dict(sampling=u.control.sampled_control(noise_f=-1.0)), r"Scenario\.sampling\.noise_f"),
-    (dict(sampling=u.control.sampled_control(torque_limit=0.0)), r"Scenario\.sampling\.torque_limit"),
+    (dict(sampling=u.controller.sampled_control(delay=1.5e-3)), r"Scenario\.sampling\.delay.*whole number"),
+    (dict(sampling=u.controller.sampled_control(period=1.5e-4)), r"Scenario\.sampling\.period.*whole number"),
+    (dict(sampling=u.controller.sampled_control(period=2e-3)), r"Scenario\.record_every.*controller periods"),
+    (dict(sampling=u.controller.sampled_control(noise_f=-1.0)), r"Scenario\.sampling\.noise_f"),
+    (dict(sampling=u.controller.sampled_control(torque_limit=0.0)), r"Scenario\.sampling\.torque_limit"),
     (dict(arm=u.table1_arm(m2=-0.85)), r"Scenario\.arm\.m2"),
     (dict(sampling=3.0), r"Scenario\.sampling.*Sampling"),
 ]
@@ -100,6 +100,6 @@ BAD = [
 @pytest.mark.parametrize("overrides, message", BAD, ids=[m.split("\\.")[-1][:20] for _, m in BAD])
 def test_bad_sampling_input_names_the_field(overrides, message):
     overrides = dict(overrides)
-    overrides.setdefault("sampling", u.control.sampled_control())
+    overrides.setdefault("sampling", u.controller.sampled_control())
     with pytest.raises(ValueError, match=message):
         u.simulate(BASE.replace(**overrides))

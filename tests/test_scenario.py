@@ -138,8 +138,8 @@ def test_zero_start_is_the_default():
     default = {f.name: f.default for f in dataclasses.fields(u.Scenario)}["start"]
     assert default == "zero" and u.paper_scenario().start == "zero"
     s = u.paper_scenario(filter=u.butterworth(0.01), x0=(0.9, 0.6))
-    z0 = np.asarray(u.control.initial_state(s, u.control.ude_blocks(s.filter)).z)
-    rest = np.asarray(u.control.initial_state(s.replace(start="rest"), u.control.ude_blocks(s.filter)).z)
+    z0 = np.asarray(u.controller.initial_state(s, u.controller.ude_blocks(s.filter)).z)
+    rest = np.asarray(u.controller.initial_state(s.replace(start="rest"), u.controller.ude_blocks(s.filter)).z)
     assert np.all(z0 == 0.0) and np.abs(rest).max() > 0  # the two starts differ here
 
 

@@ -6,7 +6,7 @@ differentiate and certify a scenario (``u.Scenario``, ``u.simulate``,
 The rest lives in public submodules, by purpose:
 
 - ``udejax.plant``: the arm and the wall.
-- ``udejax.control``: the UDE filter, the control laws, the closed loop.
+- ``udejax.controller``: the UDE filter, the control laws, the closed loop.
 - ``udejax.schedules``: the impedance schedules and the reference x_d(t).
 - ``udejax.metrics``: metrics of a rollout.
 - ``udejax.analysis``: the linearised contact model, filter maps, Theorem 1.
@@ -27,11 +27,11 @@ The flat names of earlier releases (``udejax.run_batch``, ...) still resolve,
 with a DeprecationWarning naming the new spelling; they go in the next release.
 """
 
-from . import _x64  # first: float64 must be on before any module makes an array
+from . import _config  # first: float64 and XLA's flags must be set before anything runs
 
 from . import analysis as analysis
 from . import batch as batch
-from . import control as control
+from . import controller as controller
 from . import metrics as metrics
 from . import plant as plant
 from . import schedules as schedules
@@ -74,7 +74,7 @@ __all__ = [
     # results
     "summary", "section_iv_cases", "Case", "noncontact_rms_error", "peak_contact_force",
     # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
-    "analysis", "batch", "control", "metrics", "plant", "schedules", "tune",
+    "analysis", "batch", "controller", "metrics", "plant", "schedules", "tune",
 ]
 
 # Public submodules, imported when first used (``udejax.plotting``).
@@ -88,8 +88,8 @@ _MOVED = {
         "friction_torque", "forward_dynamics", "cartesian_dynamics", "inverse_kinematics",
         "kinetic_energy", "potential_energy", "reach", "link2_moments", "contact_force", "normal_force",
     ),
-    "control": (
-        "StateSpace", "realize", "ude_blocks", "control_inputs", "impedance", "computed_torque",
+    "controller": (
+        "control", "StateSpace", "realize", "ude_blocks", "control_inputs", "impedance", "computed_torque",
         "impedance_acceleration", "controller_blocks", "closed_loop", "initial_state", "State",
         "CONTROLLERS", "sampled_control", "filter_bandwidth", "MAX_JOINT_RATE",
     ),
@@ -119,22 +119,6 @@ _MOVED = {
 # old flat name -> (submodule, name there)
 _DEPRECATED = {old: (sub, old) for sub, names in _MOVED.items() for old in names}
 _DEPRECATED["MAP_AXES"] = ("analysis", "AXES")
-
-
-class _ControlModule(type(control)):
-    """``udejax.control``, callable as the control law it was before it was a
-    submodule (the one flat name a submodule took over): for one release,
-    ``udejax.control(...)`` still runs ``udejax.control.control(...)``."""
-
-    def __call__(self, *args, **kwargs):
-        import warnings
-
-        warnings.warn(f"{__name__}.control(...) is now {__name__}.control.control(...); the old "
-                      "spelling will be removed in the next release", DeprecationWarning, stacklevel=2)
-        return self.control(*args, **kwargs)
-
-
-control.__class__ = _ControlModule
 
 
 def __getattr__(name):

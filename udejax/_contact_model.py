@@ -21,7 +21,7 @@ Both axes are kept by default, because M_x is far from diagonal at the wall
 (M_x12 ≈ 0.53 kg against M_x11 ≈ 2.5 kg at first contact) and the x2 loop's
 reaction to the coupling changes the contact mode's decay rate up to
 2.4-fold. Kept, the model agrees with a numerical linearisation of the whole
-nonlinear closed loop (``udejax.control.closed_loop``, joint space, gravity and
+nonlinear closed loop (``udejax.controller.closed_loop``, joint space, gravity and
 Coriolis included): the critical mode to 0.1 %, every mode to 2 %. With the
 normal axis alone (``normal_only=True``, M_x11 as a 1-DOF mass) the contact
 mode's frequency is within 3 %, but its real part is off by 1.3 to 2.4

@@ -94,7 +94,7 @@ def check_sampling_structure(s) -> None:
     smp = s.sampling
     if not isinstance(smp, Sampling):
         raise ValueError("Scenario.sampling: expected None or a Sampling "
-                         "(udejax.control.sampled_control(...)), "
+                         "(udejax.controller.sampled_control(...)), "
                          f"got {type(smp).__name__}")
     for name in ("noise_x", "noise_xdot", "noise_f"):
         if jnp.shape(getattr(smp, name)) != ():

@@ -44,7 +44,7 @@ class Scenario:
       model: the nominal Arm of the computed-torque baseline (Table I by
         default, without payload or friction); unused by the UDE.
       sampling: None for continuous-time control (the default), or a
-        ``Sampling`` (``udejax.control.sampled_control(...)``): controller rate with ZOH,
+        ``Sampling`` (``udejax.controller.sampled_control(...)``): controller rate with ZOH,
         measurement noise and delay, torque saturation (_sampled.py).
       feedback: "full" for (16) or "output" for (17) (static).
       controller: "ude" (the paper's law) or "computed_torque" (the
