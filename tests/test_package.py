@@ -27,7 +27,7 @@ BLOCK_BUDGET = 240.0
 DEPRECATED_IS_ERROR = "error:udejax.:DeprecationWarning"
 
 # The public submodules; plotting is imported on first use.
-SUBMODULES = ("analysis", "batch", "control", "metrics", "plant", "schedules", "tune")
+SUBMODULES = ("analysis", "batch", "controller", "metrics", "plant", "schedules", "tune")
 
 # The flat namespace of the release before the submodules, by the private
 # module each name came from ("private:flat" where it was renamed on export).
@@ -150,7 +150,7 @@ NEW_SPELLING = re.compile(r"udejax\.(\w+) is now udejax\.(\w+)\.(\w+); the old n
                           r"in the next release")
 
 
-@pytest.mark.parametrize("flat", sorted(set(OLD_NAMES) - set(_core()) - {"control"}))
+@pytest.mark.parametrize("flat", sorted(set(OLD_NAMES) - set(_core())))
 def test_an_old_flat_name_resolves_to_its_new_home_with_a_warning(flat):
     with pytest.warns(DeprecationWarning) as record:
         got = getattr(u, flat)
@@ -165,21 +165,6 @@ def test_an_old_flat_name_resolves_to_its_new_home_with_a_warning(flat):
     assert getattr(getattr(u, sub), new) is got
     assert record[0].filename == __file__  # the warning points at the caller
     assert flat not in dir(u)
-
-
-def test_the_old_control_law_is_the_control_submodule_called():
-    """``udejax.control`` was the control law; it is now the submodule, which
-    for one release still calls the law, with a DeprecationWarning."""
-    assert u.control is importlib.import_module("udejax.control")
-    assert u.control.control is _origin("control")
-    law = u.control.control
-    try:
-        u.control.control = lambda *args, **kwargs: ("law", args, kwargs)
-        with pytest.warns(DeprecationWarning, match=r"^udejax\.control\(\.\.\.\) is now "
-                                                    r"udejax\.control\.control\(\.\.\.\)"):
-            assert u.control(1, feedback="full") == ("law", (1,), {"feedback": "full"})
-    finally:
-        u.control.control = law
 
 
 @pytest.mark.parametrize("sub", SUBMODULES)
@@ -209,9 +194,7 @@ def test_every_old_name_has_one_home():
         if flat in core:
             continue
         assert len(homes.get(flat, [])) == 1, (flat, homes.get(flat))
-        if flat != "control":  # the submodule of that name took it over
-            assert u._DEPRECATED[flat] == (homes[flat][0], "AXES" if flat == "MAP_AXES" else flat)
-    assert sorted(homes["control"]) == ["control"] and "control" not in u._DEPRECATED
+        assert u._DEPRECATED[flat] == (homes[flat][0], "AXES" if flat == "MAP_AXES" else flat)
 
 
 def test_an_unknown_name_is_an_attribute_error_naming_it():
@@ -237,3 +220,13 @@ def test_readme_block_runs_as_written(index, tmp_path):
     code = readme_python_blocks()[index]
     r = _python(code, timeout=BLOCK_BUDGET, cwd=tmp_path)
     assert r.returncode == 0, f"README python block {index} failed:\n{code}\n{r.stderr[-3000:]}"
+
+
+def test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it():
+    code = "import os, udejax; print(os.environ['XLA_FLAGS'])"
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert r.stdout.split() == ["--xla_cpu_use_fusion_emitters=false"], r.stderr
+    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=true"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
+    assert r.stdout.split() == env["XLA_FLAGS"].split(), r.stderr
