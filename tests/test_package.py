@@ -127,8 +127,9 @@ def test_the_core_namespace_is_small_and_is_what_dir_lists():
     core = _core()
     assert len(core) <= 40, core
     assert len(set(u.__all__)) == len(u.__all__)
-    # Nothing public in the module but the core names and the submodules.
-    public = {n for n in vars(u) if not n.startswith("_")}
+    # Nothing public in the module but the core names and the submodules
+    # (and plotting, once some test has loaded it).
+    public = {n for n in vars(u) if not n.startswith("_")} - set(u._LAZY_SUBMODULES)
     assert public == set(u.__all__), public ^ set(u.__all__)
     assert sorted(n for n in u.__all__ if n not in core) == sorted(SUBMODULES)
     assert dir(u) == sorted(set(u.__all__) | {"plotting", "__version__"})

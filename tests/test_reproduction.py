@@ -7,6 +7,7 @@ the paper, the test asserts what the simulation does and says so: the README
 lists these disagreements with their numbers.
 """
 
+import jax
 import numpy as np
 import pytest
 
@@ -15,21 +16,33 @@ import udejax as u
 pytestmark = pytest.mark.slow  # compiles every case of Section IV
 
 
-def _run(case, t_final):
-    """Metrics of every member of a case, batch by batch: dict of (B, ...) arrays."""
+def _run(names, t_final):
+    """Metrics of every member of the named cases: {case: dict of (B, ...) arrays}.
+
+    Batches of one structure run as one ``simulate_batch``, so that the six
+    cases B1-C4 (all sinusoidal schedules, the first-order filter) compile
+    one rollout, not six.
+    """
+    cases = u.section_iv_cases(t_final=t_final)
+    groups = {}  # structure -> [(case, scenario)]
+    for name in names:
+        for batch in cases[name].batches:
+            key = jax.tree_util.tree_structure(batch[0][1])
+            groups.setdefault(key, []).extend((name, s) for _, s in batch)
     out = {}
-    for batch in u.section_iv_cases(t_final=t_final)[case].batches:
-        traj = u.simulate_batch([s for _, s in batch])
-        m = u.summary(traj, batch[0][1].wall)
-        for k, v in m.items():
-            out.setdefault(k, []).append(np.asarray(v))
-    return {k: np.concatenate(v) for k, v in out.items()}
+    for members in groups.values():
+        metrics = u.summary(u.simulate_batch([s for _, s in members]), members[0][1].wall)
+        owners = np.array([name for name, _ in members])
+        for name in dict.fromkeys(owners):
+            rows = out.setdefault(name, {})
+            for k, v in metrics.items():
+                rows.setdefault(k, []).append(np.asarray(v)[owners == name])
+    return {name: {k: np.concatenate(v) for k, v in m.items()} for name, m in out.items()}
 
 
 @pytest.fixture(scope="module")
 def runs():
-    cases = ("B1", "B2", "C1", "C2", "C3", "C4")
-    return {c: _run(c, 4.0) for c in cases} | {c: _run(c, 1.5) for c in ("D", "E")}
+    return _run(("B1", "B2", "C1", "C2", "C3", "C4"), 4.0) | _run(("D", "E"), 1.5)
 
 
 def test_no_run_diverges_and_contact_starts_near_1_6_s(runs):
