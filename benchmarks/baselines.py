@@ -8,7 +8,7 @@ schedules and UDE law, hand-coded, with a Python loop over time steps.
   (K_d(t) = 10 sin(πt/2) + 20 + dK).
 - ``solve_ivp_single``: one rollout with ``scipy.integrate.solve_ivp``.
 
-The loop (the README's model section): Table I arm, centres of mass at l_i/2, gravity
+The loop (docs/model.md): Table I arm, centres of mass at l_i/2, gravity
 along -x2, q(0) = (π/2, -π/2) at rest; circle (28); frictionless compliant wall
 x1 = 1.16 m, f_n = max(0, k δ + b δ̇) for δ > 0; first-order filter T = 0.01 s,
 M_x0 = 0.15 kg, schedules (29)-(31), full-state law (16). For the first-order

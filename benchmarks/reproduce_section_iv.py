@@ -8,7 +8,7 @@ memory). It imports ``examples/reproduce_section_iv.py``, calls its
 ``main(out=<tmpdir>, quiet=True)`` once, prints a small table and writes
 ``out/benchmarks/reproduce_section_iv.json`` with the timings and the
 machine (``--refresh-committed``: the committed
-``benchmarks/results/reproduce_section_iv.json`` that the README quotes). The project's goal: all cases, 16 s each, in under 60 s on a
+``benchmarks/results/reproduce_section_iv.json`` that docs/reproduction.md quotes). The project's goal: all cases, 16 s each, in under 60 s on a
 2-core CPU.
 """
 
@@ -29,7 +29,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 EXAMPLE = os.path.join(ROOT, "examples", "reproduce_section_iv.py")
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "reproduce_section_iv.json")  # ignored by git
-COMMITTED_JSON = os.path.join(HERE, "results", "reproduce_section_iv.json")  # what the README quotes
+COMMITTED_JSON = os.path.join(HERE, "results", "reproduce_section_iv.json")  # what docs/reproduction.md quotes
 GOAL_S = 60.0
 
 
@@ -133,7 +133,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "out/benchmarks/reproduce_section_iv.json)")
     parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
                         help="write benchmarks/results/reproduce_section_iv.json (committed, quoted "
-                             "in the README) instead of --json")
+                             "in docs/reproduction.md) instead of --json")
     return parser
 
 

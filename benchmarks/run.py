@@ -7,7 +7,7 @@ and noisy machine (every timing is the median of several runs after a
 warm-up; compile time is reported apart):
 
 - **the paths** a user takes for a batch, at B = 256 and 1024 over the same
-  horizon, each as the README writes it: ``jax.jit(jax.vmap(simulate))``,
+  horizon, each as docs/performance.md writes it: ``jax.jit(jax.vmap(simulate))``,
   ``simulate_batch`` with its checks and without, and ``run_batch`` (the
   batch path they all reach), on one device; ``run_batch`` over every local
   device too (one per CPU core: this script sets
@@ -31,7 +31,7 @@ warm-up; compile time is reported apart):
 Before timing, the baselines and the fast path are checked against udejax's
 reference path on a horizon with wall contact. Prints tables and writes
 ``out/benchmarks/run.json`` (``--refresh-committed``: the committed
-``benchmarks/results/run.json`` that the README quotes). The default takes
+``benchmarks/results/run.json`` that docs/performance.md quotes). The default takes
 about 11 minutes on a 2-core CPU (670 s measured), ``--quick`` about 3; ``--full`` adds
 gradients over 160 s.
 """
@@ -66,7 +66,7 @@ sys.path.insert(0, HERE)
 import baselines  # noqa: E402
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
-COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what the README quotes
+COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what docs/performance.md quotes
 OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
 
 # Horizons [s], so that one timed run takes about 0.3-3 s.
@@ -352,7 +352,7 @@ def _git_commit():
 
 
 def _ratios(results, paths):
-    """The ratios the README quotes, from rates measured in this run."""
+    """The ratios docs/performance.md quotes, from rates measured in this run."""
     by = {(r["impl"], r["devices"], r["dtype"], r["batch"]): r for r in results}
     n_dev = max(r["devices"] for r in results)
     out = {"paths": {}, "all_devices_over_one": {}, "float32_over_float64": {}}
@@ -437,7 +437,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="where to write the results (default: the repository's "
                              "out/benchmarks/run.json)")
     parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
-                        help="write benchmarks/results/run.json (committed, quoted in the README) "
+                        help="write benchmarks/results/run.json (committed, quoted in docs/performance.md) "
                              "instead of --json")
     return parser
 

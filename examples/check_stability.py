@@ -12,7 +12,7 @@ longer covers it.
 
 Writes ``alpha_vs_frequency.png`` into DIR (default: the repository's
 out/stability). ``--refresh-committed`` writes it into examples/figures
-instead, the figure the README shows.
+instead, the figure docs/stability.md shows.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ import udejax as ud
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "stability")  # ignored by git
-COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/stability.md shows
 T_FINAL = 16.0  # s, the paper's horizon
 W = np.pi / 2  # rad/s, the paper's frequency
 
@@ -144,8 +144,8 @@ def build_parser() -> argparse.ArgumentParser:
                         help="folder for the figure (default: the repository's out/stability)")
     parser.add_argument("--show", action="store_true", help="also show the figure")
     parser.add_argument("--refresh-committed", dest="out", action="store_const", const=COMMITTED,
-                        help="write examples/figures/alpha_vs_frequency.png (committed, shown in the "
-                             "README) instead of into --out")
+                        help="write examples/figures/alpha_vs_frequency.png (committed, shown in "
+                             "docs/stability.md) instead of into --out")
     return parser
 
 

@@ -24,7 +24,7 @@ loop's stability boundary over them (``contact_stability``). Writes into OUT
 (per map: timing, step, how often the prediction matches; and the paper's
 own settings, each simulated once). ``--figures DIR`` puts the PNGs
 elsewhere; ``--refresh-committed`` puts them into examples/figures, the
-committed ones the README shows. ``--quick`` runs 6 × 6 grids.
+committed ones docs/filter_maps.md shows. ``--quick`` runs 6 × 6 grids.
 ``main(...)`` does the same from Python.
 """
 
@@ -50,7 +50,7 @@ from udejax.plotting import plot_filter_maps  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "filter_maps")  # ignored by git
-COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/filter_maps.md shows
 DPI = 100
 FILTERS = {"T": (1e-4, 1e-1), "T1": (1e-4, 1e0)}  # filter axes and their ranges [s]
 PARAMETERS = {  # map name -> (axis, low, high)
@@ -261,8 +261,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the repository's out/filter_maps)")
     p.add_argument("--figures", default=None, help="folder for the figures (default: --out)")
     p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
-                   help="write the figures into examples/figures (committed, shown in the "
-                        "README): filter_map_<map>.png for each of --maps")
+                   help="write the figures into examples/figures (committed, shown in "
+                        "docs/filter_maps.md): filter_map_<map>.png for each of --maps")
     p.add_argument("--t-final", type=float, default=4.0, help="horizon [s] of every rollout (default 4)")
     p.add_argument("--replot", action="store_true",
                    help="redraw and retabulate the maps saved in --out, without simulating")

@@ -11,7 +11,7 @@ Theorem 1 verdict (``udejax.check_stability``) of every member into
 the end. ``main(...)`` does the same from Python and returns the rows. DIR
 defaults to the repository's out/section_iv; ``--refresh-committed`` also
 copies the figures of B1, C1 and D to examples/figures/section_iv_<case>.png,
-the committed ones the README shows.
+the committed ones docs/reproduction.md shows.
 
 Zoom windows come from the data: the first contact episode of the case (all
 members together, bounces merged) gives the contact window, the free motion
@@ -47,7 +47,7 @@ import udejax as u  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "section_iv")  # ignored by git
-COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/reproduction.md shows
 COMMITTED_CASES = ("B1", "C1", "D")  # their figures are committed as section_iv_<case>.png
 DPI = 110
 COLORS = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
@@ -485,7 +485,7 @@ def _cell(value):
     return str(value)
 
 
-# The tables' units, as the README gives them: (scale from SI, unit) per
+# The tables' units, as docs/reproduction.md gives them: (scale from SI, unit) per
 # metric, a per-axis key's suffix _1/_2 aside. metrics.csv keeps SI units.
 DISPLAY_UNITS = {
     "rms_error": (1e3, "mm"), "max_deformation": (1e3, "mm"), "peak_force": (1.0, "N"),
@@ -503,7 +503,7 @@ def _display(key):
 
 def markdown_table(rows):
     """The rows as a markdown table (every key of the first row, in order),
-    in the README's units (``DISPLAY_UNITS``), each header with its unit."""
+    in docs/reproduction.md's units (``DISPLAY_UNITS``), each header with its unit."""
     if not rows:
         return "(no rows)\n"
     keys = list(rows[0])
@@ -588,7 +588,7 @@ def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False
     on stderr (default: unless ``quiet``).
 
     ``refresh_committed``: also copy the figures of ``COMMITTED_CASES`` that
-    were run to ``COMMITTED/section_iv_<case>.png``, the ones the README
+    were run to ``COMMITTED/section_iv_<case>.png``, the ones docs/reproduction.md
     shows (16 s runs only).
 
     The main thread simulates the cases in turn; one worker thread computes
@@ -666,7 +666,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--t-final", type=float, default=16.0, help="horizon [s] (default: 16)")
     parser.add_argument("--refresh-committed", action="store_true",
                         help="also rewrite examples/figures/section_iv_{B1,C1,D}.png (committed, "
-                             "shown in the README) from this run's figures of those cases")
+                             "shown in docs/reproduction.md) from this run's figures of those cases")
     return parser
 
 

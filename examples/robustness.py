@@ -23,7 +23,7 @@ Three studies on the paper's scenario (Section IV-B), each a batched rollout:
 Writes into OUT (default: the repository's out/robustness) ``summary.json``,
 ``monte_carlo.csv`` and ``robustness.png``; ``--figures DIR`` puts the
 figure elsewhere, ``--refresh-committed`` into examples/figures (the
-committed one the README shows). ``--quick`` shrinks every study.
+committed one docs/robustness.md shows). ``--quick`` shrinks every study.
 ``main(...)`` does the same from Python.
 """
 
@@ -51,7 +51,7 @@ import udejax as u  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "robustness")  # ignored by git
-COMMITTED = os.path.join(ROOT, "examples", "figures")  # what the README shows
+COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/robustness.md shows
 CONTROLLERS = ("ude", "computed_torque")
 LABELS = {"ude": "UDE (16), M_x0 only", "computed_torque": "computed torque, Table I model"}
 
@@ -264,7 +264,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: the repository's out/robustness)")
     p.add_argument("--figures", default=None, help="folder for robustness.png (default: --out)")
     p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
-                   help="write examples/figures/robustness.png (committed, shown in the README)")
+                   help="write examples/figures/robustness.png (committed, shown in docs/robustness.md)")
     return p
 
 

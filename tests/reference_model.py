@@ -38,7 +38,7 @@ from scipy import signal
 from scipy.integrate import solve_ivp
 
 # --------------------------------------------------------------------------
-# Paper constants (Table I, (28)-(31), Section IV-A/B, the README's model section)
+# Paper constants (Table I, (28)-(31), Section IV-A/B, docs/model.md)
 # --------------------------------------------------------------------------
 
 TABLE1 = dict(m1=2.00, m2=0.85, l1=1.00, l2=0.80, I1=0.500, I2=0.136, g=9.81)

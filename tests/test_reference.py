@@ -1,6 +1,6 @@
 """udejax against an independent NumPy/SciPy reference (tests/reference_model.py).
 
-The reference is built from the paper and the README's model section alone, from its own
+The reference is built from the paper and docs/model.md alone, from its own
 constants; udejax is used only through its public API (paper_scenario,
 simulate, the filter and schedule constructors). The scenario's fields are
 checked against the reference's constants, so both sides simulate the same

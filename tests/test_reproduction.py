@@ -3,8 +3,8 @@
 Each test quotes the paper's sentence. Runs are short (4 s: one contact
 phase, from t = 1.59 s to about 2.37 s, and the free motion around it; 1.5 s
 for the filter cases, before contact). Where the simulation disagrees with
-the paper, the test asserts what the simulation does and says so: the README
-lists these disagreements with their numbers.
+the paper, the test asserts what the simulation does and says so:
+docs/reproduction.md lists these disagreements with their numbers.
 """
 
 import numpy as np
@@ -69,7 +69,7 @@ def test_B2_damping_and_tracking_error_disagrees_with_the_paper(runs):
     in noncontact phase is small". Here low constant damping does track better
     than high (1.3 vs 1.9 mm in e1), but variable damping (30), which keeps
     C_d/M_d = 1000 with the varying M_d (29), tracks best of all (0.8 mm), not
-    in between. Documented in the README."""
+    in between. Documented in docs/reproduction.md."""
     e = runs["B2"]["rms_error"][:, 0]
     assert e[1] < e[2]  # low constant damping beats high: agrees
     assert e[0] < e[1]  # variable is best, not intermediate: disagrees
@@ -121,7 +121,7 @@ def test_C4_damping_frequency_mostly_disagrees_with_the_paper(runs):
     force is not much influenced by the frequency of damping". Here the force
     claim holds, but the error's oscillation and the exit overshoot change by a
     few per cent only, and the exit overshoot is not largest at the lowest
-    frequency. Documented in the README."""
+    frequency. Documented in docs/reproduction.md."""
     m = runs["C4"]
     assert m["peak_force"].max() < 1.2 * m["peak_force"].min()  # agrees
     rate = m["error_rate"]
@@ -165,7 +165,7 @@ def test_D_butterworth_in_contact_disagrees_with_the_paper():
     T1 = 0.001, chatters on the wall (its force varies hundreds of times faster
     than the others') and tracks worse than T1 = 0.1 once contact has begun.
     With M_x0 = 0.15 against M_x ≈ 1.85 kg along x1, its UDE loop is lightly
-    damped. Documented in the README. (4 s runs, Butterworth batch only.)"""
+    damped. Documented in docs/reproduction.md. (4 s runs, Butterworth batch only.)"""
     batch = u.section_iv_cases(t_final=4.0)["D"].batches[0]
     traj = u.simulate_batch([s for _, s in batch])
     m = u.summary(traj, batch[0][1].wall)

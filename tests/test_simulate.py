@@ -54,7 +54,7 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
 
 
 def test_impedance_model_holds_with_true_inertia_and_wide_filter():
-    """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (the README's model section).
+    """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (docs/model.md).
 
     The residual is measured away from the first 20 ms (the UDE starts with a
     zero estimate of gravity) and 20 ms after each contact make or break (the
@@ -228,7 +228,7 @@ def test_float32_rollout_and_its_error(paper):
     assert tr32.x.dtype == jnp.float32 and tr32.F.dtype == jnp.float32
     err = np.abs(np.asarray(tr32.x, dtype=float) - np.asarray(tr64.x)).max()
     assert not bool(tr32.diverged)
-    assert err < 1e-4  # measured: see the README's precision section
+    assert err < 1e-4  # measured: see docs/performance.md, Precision
 
 
 def test_import_respects_jax_enable_x64_environment():

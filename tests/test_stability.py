@@ -1,7 +1,7 @@
 """Theorem 1 certificate and penalty (udejax/_stability.py).
 
 Expected verdicts are derived by hand from the three conditions of
-the README's Theorem 1 section (with C_o = Ṁ_d/2):
+docs/stability.md (with C_o = Ṁ_d/2):
 
     P1 = C − α M − Ṁ/2 ⪰ 0,   P2 = α K − K̇/2 − α Ċ/2 + α M̈/2 ⪰ 0,
     β = K + α C − α² M − α Ṁ ≻ 0,

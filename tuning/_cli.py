@@ -29,7 +29,7 @@ from udejax.plotting import plot_before_after, plot_convergence
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Where a run writes without --out (ignored by git), per target.
 OUT = {"Kd": os.path.join(ROOT, "out", "tune_stiffness"), "Cd": os.path.join(ROOT, "out", "tune_damping")}
-# The committed figure the README shows, per target that has one.
+# The committed figure docs/tuning.md shows, per target that has one.
 COMMITTED = {"Kd": os.path.join(ROOT, "examples", "figures", "tuning_before_after.png")}
 
 
@@ -98,7 +98,7 @@ def build_parser(target: str):
     if target in COMMITTED:
         p.add_argument("--refresh-committed", action="store_true",
                        help=f"also copy before_after.png to {os.path.relpath(COMMITTED[target], ROOT)} "
-                            "(committed, shown in the README)")
+                            "(committed, shown in docs/tuning.md)")
     return p
 
 

@@ -1,6 +1,6 @@
 """The 2-link planar arm of Table I: kinematics and joint-space dynamics (1).
 
-Conventions (the README's model section): q1 is measured from the x1 axis, q2 relative
+Conventions (docs/model.md): q1 is measured from the x1 axis, q2 relative
 to link 1; the arm moves in a vertical plane with gravity along -x2. Each
 link's centre of mass sits at ``lc_i = l_i / 2`` and ``I_i`` is taken about it.
 

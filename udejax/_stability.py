@@ -2,7 +2,7 @@
 
 With ``C_o = Ṁ_d/2`` (its skew part adds nothing to a quadratic form), the
 proof of Theorem 1 needs a constant ``α > 0`` such that at every time t of
-the horizon (the README's "Theorem 1, offline")
+the horizon (docs/stability.md)
 
 - P1(t) = C_d − α M_d − Ṁ_d/2                    ⪰ 0   (condition 1)
 - P2(t) = α K_d − K̇_d/2 − α Ċ_d/2 + α M̈_d/2      ⪰ 0   (condition 2, Ċ_o = M̈_d/2)
