@@ -2,15 +2,14 @@
 
 import subprocess
 import sys
-import warnings
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from impedance import impedance_residual
 
 import udejax as u
-from impedance import impedance_residual
 
 
 @pytest.fixture(scope="module")
@@ -196,10 +195,14 @@ def _end_cost(k, a, t_final=0.3):
     return jnp.sum(tr.x[-1] ** 2) + 1e-2 * jnp.max(jnp.abs(tr.f[:, 0]))
 
 
+# One compiled gradient, shared by the next two tests (a compile costs more
+# than either test's arithmetic).
+_end_grad = jax.jit(jax.grad(_end_cost, argnums=(0, 1)))
+
+
 def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     ks, amps = jnp.array([15.0, 20.0, 30.0]), jnp.array([5.0, 10.0, 12.0])
-    one = jax.jit(jax.grad(_end_cost, argnums=(0, 1)))
-    loop = np.array([one(k, a) for k, a in zip(ks, amps)])
+    loop = np.array([_end_grad(k, a) for k, a in zip(ks, amps)])
     vmap_of_grad = np.asarray(jax.vmap(jax.grad(_end_cost, argnums=(0, 1)))(ks, amps)).T
     grad_of_vmap = np.asarray(jax.grad(lambda k, a: jnp.sum(jax.vmap(_end_cost)(k, a)),
                                        argnums=(0, 1))(ks, amps)).T
@@ -210,14 +213,14 @@ def test_vmap_and_grad_compose_either_way_and_match_a_loop():
 
 @pytest.mark.slow  # a second-order program compiles for about a minute
 def test_second_derivatives_match_differences_of_the_gradient():
-    cost = lambda a: _end_cost(20.0, a, 0.1)  # noqa: E731
-    g = jax.jit(jax.grad(cost))
+    k, a = jnp.array([20.0, 10.0])  # typed as the loop's arguments, so no new compile
     h = 1e-4
-    fd = (g(10.0 + h) - g(10.0 - h)) / (2 * h)
+    fd = (_end_grad(k, a + h)[1] - _end_grad(k, a - h)[1]) / (2 * h)
     assert abs(fd) > 1e-9
     # jax.hessian is forward over reverse: the jvp of the rule's transposed
     # Jacobian columns, i.e. forward mode through the columns' own batch.
-    np.testing.assert_allclose(float(jax.jit(jax.hessian(cost))(10.0)), float(fd), rtol=1e-4)
+    hessian = jax.jit(jax.hessian(lambda a_: _end_cost(k, a_)))(a)
+    np.testing.assert_allclose(float(hessian), float(fd), rtol=1e-4)
 
 
 def test_float32_rollout_and_its_error(paper):
