@@ -8,8 +8,9 @@ memory). It imports ``examples/reproduce_section_iv.py``, calls its
 ``main(out=<tmpdir>, quiet=True)`` once, prints a small table and writes
 ``out/benchmarks/reproduce_section_iv.json`` with the timings and the
 machine (``--refresh-committed``: the committed
-``benchmarks/results/reproduce_section_iv.json`` that docs/reproduction.md quotes). The project's goal: all cases, 16 s each, in under 60 s on a
-2-core CPU.
+``benchmarks/results/reproduce_section_iv.json`` that docs/reproduction.md
+quotes). The project's goal: all cases, 16 s each, in under 60 s on a 2-core
+CPU.
 """
 
 from __future__ import annotations

@@ -198,7 +198,7 @@ def _table(rows):
     out = {}
     for c in CONTROLLERS:
         ok = [r for r in rows if not r[f"{c}_diverged"]]
-        pick = lambda k: np.array([r[f"{c}_{k}"] for r in ok])  # noqa: E731
+        pick = lambda k: np.array([r[f"{c}_{k}"] for r in ok])  # noqa: E731, B023 (used in this pass)
         out[c] = dict(
             members=len(rows), diverged=len(rows) - len(ok),
             rms_median_mm=float(np.median(pick("rms")) * 1e3) if ok else None,

@@ -5,12 +5,11 @@ there the UDE approaches (4) as its filter widens; here an exact model gives
 (4) at every instant, contact included, and a wrong model does not.
 """
 
-import jax
 import numpy as np
 import pytest
+from impedance import impedance_residual
 
 import udejax as u
-from impedance import impedance_residual
 
 # An arm that Table I does not describe: a payload and joint friction.
 TRUE_ARM = u.table1_arm(payload=0.8, friction=(0.3, 0.15))

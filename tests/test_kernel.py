@@ -51,7 +51,7 @@ def test_fast_path_matches_reference_path(name):
     s = u.paper_scenario(**SCENARIOS[name])
     fast, ref = u.simulate(s), _reference(s)
     assert not bool(fast.diverged) and not bool(ref.diverged)
-    assert np.abs(np.asarray(fast.x - ref.x)).max() < 1e-9  # the bar
+    assert np.abs(np.asarray(fast.x - ref.x)).max() < 1e-9  # the bar the fast path is held to
     for field in ("q", "qdot", "xdot", "z", "xd", "e"):
         a, b = np.asarray(getattr(fast, field)), np.asarray(getattr(ref, field))
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-10, err_msg=field)

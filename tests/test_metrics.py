@@ -108,7 +108,6 @@ def _stack(members, shape):
 
 def _as_trajectory(fields):
     """A real ``Trajectory`` (a pytree dataclass) from the hand-built fields."""
-    n = fields["t"].shape[-1]
     lead = fields["f"].shape[:-1]
     zeros = jnp.zeros(lead + (2,))
     return u.Trajectory(t=fields["t"], q=zeros, qdot=zeros, x=fields["x"], xdot=fields["xdot"],

@@ -200,7 +200,7 @@ def test_every_old_name_has_one_home():
 
 def test_an_unknown_name_is_an_attribute_error_naming_it():
     with pytest.raises(AttributeError, match="no_such_name"):
-        u.no_such_name
+        _ = u.no_such_name
 
 
 def readme_python_blocks() -> list[str]:

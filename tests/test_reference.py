@@ -19,10 +19,9 @@ import math
 
 import numpy as np
 import pytest
+import reference_model as R
 
 import udejax as u
-
-import reference_model as R
 
 T_SHORT = 3.0  # one horizon for all short runs, so that udejax compiles once per structure
 TOL_X = 1e-5  # m, the required agreement of end-effector positions

@@ -12,6 +12,7 @@ import math
 import os
 import shutil
 
+from udejax.plotting import plot_before_after, plot_convergence
 from udejax.tune import (
     DEFAULT_TUNE,
     FORCE_METRICS,
@@ -24,7 +25,6 @@ from udejax.tune import (
     measure_gradient_modes,
     tune_schedule,
 )
-from udejax.plotting import plot_before_after, plot_convergence
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Where a run writes without --out (ignored by git), per target.
@@ -75,7 +75,8 @@ def build_parser(target: str):
     p.add_argument("--resume", help="continue the run saved in this directory")
     p.add_argument("--steps", type=_positive_int, default=20, help="optimiser iterations")
     p.add_argument("--starts", type=_positive_int, default=4, help="starting points (vmapped)")
-    p.add_argument("--horizon", type=_positive_float, default=16.0, help="rollout horizon [s] (default: the paper's 16)")
+    p.add_argument("--horizon", type=_positive_float, default=16.0,
+                   help="rollout horizon [s] (default: the paper's 16)")
     p.add_argument("--tune", type=_names, default=(),
                    help="extra parameters to tune besides amplitude,frequency: phase,offset")
     p.add_argument("--w-track", type=_weight, default=w.track,

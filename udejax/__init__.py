@@ -27,34 +27,52 @@ The flat names of earlier releases (``udejax.run_batch``, ...) still resolve,
 with a DeprecationWarning naming the new spelling; they go in the next release.
 """
 
-from . import _config  # first: float64 and XLA's flags must be set before anything runs
-
-from . import analysis as analysis
-from . import batch as batch
-from . import controller as controller
-from . import metrics as metrics
-from . import plant as plant
-from . import schedules as schedules
-from . import tune as tune
+from . import (
+    _config,  # noqa: F401 (first: float64 and XLA's flags must be set before anything runs)
+    analysis as analysis,
+    batch as batch,
+    controller as controller,
+    metrics as metrics,
+    plant as plant,
+    schedules as schedules,
+    tune as tune,
+)
 from ._cases import Case as Case, section_iv_cases as section_iv_cases
-from ._filters import Filter as Filter, butterworth as butterworth, first_order as first_order
-from ._filters import internal_model as internal_model, rational as rational
+from ._filters import (
+    Filter as Filter,
+    butterworth as butterworth,
+    first_order as first_order,
+    internal_model as internal_model,
+    rational as rational,
+)
 from ._gradient import forward_gradient as forward_gradient
-from ._metrics import noncontact_rms_error as noncontact_rms_error
-from ._metrics import peak_contact_force as peak_contact_force, summary as summary
+from ._metrics import (
+    noncontact_rms_error as noncontact_rms_error,
+    peak_contact_force as peak_contact_force,
+    summary as summary,
+)
 from ._plant import Arm as Arm, table1_arm as table1_arm
 from ._reference import Circle as Circle, circle as circle
 from ._sampled import Sampling as Sampling
-from ._scenario import Scenario as Scenario, check_scenario as check_scenario
-from ._scenario import paper_scenario as paper_scenario
-from ._schedules import Schedule as Schedule, constant as constant, from_function as from_function
-from ._schedules import sampled as sampled, sinusoid as sinusoid
-from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size
-from ._simulate import simulate as simulate
-from ._stability import StabilityReport as StabilityReport, check_stability as check_stability
-from ._stability import stability_penalty as stability_penalty
-from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios
-from ._sweep import unstack as unstack
+from ._scenario import (
+    Scenario as Scenario,
+    check_scenario as check_scenario,
+    paper_scenario as paper_scenario,
+)
+from ._schedules import (
+    Schedule as Schedule,
+    constant as constant,
+    from_function as from_function,
+    sampled as sampled,
+    sinusoid as sinusoid,
+)
+from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size, simulate as simulate
+from ._stability import (
+    StabilityReport as StabilityReport,
+    check_stability as check_stability,
+    stability_penalty as stability_penalty,
+)
+from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios, unstack as unstack
 from ._wall import Wall as Wall, paper_wall as paper_wall
 
 __version__ = "0.1.0"

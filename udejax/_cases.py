@@ -55,7 +55,7 @@ def section_iv_cases(t_final: float = 16.0, **overrides) -> dict:
     def make(**kw) -> Scenario:
         return paper_scenario(t_final=t_final, **{**kw, **overrides})
 
-    md, cd, kd = (sinusoid(0.0005, _W, 0.001), sinusoid(0.5, _W, 1.0), sinusoid(10.0, _W, 20.0))
+    cd, kd = sinusoid(0.5, _W, 1.0), sinusoid(10.0, _W, 20.0)  # (30), (31); M_d stays at (29)
     m0, c0, k0 = _flat(0.001), _flat(0.5), _flat(10.0)
     w_names = {_W: "π/2", 5 * np.pi: "5π", 15 * np.pi: "15π"}
     cases = [

@@ -166,8 +166,8 @@ def rollout(s):
     from ._baseline import computed_torque
     from ._controller import control_inputs
     from ._plant import forward_kinematics, jacobian
-    from ._simulate import _healthy, _model, _pair, _trajectory, controller_blocks, initial_state
     from ._reference import reference_derivatives
+    from ._simulate import _healthy, _model, _pair, _trajectory, controller_blocks, initial_state
     from ._wall import contact_force
 
     check_sampling_structure(s)  # static: runs at trace time, even unchecked

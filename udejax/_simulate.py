@@ -34,12 +34,12 @@ import numpy as np
 from . import _kernel
 from ._baseline import computed_torque
 from ._controller import control, control_inputs
+from ._events import batch_any, contact_mode, dense_weights, event_step
 from ._filters import StateSpace, ude_blocks
 from ._plant import forward_dynamics, forward_kinematics, jacobian
 from ._pytree import is_concrete, pytree_dataclass
 from ._reference import reference_derivatives
 from ._scenario import Scenario, check_scenario
-from ._events import batch_any, contact_mode, dense_weights, event_step
 from ._wall import contact_force, penetration
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
@@ -302,7 +302,7 @@ def _time_terms_fn(s: Scenario, batched=None):
             elif t_axis is None:
                 v = fn(s, t)
             else:
-                v = jax.vmap(lambda tt: fn(s, tt), out_axes=-1)(t)
+                v = jax.vmap(lambda tt: fn(s, tt), out_axes=-1)(t)  # noqa: B023 (called at once)
             rows.extend(v[i] for i in range(n_rows))
         return tuple(rows)
 

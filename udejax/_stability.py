@@ -550,7 +550,9 @@ class _Study:
         rel = self.relative(c, alpha)
         out = []
         for i in range(3):
-            fun = (lambda ts, i=i: np.min(self.relative(self.coef_at(ts), alpha)[i], axis=-1))
+            def fun(ts, i=i):
+                return np.min(self.relative(self.coef_at(ts), alpha)[i], axis=-1)
+
             out.append((np.min(rel[i], axis=-1), fun))
         return out
 

@@ -241,4 +241,4 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
 def unstack(traj) -> list:
     """A batched Trajectory (or any pytree) as a list of its B members."""
     n = jax.tree_util.tree_leaves(traj)[0].shape[0]
-    return [jax.tree_util.tree_map(lambda x: x[i], traj) for i in range(n)]
+    return [jax.tree_util.tree_map(lambda x: x[i], traj) for i in range(n)]  # noqa: B023 (called at once)

@@ -37,7 +37,6 @@ import math
 import os
 import sys
 import time
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

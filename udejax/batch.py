@@ -4,13 +4,15 @@ out in one compile, split over the devices of a mesh when there are several.
 The names here are re-exported from private modules; this module holds no logic.
 """
 
-from ._sweep import simulate_batch as simulate_batch
-from ._sweep import stack_scenarios as stack_scenarios
-from ._sweep import unstack as unstack
-from ._sweep import share_scenarios as share_scenarios
-from ._sweep import run_batch as run_batch
-from ._sweep import BATCH_AXIS as BATCH_AXIS
-from ._sweep import default_mesh as default_mesh
+from ._sweep import (
+    BATCH_AXIS as BATCH_AXIS,
+    default_mesh as default_mesh,
+    run_batch as run_batch,
+    share_scenarios as share_scenarios,
+    simulate_batch as simulate_batch,
+    stack_scenarios as stack_scenarios,
+    unstack as unstack,
+)
 
 __all__ = [
     "simulate_batch",

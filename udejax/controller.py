@@ -6,28 +6,31 @@ computed-torque baseline, the closed loop and its state, and sampled-data
 The names here are re-exported from private modules; this module holds no logic.
 """
 
-from ._filters import Filter as Filter
-from ._filters import StateSpace as StateSpace
-from ._filters import realize as realize
-from ._filters import ude_blocks as ude_blocks
-from ._filters import first_order as first_order
-from ._filters import butterworth as butterworth
-from ._filters import internal_model as internal_model
-from ._filters import rational as rational
-from ._controller import control as control
-from ._controller import control_inputs as control_inputs
-from ._controller import impedance as impedance
-from ._baseline import computed_torque as computed_torque
-from ._baseline import impedance_acceleration as impedance_acceleration
-from ._simulate import controller_blocks as controller_blocks
-from ._simulate import closed_loop as closed_loop
-from ._simulate import initial_state as initial_state
-from ._simulate import State as State
-from ._simulate import MAX_JOINT_RATE as MAX_JOINT_RATE
+from ._baseline import computed_torque as computed_torque, impedance_acceleration as impedance_acceleration
+from ._controller import control as control, control_inputs as control_inputs, impedance as impedance
+from ._filters import (
+    Filter as Filter,
+    StateSpace as StateSpace,
+    butterworth as butterworth,
+    first_order as first_order,
+    internal_model as internal_model,
+    rational as rational,
+    realize as realize,
+    ude_blocks as ude_blocks,
+)
+from ._sampled import (
+    Sampling as Sampling,
+    filter_bandwidth as filter_bandwidth,
+    sampled_control as sampled_control,
+)
 from ._scenario import CONTROLLERS as CONTROLLERS
-from ._sampled import Sampling as Sampling
-from ._sampled import sampled_control as sampled_control
-from ._sampled import filter_bandwidth as filter_bandwidth
+from ._simulate import (
+    MAX_JOINT_RATE as MAX_JOINT_RATE,
+    State as State,
+    closed_loop as closed_loop,
+    controller_blocks as controller_blocks,
+    initial_state as initial_state,
+)
 
 __all__ = [
     "Filter",

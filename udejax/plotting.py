@@ -126,9 +126,8 @@ def _parameter_lines(result) -> list:
 def plot_before_after(result):
     """The paper's schedule against the tuned one (one rollout each): x1 at
     the wall, the noncontact errors, the normal force and the schedules."""
-    import matplotlib.pyplot as plt
-
     import jax
+    import matplotlib.pyplot as plt
 
     from ._scenario import paper_scenario
     from ._simulate import simulate
