@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax import _kernel, _simulate, _sweep
+from udejax import _kernel, _loop, _simulate, _sweep
 
 _reference = jax.jit(_simulate._reference_rollout)
 
@@ -67,8 +67,8 @@ def test_fast_path_matches_reference_path(name):
                          ids=["table1", "payload_friction"])
 def test_rhs_matches_closed_loop_at_random_states(arm):
     s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm)
-    blocks = _simulate.controller_blocks(s)
-    k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks)
+    blocks = _loop.controller_blocks(s)
+    k = _kernel.constants(s.arm, s.wall, _loop.axis_pair(s.Mx0, False), blocks)
     time_terms, layout, _ = _simulate._time_terms_fn(s)
     rng = np.random.default_rng(0)
     n = blocks.A.shape[0]
@@ -76,7 +76,7 @@ def test_rhs_matches_closed_loop_at_random_states(arm):
         t = rng.uniform(0, 16)
         y = u.controller.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
                     jnp.asarray(rng.normal(size=(2, n))))
-        want, out = _simulate.closed_loop(s, blocks, t, y)
+        want, out = _loop.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
         terms = _simulate._rows(layout, *(None if g is None else g[0]
                                           for g in time_terms(jnp.array([t]))))
@@ -92,16 +92,16 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
     model = u.table1_arm(m2=1.1, l2=0.78, I1=0.4, friction=(0.05, 0.3))  # wrong in every way
     s = u.paper_scenario(controller="computed_torque", arm=arm, model=model,
                          wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3])
-    blocks = _simulate.controller_blocks(s)
+    blocks = _loop.controller_blocks(s)
     assert blocks.A.shape == (0, 0)
-    k = _kernel.constants(s.arm, s.wall, _simulate._pair(s.Mx0, False), blocks, s.model)
+    k = _kernel.constants(s.arm, s.wall, _loop.axis_pair(s.Mx0, False), blocks, s.model)
     time_terms, layout, _ = _simulate._time_terms_fn(s)
     rng = np.random.default_rng(2)
     for _ in range(20):
         t = rng.uniform(0, 16)
         q = jnp.asarray([rng.uniform(-2, 2), rng.uniform(0.3, 2.8) * rng.choice([-1, 1])])
         y = u.controller.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
-        want, out = _simulate.closed_loop(s, blocks, t, y)
+        want, out = _loop.closed_loop(s, blocks, t, y)
         packed = jnp.concatenate([y.q, y.qdot])
         terms = _simulate._rows(layout, *(None if g is None else g[0]
                                           for g in time_terms(jnp.array([t]))))
@@ -124,8 +124,8 @@ def test_shifted_sincos_is_exact_to_rounding_within_the_step_limit():
 def test_a_step_that_turns_a_joint_too_far_is_divergence():
     y = jnp.zeros((6, 3)).at[2].set(jnp.array([1.0, 99.0, 101.0]))
     # dt = 1e-3 s: the limit is MAX_STEP_ANGLE / dt = 100 rad/s, below MAX_JOINT_RATE.
-    np.testing.assert_array_equal(_simulate._healthy(y, 1e-3), [True, True, False])
-    np.testing.assert_array_equal(_simulate._healthy(y, 1e-4), [True, True, True])
+    np.testing.assert_array_equal(_loop.healthy(y, 1e-3), [True, True, False])
+    np.testing.assert_array_equal(_loop.healthy(y, 1e-4), [True, True, True])
 
 
 def test_sweep_shares_what_members_agree_on():

@@ -48,12 +48,12 @@ OLD_NAMESPACE = {
               "link2_moments forward_kinematics gravity inverse_kinematics jacobian jacobian_dot "
               "kinetic_energy mass_matrix potential_energy reach",
     "_reference": "Circle FunctionReference circle reference_derivatives",
-    "_sampled": "Sampling sampled_control filter_bandwidth",
+    "_sampling": "Sampling sampled_control filter_bandwidth",
     "_scenario": "Scenario check_scenario paper_scenario CONTROLLERS",
     "_schedules": "Constant FromFunction Sampled Schedule Sinusoid constant derivatives from_function "
                   "sampled sinusoid",
-    "_simulate": "MAX_JOINT_RATE State Trajectory check_step_size closed_loop controller_blocks "
-                 "initial_state simulate",
+    "_loop": "MAX_JOINT_RATE State Trajectory closed_loop controller_blocks initial_state",
+    "_simulate": "check_step_size simulate",
     "_stability": "StabilityReport WorstPoint alpha_interval check_stability stability_penalty "
                   "stability_times",
     "_sweep": "simulate_batch stack_scenarios unstack BATCH_AXIS default_mesh run_batch share_scenarios",
@@ -231,3 +231,46 @@ def test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it():
     env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=true"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
     assert r.stdout.split() == env["XLA_FLAGS"].split(), r.stderr
+
+
+def _package_imports():
+    """``{module: [(imported module, names, at top level?)]}`` for udejax's own
+    relative imports, read from the source."""
+    import ast
+
+    out = {}
+    for path in sorted((ROOT / "udejax").glob("*.py")):
+        tree = ast.parse(path.read_text())
+        top = {id(node) for node in tree.body}
+        rows = []
+        for node in ast.walk(tree):
+            if isinstance(node, ast.ImportFrom) and node.level == 1:
+                names = [a.name for a in node.names]
+                targets = [node.module] if node.module else names
+                rows.extend((t, names if node.module else [], id(node) in top) for t in targets)
+        out[path.stem] = rows
+    return out
+
+
+def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_names():
+    imports = _package_imports()
+    nested = [(m, t) for m, rows in imports.items() for t, _, top in rows if not top]
+    assert nested == [], f"udejax modules imported inside functions: {nested}"
+    crossing = [(m, t, n) for m, rows in imports.items() for t, names, _ in rows
+                for n in names if n.startswith("_")]
+    assert crossing == [], f"private names imported across modules: {crossing}"
+    graph = {m: {t for t, _, _ in rows} for m, rows in imports.items()}
+    order, done = [], set()
+
+    def visit(m, path):
+        assert m not in path, f"import cycle: {' -> '.join(path + [m])}"
+        if m in done:
+            return
+        for t in sorted(graph.get(m, ())):
+            visit(t, path + [m])
+        done.add(m)
+        order.append(m)
+
+    for m in sorted(graph):
+        visit(m, [])
+    assert "_simulate" in graph["_sweep"] and "_loop" in graph["_sampled"]  # the scan saw real edges

@@ -27,6 +27,9 @@ The flat names of earlier releases (``udejax.run_batch``, ...) still resolve,
 with a DeprecationWarning naming the new spelling; they go in the next release.
 """
 
+import importlib as _importlib
+import warnings as _warnings
+
 from . import (
     _config,  # noqa: F401 (first: float64 and XLA's flags must be set before anything runs)
     analysis as analysis,
@@ -46,6 +49,7 @@ from ._filters import (
     rational as rational,
 )
 from ._gradient import forward_gradient as forward_gradient
+from ._loop import Trajectory as Trajectory
 from ._metrics import (
     noncontact_rms_error as noncontact_rms_error,
     peak_contact_force as peak_contact_force,
@@ -53,7 +57,7 @@ from ._metrics import (
 )
 from ._plant import Arm as Arm, table1_arm as table1_arm
 from ._reference import Circle as Circle, circle as circle
-from ._sampled import Sampling as Sampling
+from ._sampling import Sampling as Sampling
 from ._scenario import (
     Scenario as Scenario,
     check_scenario as check_scenario,
@@ -66,7 +70,7 @@ from ._schedules import (
     sampled as sampled,
     sinusoid as sinusoid,
 )
-from ._simulate import Trajectory as Trajectory, check_step_size as check_step_size, simulate as simulate
+from ._simulate import check_step_size as check_step_size, simulate as simulate
 from ._stability import (
     StabilityReport as StabilityReport,
     check_stability as check_stability,
@@ -141,14 +145,10 @@ _DEPRECATED["MAP_AXES"] = ("analysis", "AXES")
 
 def __getattr__(name):
     if name in _LAZY_SUBMODULES:
-        import importlib
-
-        return importlib.import_module(f"{__name__}.{name}")
+        return _importlib.import_module(f"{__name__}.{name}")
     if name in _DEPRECATED:
-        import warnings
-
         sub, new = _DEPRECATED[name]
-        warnings.warn(f"{__name__}.{name} is now {__name__}.{sub}.{new}; the old name will be "
+        _warnings.warn(f"{__name__}.{name} is now {__name__}.{sub}.{new}; the old name will be "
                       "removed in the next release", DeprecationWarning, stacklevel=2)
         return getattr(globals()[sub], new)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -73,7 +73,7 @@ class Filter:
         return jnp.polyval(self.num, s) / jnp.polyval(self.den, s)
 
 
-def _check_filter(num: np.ndarray, den: np.ndarray, where: str) -> None:
+def check_filter(num: np.ndarray, den: np.ndarray, where: str) -> None:
     """Raise ValueError unless N/D is a stable, strictly proper filter."""
     if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
         raise ValueError(f"{where}: num and den must be 1-D coefficient vectors")
@@ -123,7 +123,7 @@ def rational(num, den, integrators: int | None = None) -> Filter:
         )
     if is_concrete(num, den):
         n_np, d_np = np.asarray(num), np.asarray(den)
-        _check_filter(n_np, d_np, "rational")
+        check_filter(n_np, d_np, "rational")
         # Drop leading zeros of num so the static relative degree is exact.
         lead = int(np.flatnonzero(n_np)[0])
         num = num[lead:]
@@ -177,7 +177,7 @@ def internal_model(T2=10.0, exact: bool = False) -> Filter:
 
 def _checked(filt: Filter, where: str) -> Filter:
     if is_concrete(filt):
-        _check_filter(np.asarray(filt.num), np.asarray(filt.den), where)
+        check_filter(np.asarray(filt.num), np.asarray(filt.den), where)
     return filt
 
 

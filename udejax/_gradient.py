@@ -1,7 +1,7 @@
 """Forward-mode gradients of a rollout cost, with the directions as a batch.
 
 ``forward_gradient`` rolls out k copies of the scenario as one batch
-(``_simulate._rollout_batch``, batch last) and seeds member j with the j-th
+(``_simulate.rollout_batch``, batch last) and seeds member j with the j-th
 unit direction: the primal and all k tangents then share the step's
 kernels. ``jax.grad`` and ``jax.jacfwd`` through ``simulate`` now do the
 same inside the rollout's jvp rule (``_simulate.rollout``), so the two give
@@ -24,7 +24,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ._simulate import _rollout_batch
+from ._simulate import rollout_batch
 
 
 def forward_gradient(make_scenario: Callable, cost: Callable, params, has_aux: bool = False):
@@ -58,7 +58,7 @@ def _forward_gradient(make_scenario, cost, has_aux, params):
     batched = jax.tree_util.tree_map(lambda _: True, template)
 
     def costs(P):
-        traj = _rollout_batch(jax.vmap(make_scenario)(P), batched)
+        traj = rollout_batch(jax.vmap(make_scenario)(P), batched)
         out = jax.vmap(cost)(traj)
         return out if has_aux else (out, None)
 

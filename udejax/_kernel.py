@@ -1,6 +1,6 @@
 """The closed loop as scalar arithmetic: the fast path of every rollout.
 
-``_simulate.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
+``_loop.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
 as the paper writes it; it is the reference. This module computes the same
 right-hand side with every quantity a scalar, or a ``(B,)`` vector over the
 members of a batch. What was measured to matter, on a CPU

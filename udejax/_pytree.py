@@ -11,6 +11,7 @@ import dataclasses
 import numbers
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 
@@ -37,7 +38,7 @@ def pytree_dataclass(cls):
         not change the abstract signature (and force a recompile).
         """
         changes = {
-            k: as_float(v) if k in data and _is_plain_number(v) else v for k, v in changes.items()
+            k: as_float(v) if k in data and is_plain_number(v) else v for k, v in changes.items()
         }
         return dataclasses.replace(self, **changes)
 
@@ -46,7 +47,7 @@ def pytree_dataclass(cls):
     return cls
 
 
-def _is_plain_number(value) -> bool:
+def is_plain_number(value) -> bool:
     if isinstance(value, bool):
         return False
     if isinstance(value, (numbers.Number, np.ndarray, np.generic)):
@@ -73,8 +74,6 @@ def as_float(value):
     x64 is on); floating arrays, tracers included, keep their dtype, so a
     float32 scenario stays float32.
     """
-    import jax.numpy as jnp
-
     arr = jnp.asarray(value)
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         arr = arr.astype(jnp.result_type(float))

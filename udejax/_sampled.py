@@ -1,7 +1,7 @@
 """Sampled-data control: the controller runs at its own rate.
 
 By default (``Scenario.sampling = None``) the controller is continuous, as in
-the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)``:
+the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_sampling.py):
 
 - The controller samples the plant every ``period`` [s] (a whole number of
   plant steps dt) and holds its joint torque until the next sample
@@ -35,116 +35,17 @@ controller periods); F and τ are the values held from that sample on.
 
 from __future__ import annotations
 
-import math
-
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from ._pytree import as_float, pytree_dataclass, static_field
-
-
-@pytree_dataclass
-class Sampling:
-    """Sampled-data controller settings. Leaves vmap; ``period`` and
-    ``delay`` are static (they set the loop's structure).
-
-    noise_x [m], noise_xdot [m/s], noise_f [N]: scalar standard deviations
-    of the measurement noise on each axis. torque_limit: (2,) joint torque
-    saturation [N m]. key: (2,) uint32 PRNG key (``jax.random.PRNGKey``).
-    period [s]: controller sample period. delay [s]: measurement delay.
-    """
-
-    noise_x: jax.Array
-    noise_xdot: jax.Array
-    noise_f: jax.Array
-    torque_limit: jax.Array
-    key: jax.Array
-    period: float = static_field(default=1e-3)
-    delay: float = static_field(default=0.0)
-
-
-def sampled_control(period: float = 1e-3, delay: float = 0.0, noise_x=0.0, noise_xdot=0.0, noise_f=0.0,
-            torque_limit=math.inf, key=0) -> Sampling:
-    """A ``Sampling``: controller every ``period`` [s] (1 kHz by default),
-    measurements ``delay`` [s] late, noise standard deviations, torque limit
-    (scalar or per joint (2,)) [N m], and ``key``: an int seed or a PRNG key."""
-    if isinstance(key, (int, np.integer)):
-        key = jax.random.PRNGKey(int(key))
-    limit = as_float(torque_limit)
-    return Sampling(
-        noise_x=as_float(noise_x), noise_xdot=as_float(noise_xdot), noise_f=as_float(noise_f),
-        torque_limit=jnp.broadcast_to(limit, (2,)) if jnp.ndim(limit) == 0 else limit,
-        key=jnp.asarray(key), period=float(period), delay=float(delay),
-    )
-
-
-def _whole(ratio: float) -> bool:
-    return abs(ratio - round(ratio)) <= 1e-9 * max(1.0, abs(ratio))
-
-
-def samples_per(interval: float, period: float) -> int:
-    """``interval / period`` as an int (callers have checked it is whole)."""
-    return int(round(interval / period))
-
-
-def check_sampling_structure(s) -> None:
-    """Static checks of ``s.sampling`` (shapes, rates as whole numbers of
-    steps); ValueError naming the field."""
-    smp = s.sampling
-    if not isinstance(smp, Sampling):
-        raise ValueError("Scenario.sampling: expected None or a Sampling "
-                         "(udejax.controller.sampled_control(...)), "
-                         f"got {type(smp).__name__}")
-    for name in ("noise_x", "noise_xdot", "noise_f"):
-        if jnp.shape(getattr(smp, name)) != ():
-            raise ValueError(f"Scenario.sampling.{name}: expected a scalar, got shape "
-                             f"{jnp.shape(getattr(smp, name))}")
-    if jnp.shape(smp.torque_limit) != (2,):
-        raise ValueError(f"Scenario.sampling.torque_limit: expected shape (2,), got "
-                         f"{jnp.shape(smp.torque_limit)}")
-    if jnp.shape(smp.key) != (2,) or jnp.asarray(smp.key).dtype != jnp.uint32:
-        raise ValueError("Scenario.sampling.key: expected a jax.random.PRNGKey, shape (2,) uint32")
-    if not (isinstance(smp.period, float) and smp.period > 0):
-        raise ValueError(f"Scenario.sampling.period: must be a number > 0 [s], got {smp.period!r}")
-    if not _whole(smp.period / s.dt) or round(smp.period / s.dt) < 1:
-        raise ValueError(f"Scenario.sampling.period: {smp.period:g} s is not a whole number of "
-                         f"plant steps dt = {s.dt:g} s")
-    if not (smp.delay >= 0 and _whole(smp.delay / smp.period)):
-        raise ValueError(f"Scenario.sampling.delay: {smp.delay:g} s is not a whole number (>= 0) "
-                         f"of controller samples of {smp.period:g} s")
-    if not _whole(s.record_every * s.dt / smp.period):
-        raise ValueError(f"Scenario.record_every: the record interval {s.record_every * s.dt:g} s "
-                         f"must be a whole number of controller periods {smp.period:g} s")
-
-
-def filter_bandwidth(filt) -> float:
-    """[rad/s]: the magnitude of G_f's fastest pole, the bandwidth that the
-    controller's sample rate must exceed (for 1/(Ts+1) and the Butterworth
-    (32), 1/T)."""
-    den = np.asarray(filt.den, dtype=float)
-    roots = np.roots(den)
-    return float(np.abs(roots).max()) if roots.size else 0.0
-
-
-def check_sampling_values(s) -> None:
-    """Value checks of ``s.sampling`` (concrete inputs only)."""
-    smp = s.sampling
-    for name in ("noise_x", "noise_xdot", "noise_f"):
-        v = float(getattr(smp, name))
-        if not (np.isfinite(v) and v >= 0):
-            raise ValueError(f"Scenario.sampling.{name}: must be finite and >= 0, got {v}")
-    lim = np.asarray(smp.torque_limit, dtype=float)
-    if not np.all(lim > 0):
-        raise ValueError(f"Scenario.sampling.torque_limit: must be > 0 (inf: none), got {lim.tolist()}")
-    if s.controller == "ude":
-        rate = 2 * math.pi / smp.period
-        band = filter_bandwidth(s.filter)
-        if rate <= band:
-            raise ValueError(
-                f"Scenario.sampling.period: the controller rate 2π/period = {rate:.4g} rad/s is below "
-                f"the filter bandwidth {band:.4g} rad/s (G_f's fastest pole); sample faster"
-            )
+from . import _kernel
+from ._baseline import computed_torque
+from ._controller import control_inputs
+from ._loop import axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
+from ._plant import forward_kinematics, jacobian
+from ._reference import reference_derivatives
+from ._sampling import check_sampling_structure, samples_per
+from ._wall import contact_force
 
 
 def zoh(blocks, period):
@@ -161,15 +62,6 @@ def rollout(s):
 
     Returns a Trajectory on the continuous rollout's time grid.
     """
-    # Imported here: _simulate dispatches to this module.
-    from . import _kernel
-    from ._baseline import computed_torque
-    from ._controller import control_inputs
-    from ._plant import forward_kinematics, jacobian
-    from ._reference import reference_derivatives
-    from ._simulate import _healthy, _model, _pair, _trajectory, controller_blocks, initial_state
-    from ._wall import contact_force
-
     check_sampling_structure(s)  # static: runs at trace time, even unchecked
     smp = s.sampling
     blocks = controller_blocks(s)
@@ -178,7 +70,7 @@ def rollout(s):
     delay = samples_per(smp.delay, smp.period)
     per_record = samples_per(s.record_every * s.dt, smp.period)
     n_records = samples_per(s.t_final, smp.period) // per_record
-    k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks, _model(s, s.model))
+    k = _kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     phi, gamma = zoh(blocks, smp.period) if n else (blocks.A, blocks.B)
     dtype = jnp.result_type(s.q0)
     dt = jnp.asarray(s.dt, dtype)
@@ -215,7 +107,7 @@ def rollout(s):
     def plant_step(carry, _):
         y, bad, tau, z = carry
         y_new = _kernel.plant_rk4_step(k, y, dt, (tau[0], tau[1]))
-        bad = bad | ~_healthy(pack(y_new, z), s.dt)
+        bad = bad | ~healthy(pack(y_new, z), s.dt)
         return (jnp.where(bad, y, y_new), bad, tau, z), None
 
     def sample_step(carry, i):
@@ -245,8 +137,8 @@ def rollout(s):
     y0 = initial_state(s, blocks)
     y = jnp.concatenate([y0.q, y0.qdot])
     buf0 = jnp.broadcast_to(measure(y), (delay + 1, 10))
-    start = (y, y0.z, buf0, ~_healthy(pack(y, y0.z), s.dt))
+    start = (y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt))
     (y, z, buf, bad), recs = jax.lax.scan(jax.checkpoint(block), start, jnp.arange(n_records))
     last = record(n_records * per_record, y, z, buf, bad)
     recs = {name: jnp.concatenate([v, last[name][None]]) for name, v in recs.items()}
-    return _trajectory(recs, bad)
+    return trajectory(recs, bad)

@@ -13,11 +13,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._filters import Filter, _check_filter, first_order, ude_blocks
+from ._filters import Filter, check_filter, first_order, ude_blocks
 from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
-from ._pytree import _is_plain_number, as_float, is_concrete, pytree_dataclass, static_field
+from ._pytree import as_float, is_concrete, is_plain_number, pytree_dataclass, static_field
 from ._reference import Circle, circle
-from ._sampled import Sampling, check_sampling_structure, check_sampling_values
+from ._sampling import Sampling, check_sampling_structure, check_sampling_values
 from ._schedules import Schedule, sinusoid
 from ._wall import Wall, paper_wall
 
@@ -120,7 +120,7 @@ class Scenario:
         # pytree_dataclass.replace; static fields (t_final, dt, ...) stay numbers.
         leaves = {f.name for f in dataclasses.fields(self) if not f.metadata.get("static")}
         changes = {
-            k: as_float(v) if k in leaves and _is_plain_number(v) else v for k, v in changes.items()
+            k: as_float(v) if k in leaves and is_plain_number(v) else v for k, v in changes.items()
         }
         new = dataclasses.replace(self, **changes)
         if x0 is not None:
@@ -374,7 +374,7 @@ def _check_nominal_and_initial(s: Scenario) -> None:
 
 
 def _check_filter_values(s: Scenario) -> None:
-    _check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
+    check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
 
 
 def _check_start(s: Scenario, modes: np.ndarray | None = None) -> None:

@@ -24,7 +24,6 @@ block and recompute the steps inside it.
 from __future__ import annotations
 
 import warnings
-from typing import NamedTuple
 
 import jax
 import jax.flatten_util  # check_step_size ravels the state
@@ -32,119 +31,27 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import _kernel
-from ._baseline import computed_torque
-from ._controller import control, control_inputs
 from ._events import batch_any, contact_mode, dense_weights, event_step
-from ._filters import StateSpace, ude_blocks
-from ._plant import forward_dynamics, forward_kinematics, jacobian
-from ._pytree import is_concrete, pytree_dataclass
+from ._loop import (
+    State,
+    Trajectory,
+    axis_pair,
+    closed_loop,
+    controller_blocks,
+    healthy,
+    initial_state,
+    nominal_model,
+    trajectory,
+)
+from ._plant import forward_kinematics, jacobian
+from ._pytree import is_concrete
 from ._reference import reference_derivatives
+from ._sampled import rollout as sampled_rollout
 from ._scenario import Scenario, check_scenario
-from ._wall import contact_force, penetration
+from ._wall import penetration
 
-# A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
-MAX_JOINT_RATE = 1e3
 # Safety factor on the RK4 stability limit of the fastest linearised mode.
 _STEP_SAFETY = 0.8
-
-
-class State(NamedTuple):
-    """Integrated state. q, qdot: (2,) [rad, rad/s]; z: (2, n) controller."""
-
-    q: jax.Array
-    qdot: jax.Array
-    z: jax.Array
-
-
-@pytree_dataclass
-class Trajectory:
-    """A recorded rollout, time-major: N samples every ``record_every`` steps.
-
-    t: (N,) [s]. q, qdot: (N, 2) joint angles [rad] and rates [rad/s].
-    x, xdot: (N, 2) end-effector position [m] and velocity [m/s].
-    xd, xd_dot: (N, 2) reference [m] and its velocity [m/s].
-    e: (N, 2) tracking error x - x_d [m].
-    f: (N, 2) contact force on the arm [N]. F: (N, 2) Cartesian control [N].
-    tau: (N, 2) joint torques Jᵀ F [N m]. z: (N, 2, n) controller states.
-    diverged: () bool, True if the rollout blew up (non-finite state or a
-    joint rate above MAX_JOINT_RATE); every sample from then on is NaN.
-    """
-
-    t: jax.Array
-    q: jax.Array
-    qdot: jax.Array
-    x: jax.Array
-    xdot: jax.Array
-    xd: jax.Array
-    xd_dot: jax.Array
-    e: jax.Array
-    f: jax.Array
-    F: jax.Array
-    tau: jax.Array
-    z: jax.Array
-    diverged: jax.Array
-
-
-def controller_blocks(s: Scenario) -> StateSpace:
-    """The scenario's UDE filter realized for its feedback mode; for the
-    computed-torque baseline, which has no controller state, an empty system
-    (n = 0, with the two inputs of (16))."""
-    if s.controller == "computed_torque":
-        dtype = jnp.result_type(s.q0)
-        return StateSpace(jnp.zeros((0, 0), dtype), jnp.zeros((0, 2), dtype), jnp.zeros((0,), dtype),
-                          jnp.zeros((2,), dtype))
-    return ude_blocks(s.filter, s.feedback, s.tau_d)
-
-
-def _measure(s: Scenario, y: State, mode=None):
-    x = forward_kinematics(s.arm, y.q)
-    J = jacobian(s.arm, y.q)
-    xdot = J @ y.qdot
-    return x, xdot, J, contact_force(s.wall, x, xdot, mode)
-
-
-def closed_loop(s: Scenario, blocks: StateSpace, t, y: State, mode=None):
-    """Right-hand side of the closed loop: ``(ẏ, outputs)``.
-
-    ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,). ``mode``: the
-    wall's contact mode (``_wall.normal_force``); None for the law as written.
-    """
-    x, xdot, J, f = _measure(s, y, mode)
-    if s.controller == "ude":
-        F, zdot = control(s, blocks, t, y.z, x, xdot, f)
-    elif s.controller == "computed_torque":
-        F, zdot = computed_torque(s, t, y.q, y.qdot, x, xdot, f), jnp.zeros_like(y.z)
-    else:
-        raise NotImplementedError(f"Scenario.controller {s.controller!r}")
-    tau = J.T @ F
-    qddot = forward_dynamics(s.arm, y.q, y.qdot, tau + J.T @ f)
-    return State(y.qdot, qddot, zdot), dict(x=x, xdot=xdot, f=f, F=F, tau=tau)
-
-
-def initial_state(s: Scenario, blocks: StateSpace) -> State:
-    """State at t = 0: the scenario's q0, qdot0 and the controller's start."""
-    n = blocks.A.shape[0]
-    dtype = jnp.result_type(s.q0)
-    if s.start == "zero" or n == 0:
-        z0 = jnp.zeros((2, n), dtype)
-    else:
-        y = State(s.q0, s.qdot0, jnp.zeros((2, n), dtype))
-        x, xdot, _, f = _measure(s, y)
-        t0 = jnp.zeros((), dtype)
-        z0 = blocks.rest_state(control_inputs(s, t0, x, xdot, f))
-    return State(s.q0, s.qdot0, z0)
-
-
-def _healthy(y, dt):
-    """Per member: the state is finite and both joint rates are below the
-    divergence limit; ``y: (d, ...)`` packed, returns shape ``y.shape[1:]``.
-
-    The limit is MAX_JOINT_RATE, or a turn of ``_kernel.MAX_STEP_ANGLE``
-    per step if that is lower (only for dt > 1e-4 s), beyond which the fast
-    step's sin/cos series would lose accuracy.
-    """
-    limit = min(MAX_JOINT_RATE, _kernel.MAX_STEP_ANGLE / dt)
-    return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
 
 
 def _packed_initial_state(s: Scenario):
@@ -243,10 +150,10 @@ def _integrate(
         # Health is checked once per block, where samples are taken: a NaN
         # or inf anywhere in the block reaches its end. The last healthy
         # state is held, so no inf/NaN feeds later blocks.
-        bad = bad | ~_healthy(y_new, dt_value)
+        bad = bad | ~healthy(y_new, dt_value)
         return (jnp.where(bad, y, y_new), bad), rec
 
-    start = (y0, ~_healthy(y0, dt_value))
+    start = (y0, ~healthy(y0, dt_value))
     body = jax.checkpoint(block) if checkpoint else block
     (y, bad), recs = jax.lax.scan(body, start, jnp.arange(n_blocks, dtype=y0.dtype))
     t_end = n_blocks * stride * dt
@@ -315,40 +222,23 @@ def _rows(layout, shared, per_member):
     return tuple(src[which][row] for which, row in layout)
 
 
-def _pair(value, batched: bool):
-    """Per-axis pair of a leaf that is a scalar or (2,) per member."""
-    if batched:
-        v = jnp.moveaxis(value, 0, -1)  # (B,) or (2, B)
-        return (v, v) if v.ndim == 1 else (v[0], v[1])
-    v = jnp.broadcast_to(value, (2,))
-    return v[0], v[1]
-
-
-def _model(s: Scenario, model):
-    """The nominal arm the fast path's controller uses: ``model`` for the
-    computed-torque baseline, None for the UDE (which has no model)."""
-    return model if s.controller == "computed_torque" else None
-
-
 def _rollout(s: Scenario, checkpoint: bool = True, events: bool = True) -> Trajectory:
     """One rollout of ``s`` through ``_kernel`` (the fast path); traceable.
 
     A sampled-data scenario (``s.sampling`` set) goes to ``_sampled.rollout``.
     """
     if s.sampling is not None:
-        from ._sampled import rollout  # here: _sampled imports this module
-
-        return rollout(s)
+        return sampled_rollout(s)
     blocks = controller_blocks(s)
-    k = _kernel.constants(s.arm, s.wall, _pair(s.Mx0, False), blocks, _model(s, s.model))
+    k = _kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     recs, bad = _integrate(
         k, _packed_initial_state(s), _time_terms_fn(s), s.dt, s.n_steps // s.record_every,
         s.record_every, checkpoint=checkpoint, events=events,
     )
-    return _trajectory(recs, bad)
+    return trajectory(recs, bad)
 
 
-def _rollout_batch(s: Scenario, batched) -> Trajectory:
+def rollout_batch(s: Scenario, batched) -> Trajectory:
     """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
 
     ``batched`` is a Scenario-shaped pytree of bools: True leaves carry a
@@ -358,9 +248,7 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
     """
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
     if s.sampling is not None:
-        from ._sampled import rollout
-
-        return jax.vmap(rollout, in_axes=(axes,))(s)
+        return jax.vmap(sampled_rollout, in_axes=(axes,))(s)
     last = jax.tree_util.tree_map(lambda v, b: jnp.moveaxis(v, 0, -1) if b else v, s, batched)
 
     def any_batched(tree):
@@ -371,26 +259,15 @@ def _rollout_batch(s: Scenario, batched) -> Trajectory:
         blocks = jax.tree_util.tree_map(lambda v: jnp.moveaxis(v, 0, -1), blocks)
     else:
         blocks = controller_blocks(s)
-    k = _kernel.constants(last.arm, last.wall, _pair(s.Mx0, batched.Mx0), blocks,
-                          _model(s, last.model))
+    k = _kernel.constants(last.arm, last.wall, axis_pair(s.Mx0, batched.Mx0), blocks,
+                          nominal_model(s, last.model))
     y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = _integrate(
         k, y0, _time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
         # Measured faster from B = 2 (the jvp rule's two columns) to 4096.
         split=True,
     )
-    return _trajectory(recs, bad)
-
-
-def _trajectory(recs, bad) -> Trajectory:
-    """A Trajectory from ``_integrate``'s records, moving the batch axis (if
-    any, last in the records) to the front: fields ``([B,] N, ...)``."""
-    if bad.ndim:
-        recs = {
-            name: jnp.broadcast_to(v, bad.shape + v.shape) if name == "t" else jnp.moveaxis(v, -1, 0)
-            for name, v in recs.items()
-        }
-    return Trajectory(diverged=bad, **recs)
+    return trajectory(recs, bad)
 
 
 # ------------------------------------------- one rollout under vmap and grad
@@ -401,7 +278,7 @@ def _trajectory(recs, bad) -> Trajectory:
 # a strided access, and reverse mode through the scan costs about 30 forward
 # rollouts. ``rollout`` therefore carries two rules of its own:
 #
-# - under vmap (custom_vmap), the members go through ``_rollout_batch``, the
+# - under vmap (custom_vmap), the members go through ``rollout_batch``, the
 #   structure-of-arrays batch path, with the leaves vmap did not batch
 #   shared, as ``run_batch`` would;
 # - under jvp, and so under grad (custom_jvp), the derivative with respect to
@@ -458,7 +335,7 @@ def _tangent_columns(s: Scenario, perturbed: tuple):
         # over, so their tangents are symbolic zeros and cost nothing.
         it = iter(moving)
         full = [next(it) if p else v for v, p in zip(leaves, perturbed)]
-        return _rollout_batch(treedef.unflatten(full), member_flags)
+        return rollout_batch(treedef.unflatten(full), member_flags)
 
     traj, tangent = jax.jvp(run, (moving,), (seeds,))
     first = jax.tree_util.tree_map(lambda v: v[0], traj)  # every member's primal is the same
@@ -474,9 +351,9 @@ def _batchable(s: Scenario) -> Trajectory:
 
 @_batchable.def_vmap
 def _(size, in_batched, s):
-    # in_batched is the Scenario-shaped tree of bools _rollout_batch takes:
+    # in_batched is the Scenario-shaped tree of bools rollout_batch takes:
     # the leaves vmap did not batch stay shared by the members.
-    traj = _rollout_batch(s, in_batched[0])
+    traj = rollout_batch(s, in_batched[0])
     return traj, jax.tree_util.tree_map(lambda _: True, traj)
 
 
@@ -562,8 +439,8 @@ def _reference_rollout(s: Scenario) -> Trajectory:
     dt = jnp.asarray(s.dt, dtype)
     stride, n_blocks = s.record_every, s.n_steps // s.record_every
 
-    def healthy(y: State):
-        return _healthy(jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)]), s.dt)
+    def state_healthy(y: State):
+        return healthy(jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)]), s.dt)
 
     def sample(t, y, bad):
         _, out = closed_loop(s, blocks, t, y)
@@ -575,7 +452,7 @@ def _reference_rollout(s: Scenario) -> Trajectory:
         i, y, bad = carry
         y_new = event_step(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m), _probe, s, y,
                            i * dt, dt)
-        bad = bad | ~healthy(y_new)
+        bad = bad | ~state_healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
         return (i + 1, y, bad), None
 
@@ -585,7 +462,7 @@ def _reference_rollout(s: Scenario) -> Trajectory:
         carry, _ = jax.lax.scan(step, carry, None, length=stride)
         return carry, rec
 
-    start = (jnp.zeros((), jnp.int32), y0, ~healthy(y0))
+    start = (jnp.zeros((), jnp.int32), y0, ~state_healthy(y0))
     (i, y, bad), recs = jax.lax.scan(block, start, None, length=n_blocks)
     last = sample(i * dt, y, bad)
     recs = {k: jnp.concatenate([v, last[k][None]]) for k, v in recs.items()}

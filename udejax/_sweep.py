@@ -24,8 +24,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
+from ._loop import Trajectory
 from ._scenario import Scenario, check_scenario, first_failing_member
-from ._simulate import Trajectory, _rollout_batch, first_step_size_failure
+from ._simulate import first_step_size_failure, rollout_batch
 
 # The name of the mesh axis that a sweep's batch is split over.
 BATCH_AXIS = "batch"
@@ -119,7 +120,7 @@ def default_mesh() -> Mesh:
 
 @functools.partial(jax.jit, static_argnums=1)
 def _run_batch(batch, batched):
-    return _rollout_batch(batch, batched)
+    return rollout_batch(batch, batched)
 
 
 @functools.lru_cache(maxsize=None)
@@ -128,7 +129,7 @@ def _sharded_runner(batched, mesh: Mesh):
     sharing pattern and mesh)."""
     specs = jax.tree_util.tree_map(lambda b: PartitionSpec(BATCH_AXIS) if b else PartitionSpec(), batched)
     run = jax.shard_map(
-        lambda s: _rollout_batch(s, batched), mesh=mesh, in_specs=(specs,),
+        lambda s: rollout_batch(s, batched), mesh=mesh, in_specs=(specs,),
         out_specs=PartitionSpec(BATCH_AXIS),
         # No collectives: each device rolls out its own members. Without the
         # check, a carry that starts shared (the initial state when q0 is)

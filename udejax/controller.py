@@ -18,19 +18,19 @@ from ._filters import (
     realize as realize,
     ude_blocks as ude_blocks,
 )
-from ._sampled import (
-    Sampling as Sampling,
-    filter_bandwidth as filter_bandwidth,
-    sampled_control as sampled_control,
-)
-from ._scenario import CONTROLLERS as CONTROLLERS
-from ._simulate import (
+from ._loop import (
     MAX_JOINT_RATE as MAX_JOINT_RATE,
     State as State,
     closed_loop as closed_loop,
     controller_blocks as controller_blocks,
     initial_state as initial_state,
 )
+from ._sampling import (
+    Sampling as Sampling,
+    filter_bandwidth as filter_bandwidth,
+    sampled_control as sampled_control,
+)
+from ._scenario import CONTROLLERS as CONTROLLERS
 
 __all__ = [
     "Filter",

@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import jax
 import numpy as np
 
+from ._filter_maps import AXES
 from ._metrics import in_contact
+from ._scenario import paper_scenario
+from ._simulate import simulate
+from ._tuning import PARAMETERS
 
 
 def plot_trajectory(traj, scenario, title: str | None = None):
@@ -112,7 +117,6 @@ _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
 
 def _parameter_lines(result) -> list:
     """The before/after box: each schedule parameter and α with its unit, and J."""
-    from ._tuning import PARAMETERS
 
     unit = _SCHEDULE_UNITS[result.target]
     units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
@@ -126,11 +130,8 @@ def _parameter_lines(result) -> list:
 def plot_before_after(result):
     """The paper's schedule against the tuned one (one rollout each): x1 at
     the wall, the noncontact errors, the normal force and the schedules."""
-    import jax
     import matplotlib.pyplot as plt
 
-    from ._scenario import paper_scenario
-    from ._simulate import simulate
 
     base = paper_scenario(t_final=result.horizon)
     runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
@@ -198,7 +199,6 @@ def plot_filter_maps(maps, titles=None, marks=None, damping: float | None = 0.15
     from matplotlib.colors import ListedColormap, LogNorm
     from matplotlib.patches import Patch
 
-    from ._filter_maps import AXES
 
     maps = list(maps)
     titles = titles or [""] * len(maps)

@@ -1,0 +1,153 @@
+"""The closed loop in matrix form, and what every rollout path shares.
+
+``closed_loop`` states the loop in vectors and matrices, as _controller and
+_plant do: the reference form that ``_kernel``'s scalar right-hand side is
+held to (tests/test_kernel.py). Beside it: the integrated ``State``, the
+recorded ``Trajectory``, the controller's realization and start, the health
+test of a packed state, and the small helpers the fast path
+(``_simulate``) and the sampled-data path (``_sampled``) both use.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import _kernel
+from ._baseline import computed_torque
+from ._controller import control, control_inputs
+from ._filters import StateSpace, ude_blocks
+from ._plant import forward_dynamics, forward_kinematics, jacobian
+from ._pytree import pytree_dataclass
+from ._wall import contact_force
+
+# A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
+MAX_JOINT_RATE = 1e3
+
+class State(NamedTuple):
+    """Integrated state. q, qdot: (2,) [rad, rad/s]; z: (2, n) controller."""
+
+    q: jax.Array
+    qdot: jax.Array
+    z: jax.Array
+
+
+@pytree_dataclass
+class Trajectory:
+    """A recorded rollout, time-major: N samples every ``record_every`` steps.
+
+    t: (N,) [s]. q, qdot: (N, 2) joint angles [rad] and rates [rad/s].
+    x, xdot: (N, 2) end-effector position [m] and velocity [m/s].
+    xd, xd_dot: (N, 2) reference [m] and its velocity [m/s].
+    e: (N, 2) tracking error x - x_d [m].
+    f: (N, 2) contact force on the arm [N]. F: (N, 2) Cartesian control [N].
+    tau: (N, 2) joint torques Jᵀ F [N m]. z: (N, 2, n) controller states.
+    diverged: () bool, True if the rollout blew up (non-finite state or a
+    joint rate above MAX_JOINT_RATE); every sample from then on is NaN.
+    """
+
+    t: jax.Array
+    q: jax.Array
+    qdot: jax.Array
+    x: jax.Array
+    xdot: jax.Array
+    xd: jax.Array
+    xd_dot: jax.Array
+    e: jax.Array
+    f: jax.Array
+    F: jax.Array
+    tau: jax.Array
+    z: jax.Array
+    diverged: jax.Array
+
+
+def controller_blocks(s) -> StateSpace:
+    """The scenario's UDE filter realized for its feedback mode; for the
+    computed-torque baseline, which has no controller state, an empty system
+    (n = 0, with the two inputs of (16))."""
+    if s.controller == "computed_torque":
+        dtype = jnp.result_type(s.q0)
+        return StateSpace(jnp.zeros((0, 0), dtype), jnp.zeros((0, 2), dtype), jnp.zeros((0,), dtype),
+                          jnp.zeros((2,), dtype))
+    return ude_blocks(s.filter, s.feedback, s.tau_d)
+
+
+def measure(s, y: State, mode=None):
+    """x, ẋ (2,), J (2, 2) and the wall's force f (2,) of the matrix form at state ``y``."""
+    x = forward_kinematics(s.arm, y.q)
+    J = jacobian(s.arm, y.q)
+    xdot = J @ y.qdot
+    return x, xdot, J, contact_force(s.wall, x, xdot, mode)
+
+
+def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
+    """Right-hand side of the closed loop: ``(ẏ, outputs)``.
+
+    ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,). ``mode``: the
+    wall's contact mode (``_wall.normal_force``); None for the law as written.
+    """
+    x, xdot, J, f = measure(s, y, mode)
+    if s.controller == "ude":
+        F, zdot = control(s, blocks, t, y.z, x, xdot, f)
+    elif s.controller == "computed_torque":
+        F, zdot = computed_torque(s, t, y.q, y.qdot, x, xdot, f), jnp.zeros_like(y.z)
+    else:
+        raise NotImplementedError(f"Scenario.controller {s.controller!r}")
+    tau = J.T @ F
+    qddot = forward_dynamics(s.arm, y.q, y.qdot, tau + J.T @ f)
+    return State(y.qdot, qddot, zdot), dict(x=x, xdot=xdot, f=f, F=F, tau=tau)
+
+
+def initial_state(s, blocks: StateSpace) -> State:
+    """State at t = 0: the scenario's q0, qdot0 and the controller's start."""
+    n = blocks.A.shape[0]
+    dtype = jnp.result_type(s.q0)
+    if s.start == "zero" or n == 0:
+        z0 = jnp.zeros((2, n), dtype)
+    else:
+        y = State(s.q0, s.qdot0, jnp.zeros((2, n), dtype))
+        x, xdot, _, f = measure(s, y)
+        t0 = jnp.zeros((), dtype)
+        z0 = blocks.rest_state(control_inputs(s, t0, x, xdot, f))
+    return State(s.q0, s.qdot0, z0)
+
+
+def healthy(y, dt):
+    """Per member: the state is finite and both joint rates are below the
+    divergence limit; ``y: (d, ...)`` packed, returns shape ``y.shape[1:]``.
+
+    The limit is MAX_JOINT_RATE, or a turn of ``_kernel.MAX_STEP_ANGLE``
+    per step if that is lower (only for dt > 1e-4 s), beyond which the fast
+    step's sin/cos series would lose accuracy.
+    """
+    limit = min(MAX_JOINT_RATE, _kernel.MAX_STEP_ANGLE / dt)
+    return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
+
+
+
+def axis_pair(value, batched: bool):
+    """Per-axis pair of a leaf that is a scalar or (2,) per member."""
+    if batched:
+        v = jnp.moveaxis(value, 0, -1)  # (B,) or (2, B)
+        return (v, v) if v.ndim == 1 else (v[0], v[1])
+    v = jnp.broadcast_to(value, (2,))
+    return v[0], v[1]
+
+
+def nominal_model(s, model):
+    """The nominal arm the fast path's controller uses: ``model`` for the
+    computed-torque baseline, None for the UDE (which has no model)."""
+    return model if s.controller == "computed_torque" else None
+
+
+def trajectory(recs, bad) -> Trajectory:
+    """A Trajectory from ``_simulate.integrate``'s records, moving the batch axis (if
+    any, last in the records) to the front: fields ``([B,] N, ...)``."""
+    if bad.ndim:
+        recs = {
+            name: jnp.broadcast_to(v, bad.shape + v.shape) if name == "t" else jnp.moveaxis(v, -1, 0)
+            for name, v in recs.items()
+        }
+    return Trajectory(diverged=bad, **recs)
