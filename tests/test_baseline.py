@@ -26,6 +26,7 @@ def runs():
     return {name: (s, u.simulate(s)) for name, s in (("exact", exact), ("wrong", wrong))}
 
 
+@pytest.mark.slow
 def test_exact_model_realizes_the_impedance_model_at_every_instant(runs):
     s, tr = runs["exact"]
     assert not bool(tr.diverged)
@@ -67,6 +68,7 @@ def test_with_an_exact_model_the_error_follows_the_impedance_model_alone():
     assert np.abs(np.asarray(a.F - b.F)).max() > 1.0  # with very different forces
 
 
+@pytest.mark.slow
 def test_the_ude_needs_no_model_the_baseline_does():
     """The UDE rollout ignores ``model``; the baseline's depends on it."""
     base = u.paper_scenario(t_final=0.1, arm=TRUE_ARM)

@@ -173,6 +173,7 @@ def test_rk4_step_limit():
     assert float(u.analysis.rk4_max_step(jnp.array([3.0 + 1j]))) == np.inf  # growing modes do not count
 
 
+@pytest.mark.slow
 def test_linear_prediction_agrees_with_simulation(small_map):
     m = small_map
     # Clearly stable: the soft wall (predicted to decay at 20 1/s); it settles.

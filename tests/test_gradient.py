@@ -22,6 +22,7 @@ def cost(traj):
     return 1.5e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + 1.5 * u.peak_contact_force(traj) ** 2
 
 
+@pytest.mark.slow
 def test_forward_gradient_matches_jacfwd_and_finite_differences_and_compiles_once():
     from udejax import _gradient
 

@@ -46,7 +46,9 @@ SCENARIOS = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(SCENARIOS))
+# The paper's scenario in the quick tier, the others with the slow tests.
+@pytest.mark.parametrize("name", [n if n == "paper" else pytest.param(n, marks=pytest.mark.slow)
+                                  for n in sorted(SCENARIOS)])
 def test_fast_path_matches_reference_path(name):
     s = u.paper_scenario(**SCENARIOS[name])
     fast, ref = u.simulate(s), _reference(s)
@@ -140,6 +142,7 @@ def test_sweep_shares_what_members_agree_on():
     assert shared.shape == (5, 12) and per_member.shape == (5, 2, 3)
 
 
+@pytest.mark.slow
 def test_batch_members_match_single_rollouts():
     base = u.paper_scenario(t_final=2.0)
     scs = [
@@ -163,6 +166,7 @@ def test_batch_members_match_single_rollouts():
     assert np.abs(np.asarray(traj.x[0] - traj.x[2])).max() > 1e-3  # members differ
 
 
+@pytest.mark.slow
 def test_sweep_over_a_filter_batch_survives_a_diverging_member():
     base = u.paper_scenario(t_final=0.5)
     scs = [base.replace(filter=u.first_order(T)) for T in (0.01, 1e-7, 0.02)]
@@ -236,6 +240,7 @@ def test_sharded_sweep_matches_unsharded_on_four_host_devices():
         assert res[n]["max_diff"] < 1e-12
 
 
+@pytest.mark.slow
 def test_stacked_batch_still_vmaps_simulate():
     base = u.paper_scenario(t_final=0.3)
     scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 20.0 + d)) for d in (0.0, 3.0)]

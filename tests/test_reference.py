@@ -187,6 +187,7 @@ def test_reference_model_self_checks():
             np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-9 * np.abs(b_).max())
 
 
+@pytest.mark.slow
 def test_paper_scenario_matches_reference():
     """Section IV-B: first-order T = 0.01, schedules (29)-(31), 16 s, default start."""
     s = u.paper_scenario()
@@ -254,6 +255,7 @@ def test_butterworth_fast_filter_noncontact_matches_reference():
     _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-5)
 
 
+@pytest.mark.slow
 def test_output_feedback_matches_reference():
     """Output feedback (17) with H3/(tau_d s + 1), Butterworth T1 = 0.01, zero start.
 

@@ -31,6 +31,7 @@ def test_zoh_discretisation_is_exact_for_a_held_input():
     assert np.abs(np.asarray(phi) - np.eye(A.shape[0])).max() > 1e-3  # not the identity
 
 
+@pytest.mark.slow
 def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
     cont = u.simulate(BASE)
     err = {}
@@ -45,6 +46,7 @@ def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
     assert err[1e-4] < 1e-4
 
 
+@pytest.mark.slow
 def test_noise_is_reproducible_from_its_key_and_vmaps():
     noisy = lambda key: BASE.replace(  # noqa: E731
         t_final=0.2, sampling=u.controller.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))
@@ -56,6 +58,7 @@ def test_noise_is_reproducible_from_its_key_and_vmaps():
     np.testing.assert_allclose(batch.x[1], c.x, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
     """Baseline (stateless): F at sample k is the law at the state of sample k - d.
 

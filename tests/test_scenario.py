@@ -162,6 +162,7 @@ def test_rest_start_of_an_unstable_controller_mode_is_refused():
     u.check_scenario(u.paper_scenario(filter=u.butterworth(0.01), start="rest"))
 
 
+@pytest.mark.slow
 def test_traced_rest_start_flags_the_unstable_member_and_spares_the_others():
     """Under vmap the value checks are skipped: the member whose controller
     has a mode at Re >= 0 starts from a NaN state and is flagged diverged;
@@ -192,6 +193,7 @@ def test_rest_and_zero_starts_coincide_for_the_first_order_filter():
     assert np.abs(np.asarray(zero.F[0])).max() > 100.0  # e(0) = (0.1, -0.4) drives it
 
 
+@pytest.mark.slow
 def test_rest_start_holds_a_loop_at_rest_where_the_zero_start_kicks_it():
     """Butterworth (32), T1 = 0.001, output feedback (17), on a loop that is at
     rest: no gravity, the arm still at a constant reference x_d = x(0), constant

@@ -30,6 +30,7 @@ def test_per_axis_and_constant_shapes():
     assert u.constant(np.eye(2)).shape == (2, 2)
 
 
+@pytest.mark.slow
 def test_sampled_spline_interpolates_and_is_smooth():
     ts = np.linspace(0.0, 4.0, 41)
     s = u.sampled(ts, np.sin(ts) + 2.0)

@@ -107,6 +107,7 @@ def _git_status():
 
 @pytest.mark.skipif(shutil.which("git") is None or not (ROOT / ".git").exists(),
                     reason="needs a git checkout")
+@pytest.mark.slow
 def test_a_default_run_leaves_git_status_unchanged(tmp_path):
     """examples/check_stability.py (about 7 s), run from another folder."""
     before = _git_status()

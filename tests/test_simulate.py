@@ -52,6 +52,7 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
 
 
 
+@pytest.mark.slow
 def test_impedance_model_holds_with_true_inertia_and_wide_filter():
     """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (docs/model.md).
 
@@ -83,6 +84,7 @@ def test_impedance_model_holds_with_true_inertia_and_wide_filter():
     assert worst[1e-3] > 3 * worst[1e-4]  # and it approaches (4) as the band widens
 
 
+@pytest.mark.slow
 def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
     """(17) with H3/(τ_d s + 1) tends to (16) as τ_d → 0.
 
@@ -110,6 +112,7 @@ def test_output_feedback_approaches_full_state_as_tau_d_shrinks():
     assert gaps[2] < 3e-6
 
 
+@pytest.mark.slow
 def test_rest_start_avoids_the_zero_start_kick_of_output_feedback():
     """With zero initial states, H4's direct term sees M_d x jump from 0 to
     M_d x0 at t = 0: F(0) ≈ M_x0/M_d · M_d x0/T1² is huge. The rest start
@@ -122,6 +125,7 @@ def test_rest_start_avoids_the_zero_start_kick_of_output_feedback():
     assert not bool(rest.diverged)
 
 
+@pytest.mark.slow
 def test_vmap_matches_a_python_loop():
     base = u.paper_scenario(t_final=2.0)
     offsets = jnp.array([15.0, 20.0, 30.0])
@@ -166,6 +170,7 @@ def test_gradients_match_central_finite_differences():
     # tests/test_gradient.py, through forward_gradient.
 
 
+@pytest.mark.slow
 def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
     """With more than FORWARD_COLUMNS perturbed scalars (here the whole arm
     and wall, 15, and the circle's 4), the rule returns the scan's jvp,
@@ -200,6 +205,7 @@ def _end_cost(k, a, t_final=0.3):
 _end_grad = jax.jit(jax.grad(_end_cost, argnums=(0, 1)))
 
 
+@pytest.mark.slow
 def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     ks, amps = jnp.array([15.0, 20.0, 30.0]), jnp.array([5.0, 10.0, 12.0])
     loop = np.array([_end_grad(k, a) for k, a in zip(ks, amps)])
@@ -223,6 +229,7 @@ def test_second_derivatives_match_differences_of_the_gradient():
     np.testing.assert_allclose(float(hessian), float(fd), rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_float32_rollout_and_its_error(paper):
     s, _ = paper
     short = s.replace(t_final=4.0)

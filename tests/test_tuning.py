@@ -68,6 +68,7 @@ def test_steps_lower_cost_from_paper_schedule(runs):
     assert r.iterations == 4 and r.rollouts == 4 * STARTS
 
 
+@pytest.mark.slow
 def test_resume_continues_where_it_left_off(runs):
     first, resumed, straight = runs["first"], runs["resumed"], runs["straight"]
     assert first.iterations == 2 and resumed.iterations == 4

@@ -13,6 +13,7 @@ import udejax as u
 PAYLOADS = (0.0, 0.5, 1.0, 2.0)
 
 
+@pytest.mark.slow
 def test_noncontact_tracking_error_grows_with_payload_for_the_ude_controller():
     """The claim: with M_x0 fixed at 0.15 kg, a heavier payload raises M_x (so
     the UDE loop's effective bandwidth, ∝ M_x0 / M_x, falls) and the gravity
@@ -28,6 +29,7 @@ def test_noncontact_tracking_error_grows_with_payload_for_the_ude_controller():
     assert rms[-1, 1] > 3 * rms[0, 1]  # and not by a rounding margin
 
 
+@pytest.mark.slow
 def test_payload_and_friction_batch_like_a_loop():
     base = u.paper_scenario(t_final=0.2)
     arms = [u.table1_arm(payload=p, friction=(0.1 * p, 0.05)) for p in (0.0, 1.0)]
