@@ -26,6 +26,7 @@ from ._wall import contact_force
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
 MAX_JOINT_RATE = 1e3
 
+
 class State(NamedTuple):
     """Integrated state. q, qdot: (2,) [rad, rad/s]; z: (2, n) controller."""
 
@@ -126,7 +127,6 @@ def healthy(y, dt):
     return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
 
 
-
 def axis_pair(value, batched: bool):
     """Per-axis pair of a leaf that is a scalar or (2,) per member."""
     if batched:
@@ -143,8 +143,8 @@ def nominal_model(s, model):
 
 
 def trajectory(recs, bad) -> Trajectory:
-    """A Trajectory from ``_simulate.integrate``'s records, moving the batch axis (if
-    any, last in the records) to the front: fields ``([B,] N, ...)``."""
+    """A Trajectory from the records of a rollout's scan, moving the batch
+    axis (if any, last in the records) to the front: fields ``([B,] N, ...)``."""
     if bad.ndim:
         recs = {
             name: jnp.broadcast_to(v, bad.shape + v.shape) if name == "t" else jnp.moveaxis(v, -1, 0)

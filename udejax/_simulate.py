@@ -4,8 +4,8 @@ The state is (q, q̇, z): joint angles and rates of the plant (1), and the
 UDE controller's filter states z: (2, n). The joint dynamics are integrated
 with the control τ = Jᵀ(q) F and the wall's force through Jᵀ(q) f.
 
-Two paths compute the same rollout. ``closed_loop`` states the loop in
-vectors and matrices, as _controller and _plant do, and
+Two paths compute the same rollout. ``_loop.closed_loop`` states the loop
+in vectors and matrices, as _controller and _plant do, and
 ``_reference_rollout`` integrates it: that is the reference. Every rollout a
 user gets (``simulate``, ``simulate_batch``) goes through ``_kernel``, the
 same loop in scalars with the batch last; tests/test_kernel.py holds the two
