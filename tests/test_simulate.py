@@ -147,6 +147,22 @@ def test_vmap_matches_a_python_loop():
     assert np.abs(np.asarray(batched[0] - batched[2])).max() > 1e-3  # members differ
 
 
+def test_a_batch_of_several_chunks_matches_its_members(monkeypatch):
+    # Chunks of 2 for five members: three chunks, the last padded with a
+    # repeat of member 4, which must not show in the result.
+    from udejax import _simulate
+
+    monkeypatch.setattr(_simulate, "BATCH_CHUNK", 2)
+    base = u.paper_scenario(t_final=0.3)
+    offsets = jnp.array([12.0, 15.0, 20.0, 30.0, 40.0])
+    run = lambda k: u.simulate(base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)))  # noqa: E731
+    batched = jax.jit(jax.vmap(run))(offsets)
+    assert batched.x.shape[0] == 5 and batched.diverged.shape == (5,)
+    for i in range(5):
+        np.testing.assert_allclose(batched.x[i], run(float(offsets[i])).x, atol=1e-12)
+    assert np.abs(np.asarray(batched.x[0] - batched.x[4])).max() > 1e-4  # members differ
+
+
 def _cost(p, t_final=2.5):
     """A tracking + force cost of K_d amplitude, K_d frequency, C_d amplitude."""
     s = u.paper_scenario(

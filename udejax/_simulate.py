@@ -238,6 +238,15 @@ def _rollout(s: Scenario, checkpoint: bool = True, events: bool = True) -> Traje
     return trajectory(recs, bad)
 
 
+# Most members one pass of the kernel carries: a larger batch runs as a
+# sequence of chunks of at most this many, each over the whole horizon.
+# Every step's intermediates are vectors over the members, and at 256 of
+# them they stay in this machine's 4 MiB L2 cache: measured side by side at
+# B = 1024 over 1 s, one chunk ran at 4.4-5.8 M env-steps/s, four of 256 at
+# 8.2-9.1 M, and chunks of 128 or 512 in between.
+BATCH_CHUNK = 256
+
+
 def rollout_batch(s: Scenario, batched) -> Trajectory:
     """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
 
@@ -245,7 +254,33 @@ def rollout_batch(s: Scenario, batched) -> Trajectory:
     leading batch axis B, False leaves are shared by every member, and what
     is computed from shared leaves alone (the arm's constants, the filter's
     realization, time terms) is computed once, not per member.
+
+    More than BATCH_CHUNK members run as equal chunks, one after another
+    (the last member is repeated to fill the last chunk, then dropped).
     """
+    flags, treedef = jax.tree_util.tree_flatten(batched)
+    leaves = treedef.flatten_up_to(s)
+    size = next((jnp.shape(v)[0] for v, b in zip(leaves, flags) if b), 1)
+    n_chunks = -(-size // BATCH_CHUNK)
+    if n_chunks <= 1:
+        return _rollout_members(s, batched)
+    chunk = -(-size // n_chunks)
+
+    def split(v):
+        v = jnp.concatenate([v, jnp.repeat(v[-1:], n_chunks * chunk - size, axis=0)])
+        return v.reshape((n_chunks, chunk) + v.shape[1:])
+
+    def one(members):
+        it = iter(members)
+        return _rollout_members(treedef.unflatten([next(it) if b else v for v, b in zip(leaves, flags)]),
+                                batched)
+
+    out = jax.lax.map(one, [split(v) for v, b in zip(leaves, flags) if b])
+    return jax.tree_util.tree_map(lambda v: v.reshape((n_chunks * chunk,) + v.shape[2:])[:size], out)
+
+
+def _rollout_members(s: Scenario, batched) -> Trajectory:
+    """``rollout_batch`` in one pass of the kernel, whatever the batch size."""
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
     if s.sampling is not None:
         return jax.vmap(sampled_rollout, in_axes=(axes,))(s)

@@ -46,8 +46,8 @@ def _check_same_structure(scenarios) -> list:
                 "(schedule or filter type, filter order, feedback, start, t_final, dt or "
                 "record_every); such members need separate batches"
             )
-        for a, b in zip(shapes, leaves):
-            if jnp.shape(b) != a:
+        for a, b, first_leaf in zip(shapes, leaves, first_leaves):
+            if b is not first_leaf and jnp.shape(b) != a:
                 raise ValueError(
                     f"stack_scenarios: scenario {i} has a leaf of shape {jnp.shape(b)} where "
                     f"scenario 0 has {a}"
@@ -94,11 +94,14 @@ def _share(scenarios: list):
         # those need no comparison.
         shared = all(v is column[0] for v in column[1:])
         if not shared:
-            values = [np.asarray(v) for v in column]
-            dtypes.append([v.dtype for v in values])
-            stacked = np.stack(values)
-            shared = bool(np.all(stacked == stacked[:1]))
-        leaves.append(jnp.asarray(column[0]) if shared else jnp.stack([jnp.asarray(v) for v in column]))
+            arrays = [v if isinstance(v, jax.Array) else jnp.asarray(v) for v in column]
+            dtypes.append([v.dtype for v in arrays])
+            # One stack on the device and one copy back: a copy per member
+            # cost about 16 µs each, as did jnp.asarray of an array.
+            stacked = jnp.stack(arrays)
+            values = np.asarray(stacked)
+            shared = bool(np.all(values == values[:1]))
+        leaves.append(jnp.asarray(column[0]) if shared else stacked)
         flags.append(not shared)
     treedef = jax.tree_util.tree_structure(scenarios[0])
     kinds = {}
