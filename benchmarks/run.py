@@ -143,13 +143,16 @@ def _interleaved(fns, repeats):
     return {name: (statistics.median(times[name]), times[name], first[name]) for name in fns}
 
 
-def time_paths(batch, horizon, repeats, mesh_all):
-    """Every way to roll out ``batch`` members, as a user writes it.
+def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
+    """Every way to roll out ``batch`` members, as a user writes it, and the
+    NumPy baseline, timed in the same rounds: ``(rows, numpy_row)``.
 
     ``jax.vmap(simulate)`` under jit, ``simulate_batch`` with and without its
     checks, and ``run_batch`` (the batch path they reach), each on one
     device and returning the whole Trajectory, so that each does the same
-    work; and ``run_batch`` over ``mesh_all``.
+    work; ``run_batch`` over ``mesh_all``; and ``baselines.rk4_batch`` over
+    the shorter ``numpy_horizon`` (its rate per env-step does not depend on
+    the horizon, and a long one would take minutes).
     """
     jax.clear_caches()
     one = _one_device_mesh()
@@ -170,11 +173,14 @@ def time_paths(batch, horizon, repeats, mesh_all):
     }
     if mesh_all.size > 1:
         paths[("run_batch", mesh_all.size, None)] = lambda: u.batch.run_batch(batch_s, batched, mesh_all)
-    timed = _interleaved({key: (lambda fn=fn: jax.block_until_ready(fn()))
-                          for key, fn in paths.items()}, repeats)
-    return [_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
-                    **({} if checks is None else dict(checks=checks)))
-            for impl, devices, checks in paths]
+    fns = {key: (lambda fn=fn: jax.block_until_ready(fn())) for key, fn in paths.items()}
+    fns["numpy"] = lambda: baselines.rk4_batch(_offsets(batch), numpy_horizon)
+    timed = _interleaved(fns, repeats)
+    median, times, _ = timed["numpy"]
+    return ([_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
+                     **({} if checks is None else dict(checks=checks)))
+             for impl, devices, checks in paths],
+            _record("numpy", batch, numpy_horizon, median, times, median))
 
 
 def time_single(horizon, dtype, repeats):
@@ -195,12 +201,6 @@ def time_batch(batch, horizon, dtype, repeats, mesh):
         lambda: u.batch.run_batch(batch_s, batched, mesh).x.block_until_ready(), repeats)
     return _record("run_batch", batch, horizon, median, times, first, mesh.size,
                    jnp.dtype(dtype).name)
-
-
-def time_numpy(batch, horizon, repeats):
-    median, times, first = _median_time(lambda: baselines.rk4_batch(_offsets(batch), horizon),
-                                        repeats)
-    return _record("numpy", batch, horizon, median, times, median)
 
 
 def time_solve_ivp(horizon, repeats, method="RK45"):
@@ -290,32 +290,50 @@ import json, statistics, sys, time
 sys.path.insert(0, {here!r})
 import jax, numpy as np, run
 fn, args = run._grad_fn({mode!r}, {horizon!r})
-t0 = time.perf_counter()
-value = jax.block_until_ready(fn(*args))
-first = time.perf_counter() - t0
-times = []
-for _ in range({repeats!r}):
+base, base_args = run._grad_fn({base!r}, {horizon!r})
+value = None
+def once(f, a):
+    global value
     t0 = time.perf_counter()
-    jax.block_until_ready(fn(*args))
-    times.append(time.perf_counter() - t0)
+    out = jax.block_until_ready(f(*a))
+    if f is fn:
+        value = out
+    return time.perf_counter() - t0
+first = once(fn, args)
+once(base, base_args)
+# The mode and its forward cost in alternating rounds, so that the
+# machine's drift hits both alike.
+times, base_times = [], []
+for _ in range({repeats!r}):
+    times.append(once(fn, args))
+    base_times.append(once(base, base_args))
 run_s = statistics.median(times)
+over_forward = run_s / statistics.median(base_times)
 # The gradient, to check that the modes agree (empty for a forward cost).
 grad = [float(v) for leaf in jax.tree_util.tree_leaves(value)[1:] for v in np.ravel(leaf)]
 # VmHWM, not ru_maxrss: the latter keeps the parent's size from before exec.
 hwm = next(int(line.split()[1]) for line in open("/proc/self/status") if line.startswith("VmHWM"))
 print(json.dumps(dict(run_s=run_s, runs_s=times, compile_s=first - run_s, peak_rss_mib=hwm / 1024,
-                      gradient=grad)))
+                      gradient=grad, over_forward=over_forward, forward_runs_s=base_times)))
 """
 
 
-def time_gradient(mode, horizon, repeats):
-    """Run time [s] and peak RSS [MiB] of one gradient mode, in a fresh process.
+def _forward_of(mode):
+    """The forward cost a gradient mode is measured against: the README's
+    call for the README's modes, the jitted cost for the others."""
+    return "readme_forward" if mode.startswith("readme") else "forward"
 
-    A process of its own gives each mode its own peak memory; it runs on one
+
+def time_gradient(mode, horizon, repeats):
+    """Run time [s], peak RSS [MiB] and multiple of the forward cost of one
+    gradient mode, in a fresh process.
+
+    A process of its own gives each mode its own peak memory (its forward
+    cost, timed in the same process, adds one rollout's); it runs on one
     device, like the rollout it is compared with.
     """
     reps = 1 if mode.startswith("reverse") else repeats
-    code = _GRAD_CHILD.format(here=HERE, mode=mode, horizon=horizon, repeats=reps)
+    code = _GRAD_CHILD.format(here=HERE, mode=mode, base=_forward_of(mode), horizon=horizon, repeats=reps)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=1")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          timeout=3600)
@@ -326,15 +344,9 @@ def time_gradient(mode, horizon, repeats):
 
 
 def time_gradients(horizon, repeats):
-    """Every gradient mode at ``horizon`` [s], with its ratio to its forward cost:
-    the README's calls to the README's forward call, the jitted ones to the
-    jitted forward cost."""
-    out = {mode: time_gradient(mode, horizon, repeats) for mode in GRAD_MODES}
-    for mode, r in out.items():
-        base = out["readme_forward" if mode.startswith("readme") else "forward"]
-        if "run_s" in r and "run_s" in base:
-            r["over_forward"] = r["run_s"] / base["run_s"]
-    return out
+    """Every gradient mode at ``horizon`` [s], each with its ratio to its
+    forward cost (``_forward_of``) timed beside it in its own process."""
+    return {mode: time_gradient(mode, horizon, repeats) for mode in GRAD_MODES}
 
 
 # -------------------------------------------------------------------- main
@@ -451,7 +463,7 @@ def main(argv=None):
     load_before = list(os.getloadavg())
 
     print(f"devices: {jax.local_devices()}", flush=True)
-    n_stages = (1 + 2 * len(cfg["path_batches"]) + 2 + len(cfg["batches"])
+    n_stages = (1 + len(cfg["path_batches"]) + 2 + len(cfg["batches"])
                 + len(cfg["f32_batches"]) + 1 + len(cfg["grad_horizons"]))
     done = iter(range(1, n_stages + 1))
 
@@ -465,10 +477,10 @@ def main(argv=None):
 
     results, paths = [], {}
     for b in cfg["path_batches"]:
-        stage(f"the paths, B={b}, {cfg['path_horizon']} s")
-        paths[b] = time_paths(b, cfg["path_horizon"], cfg["path_repeats"], all_devices)
-        stage(f"numpy B={b}")
-        results.append(time_numpy(b, cfg["numpy_horizon"][b], cfg["repeats"]))
+        stage(f"the paths and NumPy, B={b}, {cfg['path_horizon']} s")
+        paths[b], numpy_row = time_paths(b, cfg["path_horizon"], cfg["path_repeats"], all_devices,
+                                         cfg["numpy_horizon"][b])
+        results.append(numpy_row)
     for dtype in (jnp.float64, jnp.float32):
         stage(f"one rollout, {cfg['single_horizon']} s, {jnp.dtype(dtype).name}")
         results.extend(time_single(cfg["single_horizon"], dtype, cfg["repeats"]))
