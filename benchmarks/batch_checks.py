@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 import udejax as u
-from udejax import _sweep
+from udejax import _testing as H
 
 
 def _seconds(fn) -> float:
@@ -48,8 +48,8 @@ def main() -> None:
     batch, batched = u.batch.share_scenarios(members)
 
     def checks():
-        b, flags, kinds = _sweep._share(members)
-        _sweep._check_members(members, b, flags, kinds)
+        b, flags, kinds = H.share_with_kinds(members)
+        H.check_members(members, b, flags, kinds)
 
     runs = {
         "run_batch": lambda: u.batch.run_batch(batch, batched).x.block_until_ready(),

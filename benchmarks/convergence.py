@@ -14,7 +14,7 @@ contact switch located by an event):
   wall, dozens of contact switches.
 
 Then the paper scenario's rollout is timed with the switch handling on and
-off (``_simulate._rollout(..., events=False)``: each step holds its start's
+off (``H.fast_rollout(..., events=False)``: each step holds its start's
 contact mode), in the same run, median of ``--repeats``. Writes a JSON file
 (default ``out/convergence.json``) and prints a table.
 """
@@ -31,7 +31,7 @@ import jax
 import numpy as np
 
 import udejax as u
-from udejax import _simulate
+from udejax import _testing as H
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
 import reference_model as R  # noqa: E402
@@ -62,8 +62,8 @@ def cost(repeats: int) -> dict:
     """Median wall time [s] of the paper rollout, with and without the switch handling."""
     s = u.paper_scenario()
     runs = {
-        "events": jax.jit(_simulate._rollout),
-        "no_events": jax.jit(lambda sc: _simulate._rollout(sc, events=False)),
+        "events": jax.jit(H.fast_rollout),
+        "no_events": jax.jit(lambda sc: H.fast_rollout(sc, events=False)),
     }
     times = {k: [] for k in runs}
     compile_s = {}

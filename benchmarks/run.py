@@ -58,7 +58,7 @@ import numpy as np  # noqa: E402
 import scipy  # noqa: E402
 
 import udejax as u  # noqa: E402
-from udejax import _simulate  # noqa: E402
+from udejax import _testing as H  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -217,7 +217,7 @@ def time_solve_ivp(horizon, repeats, method="RK45"):
 def check_agreement(horizon, batch):
     """Max end-effector differences [m] from udejax's reference path (float64)."""
     members = _members(batch, horizon)
-    ref = np.stack([np.asarray(jax.jit(_simulate._reference_rollout)(s).x) for s in members])
+    ref = np.stack([np.asarray(H.compiled_reference_rollout(s).x) for s in members])
     fast = np.asarray(u.simulate_batch(members, check=False, mesh=_one_device_mesh()).x)
     single = np.asarray(u.simulate(members[0], check=False).x)
     t, x_np, _ = baselines.rk4_batch(_offsets(batch), horizon)
@@ -255,8 +255,8 @@ def _grad_fn(mode, horizon):
 
     ``readme_*`` are the README's calls, not jitted (``simulate`` checks its
     input each call); the others are jitted. ``reverse*`` differentiate the
-    scan itself in reverse mode (``_simulate._rollout``, no jvp rule): what
-    ``jax.grad`` does beyond ``_simulate.FORWARD_COLUMNS`` parameters.
+    scan itself in reverse mode (``H.fast_rollout``, no jvp rule): what
+    ``jax.grad`` does beyond ``H.FORWARD_COLUMNS`` parameters.
     """
     cost = _readme_cost(horizon)
     point = (10.0, np.pi / 2)
@@ -268,7 +268,7 @@ def _grad_fn(mode, horizon):
         return 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + u.peak_contact_force(traj) ** 2
 
     def scan_cost(p, checkpoint=True):
-        return metric(_simulate._rollout(make(p), checkpoint=checkpoint))
+        return metric(H.fast_rollout(make(p), checkpoint=checkpoint))
 
     vector = jnp.asarray(point)
     fns = {
@@ -519,7 +519,7 @@ def main(argv=None):
                      xla_flags=os.environ.get("XLA_FLAGS"),
                      load_average_before=load_before, load_average_after=list(os.getloadavg())),
         settings=dict(dt_s=baselines.DT, record_every=10, offsets_span_N_per_m=OFFSET_SPAN,
-                      forward_columns=_simulate.FORWARD_COLUMNS,
+                      forward_columns=H.FORWARD_COLUMNS,
                       timing="median of `repeats` runs after one warm-up; compile apart", **cfg),
         agreement=agreement, paths={str(b): rows for b, rows in paths.items()}, results=results,
         ratios=ratios, gradients={str(h): g for h, g in grads.items()},

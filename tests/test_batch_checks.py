@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax import _simulate
+from udejax import _testing as H
 
 T = 0.01  # horizon [s]: the checks' cost does not grow with it
 
@@ -36,11 +36,11 @@ def _batch_error(members) -> str:
 def test_rk4_limits_reach_the_min_radius_in_every_decaying_direction():
     theta = np.linspace(0.5 * np.pi, 1.5 * np.pi, 200_001)[1:-1]
     for scale in (1e-3, 1.0, 3e5):
-        radius = scale * _simulate.rk4_ray_limits(scale * np.exp(1j * theta))
-        assert radius.min() >= _simulate.RK4_MIN_RADIUS
-        assert radius.min() < 1.01 * _simulate.RK4_MIN_RADIUS  # and not far below
+        radius = scale * H.rk4_ray_limits(scale * np.exp(1j * theta))
+        assert radius.min() >= H.RK4_MIN_RADIUS
+        assert radius.min() < 1.01 * H.RK4_MIN_RADIUS  # and not far below
     # The real axis: RK4's interval of absolute stability, [-2.785, 0].
-    np.testing.assert_allclose(_simulate.rk4_ray_limits(np.array([-1.0 + 0j])), 2.785294, atol=1e-6)
+    np.testing.assert_allclose(H.rk4_ray_limits(np.array([-1.0 + 0j])), 2.785294, atol=1e-6)
 
 
 def test_fastest_modes_drop_only_eigenvalues_that_cannot_set_the_limit():
@@ -66,14 +66,14 @@ def test_fastest_modes_drop_only_eigenvalues_that_cannot_set_the_limit():
 
 
 def _check_fastest_modes(jacs):
-    limit, lam = _simulate._fastest_modes(jacs)
+    limit, lam = H.fastest_modes(jacs)
     for b in range(jacs.shape[0]):
         lams = np.linalg.eigvals(jacs[b]).reshape(-1)
         decaying = lams[lams.real < -1e-9]
         if decaying.size == 0:
             assert limit[b] == np.inf and np.isnan(lam[b])
             continue
-        every = _simulate.rk4_ray_limits(decaying)
+        every = H.rk4_ray_limits(decaying)
         assert limit[b] == every.min()
         assert lam[b] == decaying[np.argmin(every)]
 
@@ -81,13 +81,13 @@ def _check_fastest_modes(jacs):
 def test_spectral_radius_bound_holds_and_is_close():
     rng = np.random.default_rng(4)
     J = rng.normal(size=(200, 6, 6)) * rng.uniform(1e-3, 1e4, size=(200, 6, 1))
-    bound = _simulate._spectral_radius_bound(np.abs(J))
+    bound = H.spectral_radius_bound(np.abs(J))
     rho = np.abs(np.linalg.eigvals(J)).max(axis=-1)
     rho_abs = np.abs(np.linalg.eigvals(np.abs(J))).max(axis=-1)
     assert np.all(rho <= bound) and np.all(bound <= 1.2 * rho_abs)
     zero, nan = np.zeros((1, 6, 6)), np.full((1, 6, 6), np.nan)
-    assert _simulate._spectral_radius_bound(zero)[0] == 0.0
-    assert np.isnan(_simulate._spectral_radius_bound(nan)[0])
+    assert H.spectral_radius_bound(zero)[0] == 0.0
+    assert np.isnan(H.spectral_radius_bound(nan)[0])
 
 
 # ------------------------------------------------------------- step sizes
@@ -98,7 +98,7 @@ def test_batched_bounds_equal_each_members_check_step_size():
     members = [base.replace(Kd=base.Kd.replace(offset=base.Kd.offset + dk), filter=u.first_order(t))
                for dk, t in ((0.0, 0.01), (40.0, 0.01), (0.0, 0.002), (10.0, 0.05))]
     batch, batched = u.batch.share_scenarios(members)
-    bound, lam = _simulate.step_size_bounds(batch, batched)
+    bound, lam = H.step_size_bounds(batch, batched)
     single = np.array([u.check_step_size(s) for s in members])
     np.testing.assert_allclose(bound, single, rtol=1e-12)
     assert len(set(np.round(single, 12))) == len(members)  # the members do differ
@@ -118,9 +118,9 @@ def test_the_batched_step_check_fails_where_the_single_one_does():
                                 record_every=1) for k in walls]
         assert [_single_error(s) is not None for s in members[:expect + 1]] == [False] * expect + [True]
         batch, batched = u.batch.share_scenarios(members)
-        rho = _simulate._spectral_radius_bound(_simulate._member_modes(batch, batched)[1])
-        assert dt * rho[0] <= 0.8 * _simulate.RK4_MIN_RADIUS < dt * rho[expect]
-        found = _simulate.first_step_size_failure(batch, batched)
+        rho = H.spectral_radius_bound(H.member_modes(batch, batched)[1])
+        assert dt * rho[0] <= 0.8 * H.RK4_MIN_RADIUS < dt * rho[expect]
+        found = H.first_step_size_failure(batch, batched)
         assert found[0] == expect and str(found[1]) == _single_error(members[expect])
 
 

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from udejax import _events as E
+from udejax import _testing as H
 
 
 def _stages(depth, v, push):
@@ -23,18 +23,18 @@ def test_suspect_sees_a_stage_across_and_a_graze_between_stages():
     h = 1e-4
     # Out of contact throughout, all stages at δ < 0: not suspect.
     far = _stages([-1e-3] * 4, [0.1, 0.1, 0.1, 0.1], [-1.0] * 4)
-    assert not bool(E.suspect(jnp.asarray(False), far, h))
+    assert not bool(H.suspect(jnp.asarray(False), far, h))
     # The last stage has entered: suspect.
     enter = _stages([-1e-6, -5e-7, -5e-7, 1e-6], [0.02] * 4, [1.0] * 4)
-    assert bool(E.suspect(jnp.asarray(False), enter, h))
+    assert bool(H.suspect(jnp.asarray(False), enter, h))
     # A graze: δ < 0 at both ends, but it rises at 0.1 m/s and falls at
     # 0.1 m/s, so its cubic peaks at +2e-6 m inside the step; only the
     # Hermite hull can see it.
     graze = _stages([-1e-7, -1e-7, -1e-7, -1e-7], [0.1, 0.0, 0.0, -0.1], [-1.0] * 4)
-    assert bool(E.suspect(jnp.asarray(False), graze, h))
+    assert bool(H.suspect(jnp.asarray(False), graze, h))
     # The same shape turned over, in contact: a dip to δ < 0.
     dip = _stages([1e-7] * 4, [-0.1, 0.0, 0.0, 0.1], [1.0] * 4)
-    assert bool(E.suspect(jnp.asarray(True), dip, h))
+    assert bool(H.suspect(jnp.asarray(True), dip, h))
 
 
 def _line_probe(root, slope, th):
@@ -46,7 +46,7 @@ def _line_probe(root, slope, th):
 @pytest.mark.parametrize("root", [0.03, 0.37, 0.5, 0.999])
 def test_locate_finds_the_first_switch_to_rounding(root):
     g0 = jnp.asarray(-root * 1e-3)
-    theta, found = E.locate(_line_probe, jnp.asarray(False), g0, (jnp.asarray(root), 1e-3))
+    theta, found = H.locate(_line_probe, jnp.asarray(False), g0, (jnp.asarray(root), 1e-3))
     assert bool(found)
     assert abs(float(theta) - root) < 1e-12
 
@@ -56,9 +56,9 @@ def test_locate_picks_the_first_of_two_switches_and_reports_none_when_none():
         depth = -(th - 0.2) * (th - 0.6) * a
         return depth, depth + 1.0
     g0 = jnp.asarray(-0.12)
-    theta, found = E.locate(two, jnp.asarray(False), g0, (jnp.asarray(1.0),))
+    theta, found = H.locate(two, jnp.asarray(False), g0, (jnp.asarray(1.0),))
     assert bool(found) and abs(float(theta) - 0.2) < 1e-9
-    theta, found = E.locate(_line_probe, jnp.asarray(False), jnp.asarray(-1.0),
+    theta, found = H.locate(_line_probe, jnp.asarray(False), jnp.asarray(-1.0),
                             (jnp.asarray(2.0), 1.0))  # root beyond the step
     assert not bool(found) and float(theta) == 1.0
 
@@ -67,7 +67,7 @@ def test_switching_time_derivative_is_the_implicit_one():
     """dθ/droot = 1 for δ = slope (θ - root), in both modes of differentiation."""
     def theta_of(root):
         g0 = -root * 1e-3
-        return E.locate(_line_probe, jnp.asarray(False), g0, (root, 1e-3))[0]
+        return H.locate(_line_probe, jnp.asarray(False), g0, (root, 1e-3))[0]
 
     for d in (jax.grad(theta_of)(0.37), jax.jacfwd(theta_of)(0.37)):
         assert float(d) == pytest.approx(1.0, rel=1e-9)
@@ -77,8 +77,8 @@ def test_switching_time_derivative_is_the_implicit_one():
 
 
 def test_dense_weights_are_rk4s_at_the_step_end_and_zero_at_its_start():
-    np.testing.assert_allclose(E.dense_weights(1.0), (1 / 6, 1 / 3, 1 / 3, 1 / 6), rtol=1e-15)
-    np.testing.assert_allclose(E.dense_weights(0.0), (0, 0, 0, 0), atol=0)
+    np.testing.assert_allclose(H.dense_weights(1.0), (1 / 6, 1 / 3, 1 / 3, 1 / 6), rtol=1e-15)
+    np.testing.assert_allclose(H.dense_weights(0.0), (0, 0, 0, 0), atol=0)
     # For y' = 1 (every stage 1) the extension is exact: Σ b_i(θ) = θ.
     for th in (0.1, 0.5, 0.9):
-        assert sum(E.dense_weights(th)) == pytest.approx(th, rel=1e-14)
+        assert sum(H.dense_weights(th)) == pytest.approx(th, rel=1e-14)

@@ -101,12 +101,12 @@ def test_convergence_marks_the_uncertified_iterates():
 def test_before_after_box_gives_every_number_a_unit():
     from types import SimpleNamespace
 
-    from udejax.plotting import _parameter_lines
+    from udejax.plotting import parameter_lines
 
     params = dict(amplitude=10.0, frequency=1.571, offset=20.0, phase=0.0)
     result = SimpleNamespace(target="Cd", initial_params=params, params=params, initial_cost=1.9,
                              final_cost=1.2, stability=dict(feasible=True, alpha_min=0.7, alpha_max=999.5))
-    lines = _parameter_lines(result)
+    lines = parameter_lines(result)
     assert lines[:4] == ["amplitude [N s/m]: paper 10 -> tuned 10", "frequency [rad/s]: paper 1.571 -> tuned 1.571",
                          "offset [N s/m]: paper 20 -> tuned 20", "phase [rad]: paper 0 -> tuned 0"]
     assert lines[4].startswith("J [-]") and lines[5].endswith("1/s)")

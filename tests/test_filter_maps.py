@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax._filter_maps import _step_for
+from udejax import _testing as H
 
 WALL = 0.85  # [m]
 T_FINAL = 1.2  # [s]
@@ -226,11 +226,11 @@ def test_map_saves_and_loads(small_map, tmp_path):
 
 def test_map_step_is_refined_for_the_fastest_mode():
     s = u.paper_scenario(t_final=1.2)
-    assert _step_for(s, np.array([1e-3, 2e-4])) == (1e-4, 10)
-    dt, stride = _step_for(s, np.array([5e-5]))  # 0.8 × 5e-5 = 4e-5: dt / 3
+    assert H.step_for(s, np.array([1e-3, 2e-4])) == (1e-4, 10)
+    dt, stride = H.step_for(s, np.array([5e-5]))  # 0.8 × 5e-5 = 4e-5: dt / 3
     assert dt == pytest.approx(1e-4 / 3) and stride == 30
     with pytest.raises(ValueError, match="narrow the grid"):
-        _step_for(s, np.array([1e-7]))
+        H.step_for(s, np.array([1e-7]))
 
 
 def test_map_rejects_bad_axes_and_values(base):

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import udejax as u
+from udejax import _testing as H
 
 FREQS = [0.05j, 0.7j, 3.0 + 4.0j, 40.0j, 900.0j, 2e4j]
 TAU_D = 1e-3
@@ -117,7 +118,6 @@ def _random_polynomial(rng, n):
 
 
 def test_routh_hurwitz_agrees_with_the_roots():
-    from udejax._filters import characteristic_polynomial, is_hurwitz
 
     rng = np.random.default_rng(0)
     seen = set()
@@ -126,13 +126,13 @@ def test_routh_hurwitz_agrees_with_the_roots():
             p = _random_polynomial(rng, n)
             want = bool(np.roots(p).real.max() < 0)
             seen.add(want)
-            assert bool(jax.jit(is_hurwitz)(jnp.asarray(p))) == want, p
+            assert bool(jax.jit(H.is_hurwitz)(jnp.asarray(p))) == want, p
     assert seen == {True, False}
     # Marginal: roots on the imaginary axis are not Hurwitz.
-    assert not bool(is_hurwitz(jnp.array([1.0, 0.0, 1.0])))
-    assert not bool(is_hurwitz(jnp.array([1.0, 1.0, 4.0, 4.0])))  # (s + 1)(s² + 4)
+    assert not bool(H.is_hurwitz(jnp.array([1.0, 0.0, 1.0])))
+    assert not bool(H.is_hurwitz(jnp.array([1.0, 1.0, 4.0, 4.0])))  # (s + 1)(s² + 4)
     A = rng.normal(size=(4, 4))
-    np.testing.assert_allclose(characteristic_polynomial(jnp.asarray(A)), np.poly(A), rtol=1e-12)
+    np.testing.assert_allclose(H.characteristic_polynomial(jnp.asarray(A)), np.poly(A), rtol=1e-12)
 
 
 def test_realization_vmaps_and_differentiates_over_filter_constant():

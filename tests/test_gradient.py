@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import udejax as u
+from udejax import _testing as H
 
 BASE = u.paper_scenario(t_final=2.0)  # through first contact at t = 1.59 s
 
@@ -24,18 +25,17 @@ def cost(traj):
 
 @pytest.mark.slow
 def test_forward_gradient_matches_jacfwd_and_finite_differences_and_compiles_once():
-    from udejax import _gradient
 
     p = jnp.array([10.0, np.pi / 2, 0.5, np.pi / 2])
     p2 = jnp.array([7.0, 2.0, 0.3, 1.0])
     direct = jax.jit(lambda q: cost(u.simulate(make(q))))
     ref = jax.jit(jax.jacfwd(lambda q: cost(u.simulate(make(q)))))
     value, grad = u.forward_gradient(make, cost, p)
-    traced, compiled = len(TRACES), _gradient._forward_gradient._cache_size()
+    traced, compiled = len(TRACES), H.compiled_forward_gradient._cache_size()
     # A new point, given as a NumPy array: the same compilation, not a new one.
     value2, grad2 = u.forward_gradient(make, cost, np.asarray(p2))
     assert len(TRACES) == traced, "forward_gradient traced make_scenario again for new values"
-    assert _gradient._forward_gradient._cache_size() == compiled
+    assert H.compiled_forward_gradient._cache_size() == compiled
     for q, v, g in ((p, value, grad), (p2, value2, grad2)):
         # forward_gradient rolls out a batch: a block that one tangent member
         # takes across a contact switch is redone for all, which moves the

@@ -1,8 +1,8 @@
-"""The fast path (_kernel, batch-last sweeps, sharding) against the reference path.
+"""The fast path (the scalar kernel, batch-last sweeps, sharding) against the reference path.
 
-``_simulate._reference_rollout`` integrates ``closed_loop``: the loop as
+``H.reference_rollout`` integrates ``closed_loop``: the loop as
 _controller and _plant state it, in vectors and matrices. Every rollout the
-user gets goes through ``_kernel`` instead; these tests hold the two together.
+user gets goes through the scalar kernel instead; these tests hold the two together.
 """
 
 import json
@@ -17,9 +17,7 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax import _kernel, _loop, _simulate, _sweep
-
-_reference = jax.jit(_simulate._reference_rollout)
+from udejax import _testing as H
 
 SCENARIOS = {
     # Through first contact (t = 1.59 s) and 0.4 s of sliding on the wall.
@@ -51,7 +49,7 @@ SCENARIOS = {
                                   for n in sorted(SCENARIOS)])
 def test_fast_path_matches_reference_path(name):
     s = u.paper_scenario(**SCENARIOS[name])
-    fast, ref = u.simulate(s), _reference(s)
+    fast, ref = u.simulate(s), H.compiled_reference_rollout(s)
     assert not bool(fast.diverged) and not bool(ref.diverged)
     assert np.abs(np.asarray(fast.x - ref.x)).max() < 1e-9  # the bar the fast path is held to
     for field in ("q", "qdot", "xdot", "z", "xd", "e"):
@@ -69,20 +67,15 @@ def test_fast_path_matches_reference_path(name):
                          ids=["table1", "payload_friction"])
 def test_rhs_matches_closed_loop_at_random_states(arm):
     s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm)
-    blocks = _loop.controller_blocks(s)
-    k = _kernel.constants(s.arm, s.wall, _loop.axis_pair(s.Mx0, False), blocks)
-    time_terms, layout, _ = _simulate._time_terms_fn(s)
+    blocks = u.controller.controller_blocks(s)
     rng = np.random.default_rng(0)
     n = blocks.A.shape[0]
     for _ in range(20):
         t = rng.uniform(0, 16)
         y = u.controller.State(jnp.asarray(rng.uniform(-2, 2, 2)), jnp.asarray(rng.normal(size=2)),
                     jnp.asarray(rng.normal(size=(2, n))))
-        want, out = _loop.closed_loop(s, blocks, t, y)
-        packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
-        terms = _simulate._rows(layout, *(None if g is None else g[0]
-                                          for g in time_terms(jnp.array([t]))))
-        got, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, packed, _kernel.sincos(packed))
+        want, out = u.controller.closed_loop(s, blocks, t, y)
+        got, (x, xdot, f, F, tau) = H.kernel_rhs(s, t, y)
         np.testing.assert_allclose(got[2:4], want.qdot, rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(got[4:], np.asarray(want.z).reshape(-1), rtol=1e-12, atol=1e-9)
         np.testing.assert_allclose(F, out["F"], rtol=1e-12, atol=1e-9)
@@ -94,20 +87,15 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
     model = u.table1_arm(m2=1.1, l2=0.78, I1=0.4, friction=(0.05, 0.3))  # wrong in every way
     s = u.paper_scenario(controller="computed_torque", arm=arm, model=model,
                          wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3])
-    blocks = _loop.controller_blocks(s)
+    blocks = u.controller.controller_blocks(s)
     assert blocks.A.shape == (0, 0)
-    k = _kernel.constants(s.arm, s.wall, _loop.axis_pair(s.Mx0, False), blocks, s.model)
-    time_terms, layout, _ = _simulate._time_terms_fn(s)
     rng = np.random.default_rng(2)
     for _ in range(20):
         t = rng.uniform(0, 16)
         q = jnp.asarray([rng.uniform(-2, 2), rng.uniform(0.3, 2.8) * rng.choice([-1, 1])])
         y = u.controller.State(q, jnp.asarray(rng.normal(size=2)), jnp.zeros((2, 0)))
-        want, out = _loop.closed_loop(s, blocks, t, y)
-        packed = jnp.concatenate([y.q, y.qdot])
-        terms = _simulate._rows(layout, *(None if g is None else g[0]
-                                          for g in time_terms(jnp.array([t]))))
-        got, (x, xdot, f, F, tau) = _kernel.rhs(k, terms, packed, _kernel.sincos(packed))
+        want, out = u.controller.closed_loop(s, blocks, t, y)
+        got, (x, xdot, f, F, tau) = H.kernel_rhs(s, t, y)
         scale = max(1.0, float(np.abs(np.asarray(out["F"])).max()))
         np.testing.assert_allclose(F, out["F"], rtol=0, atol=1e-12 * scale)
         np.testing.assert_allclose(got[2:4], want.qdot, rtol=1e-11, atol=1e-11 * scale)
@@ -116,9 +104,9 @@ def test_computed_torque_rhs_matches_closed_loop_at_random_states():
 def test_shifted_sincos_is_exact_to_rounding_within_the_step_limit():
     rng = np.random.default_rng(1)
     q = jnp.asarray(rng.uniform(-10, 10, (2, 1000)))
-    d = jnp.asarray(rng.uniform(-1, 1, (2, 1000)) * _kernel.MAX_STEP_ANGLE)
+    d = jnp.asarray(rng.uniform(-1, 1, (2, 1000)) * H.MAX_STEP_ANGLE)
     trig = (jnp.sin(q[0]), jnp.cos(q[0]), jnp.sin(q[1]), jnp.cos(q[1]))
-    got = _kernel._sincos_shift(trig, d[0], d[1])
+    got = H.sincos_shift(trig, d[0], d[1])
     want = (jnp.sin(q[0] + d[0]), jnp.cos(q[0] + d[0]), jnp.sin(q[1] + d[1]), jnp.cos(q[1] + d[1]))
     assert max(float(jnp.abs(g - w).max()) for g, w in zip(got, want)) < 2e-15
 
@@ -126,8 +114,8 @@ def test_shifted_sincos_is_exact_to_rounding_within_the_step_limit():
 def test_a_step_that_turns_a_joint_too_far_is_divergence():
     y = jnp.zeros((6, 3)).at[2].set(jnp.array([1.0, 99.0, 101.0]))
     # dt = 1e-3 s: the limit is MAX_STEP_ANGLE / dt = 100 rad/s, below MAX_JOINT_RATE.
-    np.testing.assert_array_equal(_loop.healthy(y, 1e-3), [True, True, False])
-    np.testing.assert_array_equal(_loop.healthy(y, 1e-4), [True, True, True])
+    np.testing.assert_array_equal(H.healthy(y, 1e-3), [True, True, False])
+    np.testing.assert_array_equal(H.healthy(y, 1e-4), [True, True, True])
 
 
 def test_sweep_shares_what_members_agree_on():
@@ -137,8 +125,7 @@ def test_sweep_shares_what_members_agree_on():
     assert batched.Kd.offset and not batched.Kd.amplitude and not batched.arm.m1
     assert batch.Kd.offset.shape == (3,) and batch.arm.m1.shape == ()
     # With shared time terms, the reference is one (n_t, 6) array for all.
-    time_terms, layout, _ = _simulate._time_terms_fn(batch, batched)
-    shared, per_member = time_terms(jnp.linspace(0.0, 0.1, 5))
+    shared, per_member = H.time_term_arrays(batch, batched, jnp.linspace(0.0, 0.1, 5))
     assert shared.shape == (5, 12) and per_member.shape == (5, 2, 3)
 
 
@@ -158,7 +145,7 @@ def test_batch_members_match_single_rollouts():
         for field in ("x", "q", "t"):
             np.testing.assert_allclose(getattr(traj, field)[i], getattr(one, field),
                                        rtol=1e-12, atol=1e-11, err_msg=f"{field}, member {i}")
-        # The batch computes in another order (see _kernel.rk4_step's split),
+        # The batch computes in another order (see the kernel's split RK4 step),
         # and the filter's 1/T gain lifts rounding in the forces to ~1e-10.
         for field in ("F", "f", "z"):
             a, b = np.asarray(getattr(traj, field)[i]), np.asarray(getattr(one, field))
@@ -247,15 +234,15 @@ def test_stacked_batch_still_vmaps_simulate():
     vm = jax.vmap(u.simulate)(u.stack_scenarios(scs))
     sw = u.simulate_batch(scs)
     np.testing.assert_allclose(vm.x, sw.x, atol=1e-12)
-    assert _sweep.BATCH_AXIS == "batch"
+    assert u.batch.BATCH_AXIS == "batch"
 
 
 def test_sin_cos_matches_jax_to_rounding():
     x = jnp.concatenate([jnp.linspace(-100.0, 100.0, 200001),
                          jnp.array([0.0, np.pi / 4, np.pi / 2, np.pi, -np.pi / 2, 1e4])])
-    s, c = _kernel._sin_cos(x)
+    s, c = H.sin_cos(x)
     assert float(jnp.abs(s - jnp.sin(x)).max()) < 3e-15
     assert float(jnp.abs(c - jnp.cos(x)).max()) < 3e-15
-    s32, c32 = _kernel._sin_cos(x[:2001].astype(jnp.float32))
+    s32, c32 = H.sin_cos(x[:2001].astype(jnp.float32))
     assert s32.dtype == jnp.float32
     assert float(jnp.abs(s32 - jnp.sin(x[:2001].astype(jnp.float32))).max()) < 1e-5

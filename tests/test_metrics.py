@@ -131,7 +131,7 @@ def test_every_metric_on_a_batch_equals_it_member_by_member(wrap):
     members = [_member(i) for i in range(6)]
     batch = wrap(**_stack(members, (2, 3))) if wrap is SimpleNamespace else wrap(_stack(members, (2, 3)))
     singles = [wrap(**m) if wrap is SimpleNamespace else wrap(m) for m in members]
-    public = {name for name in dir(u._metrics) if getattr(getattr(u._metrics, name), "__wrapped__", None)}
+    public = {name for name in dir(u.metrics) if getattr(getattr(u.metrics, name), "__wrapped__", None)}
     assert public == {name for name, _ in METRICS}  # a new metric gets a case here
     for name, args in METRICS:
         metric = getattr(u.metrics, name)

@@ -52,8 +52,8 @@ OLD_NAMESPACE = {
     "_scenario": "Scenario check_scenario paper_scenario CONTROLLERS",
     "_schedules": "Constant FromFunction Sampled Schedule Sinusoid constant derivatives from_function "
                   "sampled sinusoid",
-    "_loop": "MAX_JOINT_RATE State Trajectory closed_loop controller_blocks initial_state",
-    "_simulate": "check_step_size simulate",
+    "_engine": "MAX_JOINT_RATE State Trajectory check_step_size closed_loop controller_blocks initial_state",
+    "_simulate": "simulate",
     "_stability": "StabilityReport WorstPoint alpha_interval check_stability stability_penalty "
                   "stability_times",
     "_sweep": "simulate_batch stack_scenarios unstack BATCH_AXIS default_mesh run_batch share_scenarios",
@@ -235,20 +235,28 @@ def test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it():
 
 def _package_imports():
     """``{module: [(imported module, names, at top level?)]}`` for udejax's own
-    relative imports, read from the source."""
+    relative imports, read from the source; modules are named by their
+    dotted path below ``udejax`` (``_engine.fast``; ``_engine`` for its
+    ``__init__``)."""
     import ast
 
     out = {}
-    for path in sorted((ROOT / "udejax").glob("*.py")):
+    for path in sorted((ROOT / "udejax").rglob("*.py")):
+        parts = list(path.relative_to(ROOT / "udejax").with_suffix("").parts)
+        package = parts[:-1]
+        name = ".".join(package if parts[-1] == "__init__" else parts) or "__init__"
         tree = ast.parse(path.read_text())
         top = {id(node) for node in tree.body}
         rows = []
         for node in ast.walk(tree):
-            if isinstance(node, ast.ImportFrom) and node.level == 1:
+            if isinstance(node, ast.ImportFrom) and node.level >= 1:
+                base = package[: len(package) - (node.level - 1)]
                 names = [a.name for a in node.names]
-                targets = [node.module] if node.module else names
-                rows.extend((t, names if node.module else [], id(node) in top) for t in targets)
-        out[path.stem] = rows
+                if node.module:
+                    rows.append((".".join(base + [node.module]), names, id(node) in top))
+                else:  # from . import a, b: the modules themselves
+                    rows.extend((".".join(base + [n]), [], id(node) in top) for n in names)
+        out[name] = rows
     return out
 
 
@@ -273,4 +281,27 @@ def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_name
 
     for m in sorted(graph):
         visit(m, [])
-    assert "_simulate" in graph["_sweep"] and "_loop" in graph["_sampled"]  # the scan saw real edges
+    assert "_engine" in graph["_sweep"] and "_engine.loop" in graph["_engine.sampled"]  # real edges
+    # Outside the engine, only the test-only hook looks past its front.
+    inside = [(m, t) for m, targets in graph.items() for t in targets
+              if t.startswith("_engine.") and not m.startswith("_engine") and m != "_testing"]
+    assert inside == [], f"modules that import the engine's insides: {inside}"
+
+
+def test_tests_and_benchmarks_reach_internals_only_through_the_test_hook():
+    import re
+
+    private = re.compile(r"(?:from udejax(?:\.(_\w+))?[\w.]* import ([^\n]+)|udejax\.(_\w+))")
+    found = []
+    for folder in ("tests", "benchmarks", "examples", "tuning"):
+        for path in sorted((ROOT / folder).glob("*.py")):
+            for line in path.read_text().splitlines():
+                code = line.split("#")[0]
+                for m in private.finditer(code):
+                    module = m.group(1) or m.group(3)
+                    names = [n.strip().split(" ")[0] for n in (m.group(2) or "").strip("()").split(",")]
+                    if module is None:
+                        module = next((n for n in names if n.startswith("_")), None)
+                    if module is not None and module != "_testing":
+                        found.append((path.name, line.strip()))
+    assert found == [], f"internals reached past udejax._testing: {found}"

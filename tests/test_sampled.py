@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax import _sampled
+from udejax import _testing as H
 
 # In contact from t ≈ 0.46 s, so the comparisons include the wall.
 BASE = u.paper_scenario(wall=u.paper_wall(position=0.85), t_final=0.6)
@@ -19,7 +19,7 @@ def test_zoh_discretisation_is_exact_for_a_held_input():
     """Φ, Γ against a fine RK4 integration of ż = A z + B u over one period."""
     blocks = u.controller.ude_blocks(u.butterworth(0.01))
     period = 1e-3
-    phi, gamma = _sampled.zoh(blocks, period)
+    phi, gamma = H.zoh(blocks, period)
     A, B = np.asarray(blocks.A), np.asarray(blocks.B)
     z0, uu = np.array([0.3, -0.2, 0.1])[: A.shape[0]], np.array([1.5, -0.7])
     f = lambda z: A @ z + B @ uu  # noqa: E731

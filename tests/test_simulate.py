@@ -10,6 +10,7 @@ import pytest
 from impedance import impedance_residual
 
 import udejax as u
+from udejax import _testing as H
 
 
 @pytest.fixture(scope="module")
@@ -147,16 +148,14 @@ def test_vmap_matches_a_python_loop():
     assert np.abs(np.asarray(batched[0] - batched[2])).max() > 1e-3  # members differ
 
 
-def test_a_batch_of_several_chunks_matches_its_members(monkeypatch):
+def test_a_batch_of_several_chunks_matches_its_members():
     # Chunks of 2 for five members: three chunks, the last padded with a
     # repeat of member 4, which must not show in the result.
-    from udejax import _simulate
-
-    monkeypatch.setattr(_simulate, "BATCH_CHUNK", 2)
     base = u.paper_scenario(t_final=0.3)
     offsets = jnp.array([12.0, 15.0, 20.0, 30.0, 40.0])
     run = lambda k: u.simulate(base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)))  # noqa: E731
-    batched = jax.jit(jax.vmap(run))(offsets)
+    with H.batch_chunk(2):
+        batched = jax.jit(jax.vmap(run))(offsets)
     assert batched.x.shape[0] == 5 and batched.diverged.shape == (5,)
     for i in range(5):
         np.testing.assert_allclose(batched.x[i], run(float(offsets[i])).x, atol=1e-12)
@@ -191,7 +190,6 @@ def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
     """With more than FORWARD_COLUMNS perturbed scalars (here the whole arm
     and wall, 15, and the circle's 4), the rule returns the scan's jvp,
     which jax.grad transposes into reverse mode: it must match differences."""
-    from udejax import _simulate
 
     base = u.paper_scenario(t_final=0.3, x0=jnp.array([1.1, 1.0]))
     leaves = (base.arm, base.wall, base.reference)
@@ -200,7 +198,7 @@ def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
         return u.simulate(base.replace(arm=arm, wall=wall, reference=reference)).x[-1]
 
     k = sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves))
-    assert k > _simulate.FORWARD_COLUMNS
+    assert k > H.FORWARD_COLUMNS
     direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)  # relative: zeros stay zero
     _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
     h = 1e-6
@@ -289,10 +287,9 @@ def test_one_diverging_member_does_not_sink_a_batch():
 
 
 def test_second_call_does_not_recompile():
-    from udejax import _simulate
 
     s = u.paper_scenario(t_final=0.5)
     u.simulate(s)
-    size = _simulate._rollout_jit._cache_size()
+    size = H.compiled_rollout._cache_size()
     u.simulate(s.replace(Kd=u.sinusoid(5.0, 1.0, 12.0), wall=s.wall.replace(stiffness=500.0)))
-    assert _simulate._rollout_jit._cache_size() == size
+    assert H.compiled_rollout._cache_size() == size

@@ -22,15 +22,15 @@ import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 from jax.test_util import check_grads  # noqa: E402
 
-from udejax._pytree import pytree_dataclass  # noqa: E402
-from udejax._schedules import Schedule, constant, from_function, sinusoid  # noqa: E402
-from udejax._stability import (  # noqa: E402
+from udejax import _testing as H  # noqa: E402
+from udejax.analysis import (  # noqa: E402
     StabilityReport,
     alpha_interval,
     check_stability,
     stability_penalty,
     stability_times,
 )
+from udejax.schedules import Schedule, constant, from_function, sinusoid  # noqa: E402
 
 W = np.pi / 2  # the paper's frequency, rad/s
 T_FINAL = 16.0  # the paper's horizon, s
@@ -405,7 +405,7 @@ def test_penalty_gradient_matches_finite_differences():
     assert float(dw) == pytest.approx(float(fd_w), rel=1e-5)
 
 
-@pytree_dataclass
+@H.pytree_dataclass
 class _TimesIdentity(Schedule):
     """s(t) I for a scalar schedule s: a full matrix with a repeated eigenvalue."""
 

@@ -1,4 +1,4 @@
-"""Schedule tuning (udejax._tuning): gradients, descent, resume, constraints, flags.
+"""Schedule tuning (udejax.tune): gradients, descent, resume, constraints, flags.
 
 Every rollout here is 1.8 s (the first contact is at 1.59 s, so both cost
 terms are live) with 2 starts, so one compiled program serves every test.
@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax import _tuning as T
+from udejax import _testing as H
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "tuning"))
 import _cli  # noqa: E402  (the scripts' shared command line)
 
-PROBLEM = T.TuningProblem(target="Kd", horizon=1.8)
+PROBLEM = u.tune.TuningProblem(target="Kd", horizon=1.8)
 STARTS = 2
 
 
@@ -27,9 +27,9 @@ def runs(tmp_path_factory):
     """A 4-iteration run straight through, and the same run stopped after 2 and resumed."""
     a = str(tmp_path_factory.mktemp("straight"))
     b = str(tmp_path_factory.mktemp("resumed"))
-    straight = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=a, progress=False)
-    first = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=b, stop_after=2, progress=False)
-    resumed = T.tune_schedule(PROBLEM, steps=4, starts=STARTS, resume=b, progress=False)
+    straight = u.tune.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=a, progress=False)
+    first = u.tune.tune_schedule(PROBLEM, steps=4, starts=STARTS, out=b, stop_after=2, progress=False)
+    resumed = u.tune.tune_schedule(PROBLEM, steps=4, starts=STARTS, resume=b, progress=False)
     return dict(straight=straight, first=first, resumed=resumed, dir_a=a, dir_b=b)
 
 
@@ -37,15 +37,15 @@ def runs(tmp_path_factory):
 def test_gradient_matches_finite_differences():
     # α = 0.2 1/s is below the paper's alpha_min (0.43), so the Theorem 1
     # penalty is active too and all three terms enter the gradient.
-    theta = T.initial_theta(PROBLEM).at[4].set(np.log(0.2))
-    j, g, terms = T._batched_cost_and_grad(jnp.stack([theta] * STARTS), PROBLEM, "forward")
+    theta = H.initial_theta(PROBLEM).at[4].set(np.log(0.2))
+    j, g, terms = H.batched_cost_and_grad(jnp.stack([theta] * STARTS), PROBLEM, "forward")
     assert float(terms["stab"][0]) > 0 and float(terms["force"][0]) > 0
     # h = 1e-5: at 1e-4 the central difference of the peak force picks up the
     # ripple of RK4 stepping through the wall's kink (0.8 % off in ω); at 1e-5
     # and 1e-6 it agrees with forward mode to 1e-6.
     for i, h in ((0, 1e-5), (1, 1e-5), (4, 1e-5)):
         pair = jnp.stack([theta.at[i].add(h), theta.at[i].add(-h)])
-        jp, jm = np.asarray(T._batched_cost_and_grad(pair, PROBLEM, "forward")[0])
+        jp, jm = np.asarray(H.batched_cost_and_grad(pair, PROBLEM, "forward")[0])
         fd = (jp - jm) / (2 * h)
         assert abs(float(g[0, i]) - fd) <= 1e-4 * abs(fd) + 1e-7, (i, float(g[0, i]), fd)
     # Untuned entries (offset, phase) get no gradient.
@@ -60,11 +60,11 @@ def test_steps_lower_cost_from_paper_schedule(runs):
     # The run's cost comes from a batch of starts, this one from a single
     # rollout: a block that one start takes across a contact switch is
     # redone for the whole batch, which moves the last digits only.
-    assert r.initial_cost == pytest.approx(T.cost(T.initial_theta(PROBLEM), PROBLEM), rel=1e-10)
+    assert r.initial_cost == pytest.approx(H.cost(H.initial_theta(PROBLEM), PROBLEM), rel=1e-10)
     assert r.final_cost < 0.97 * r.initial_cost
     # The reported final cost is the cost of the reported parameters.
-    theta = T.encode(r.schedule(), r.alpha)
-    assert T.cost(theta, PROBLEM) == pytest.approx(r.final_cost, rel=1e-9)
+    theta = H.encode(r.schedule(), r.alpha)
+    assert H.cost(theta, PROBLEM) == pytest.approx(r.final_cost, rel=1e-9)
     assert r.iterations == 4 and r.rollouts == 4 * STARTS
 
 
@@ -77,14 +77,14 @@ def test_resume_continues_where_it_left_off(runs):
     assert resumed.params == pytest.approx(straight.params, rel=1e-9)
     # Resuming with other settings is refused.
     with pytest.raises(ValueError, match="different run"):
-        T.tune_schedule(PROBLEM, steps=5, starts=STARTS, resume=runs["dir_b"], progress=False)
+        u.tune.tune_schedule(PROBLEM, steps=5, starts=STARTS, resume=runs["dir_b"], progress=False)
 
 
 def test_parameters_satisfy_constraints_by_construction(runs):
     rng = np.random.default_rng(0)
     thetas = rng.normal(scale=8.0, size=(2000, 5))
     for theta in thetas:
-        s, alpha = T.decode(jnp.asarray(theta))
+        s, alpha = H.decode(jnp.asarray(theta))
         a, w, b = float(s.amplitude), float(s.frequency), float(s.offset)
         assert b > abs(a) > 0 and w > 0 and float(alpha) > 0
     for key in ("straight", "resumed"):
@@ -103,7 +103,7 @@ def test_certificate_in_result_json_matches_fresh_check(runs):
     assert saved["stability"]["feasible"] is bool(fresh.feasible) is True
     for k in ("alpha_min", "alpha_max", "margin"):
         assert saved["stability"][k] == pytest.approx(getattr(fresh, k), rel=1e-9)
-    assert T.TuningResult.load(os.path.join(runs["dir_a"], "result.json")) == runs["straight"]
+    assert u.tune.TuningResult.load(os.path.join(runs["dir_a"], "result.json")) == runs["straight"]
 
 
 @pytest.mark.parametrize("argv, flag", [
@@ -122,29 +122,29 @@ def test_bad_flags_name_the_flag(argv, flag, capsys):
 
 def test_bad_api_arguments_raise_value_error():
     with pytest.raises(ValueError, match="horizon"):
-        T.TuningProblem(horizon=0.0)
+        u.tune.TuningProblem(horizon=0.0)
     with pytest.raises(ValueError, match="unknown parameter 'stiffness'"):
-        T.TuningProblem(tune=("stiffness",))
+        u.tune.TuningProblem(tune=("stiffness",))
     with pytest.raises(ValueError, match="weights.force"):
-        T.TuningProblem(weights=T.TuningWeights(force=-1.0))
+        u.tune.TuningProblem(weights=u.tune.TuningWeights(force=-1.0))
     with pytest.raises(ValueError, match="target"):
-        T.TuningProblem(target="Md")
+        u.tune.TuningProblem(target="Md")
 
 
 def test_frequency_step_shrinks_with_the_horizon():
     """One log-ω step shifts the phase by about ω·t·δ at time t, so the step is
     scaled by 4 s / horizon beyond 4 s (and left alone below)."""
-    assert T.frequency_step_scale(2.0) == 1.0
-    assert T.frequency_step_scale(16.0) == pytest.approx(0.25)
+    assert H.frequency_step_scale(2.0) == 1.0
+    assert H.frequency_step_scale(16.0) == pytest.approx(0.25)
 
 
 def test_progress_line_counts_and_leaves_out_unknown_terms(capsys):
-    bar = T._Progress(81, True, unit="rollouts")
+    bar = H.Progress(81, True, unit="rollouts")
     bar.update(8, 1.5, None, 1.4)
     line = capsys.readouterr().err
     assert "rollouts 8/81" in line and "J=1.5" in line and "best 1.4" in line
     assert "nan" not in line and "track" not in line
-    T._Progress(20, True).update(3, 2.0, dict(track=1e-7, force=0.5, stab=0.0), 1.9)
+    H.Progress(20, True).update(3, 2.0, dict(track=1e-7, force=0.5, stab=0.0), 1.9)
     line = capsys.readouterr().err
     assert "it 3/20" in line and "track 1e-07 force 0.5 stab 0" in line
 

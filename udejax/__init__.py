@@ -41,6 +41,7 @@ from . import (
     tune as tune,
 )
 from ._cases import Case as Case, section_iv_cases as section_iv_cases
+from ._engine import Trajectory as Trajectory, check_step_size as check_step_size
 from ._filters import (
     Filter as Filter,
     butterworth as butterworth,
@@ -49,7 +50,6 @@ from ._filters import (
     rational as rational,
 )
 from ._gradient import forward_gradient as forward_gradient
-from ._loop import Trajectory as Trajectory
 from ._metrics import (
     noncontact_rms_error as noncontact_rms_error,
     peak_contact_force as peak_contact_force,
@@ -70,7 +70,7 @@ from ._schedules import (
     sampled as sampled,
     sinusoid as sinusoid,
 )
-from ._simulate import check_step_size as check_step_size, simulate as simulate
+from ._simulate import simulate as simulate
 from ._stability import (
     StabilityReport as StabilityReport,
     check_stability as check_stability,

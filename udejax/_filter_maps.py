@@ -265,7 +265,7 @@ def map_scenarios(base: Scenario, x_name: str, x_values, y_name: str, y_values) 
             for y in np.asarray(y_values, float) for x in np.asarray(x_values, float)]
 
 
-def _step_for(base: Scenario, max_step: np.ndarray) -> tuple[float, int]:
+def step_for(base: Scenario, max_step: np.ndarray) -> tuple[float, int]:
     """``(dt, record_every)``: base.dt, or base.dt / k for the smallest whole k
     that keeps every member's step within its RK4 limit."""
     limit = _STEP_SAFETY * float(np.min(max_step))
@@ -303,7 +303,7 @@ def filter_map(base: Scenario, x_name: str, x_values, y_name: str, y_values,
 
     lin = jax.tree_util.tree_map(grid, _stability_batch(stacked, jnp.asarray(times)))
     if dt is None:
-        dt, stride = _step_for(base, lin.max_step)
+        dt, stride = step_for(base, lin.max_step)
     else:
         dt, stride = float(dt), base.record_every
     if dt != base.dt:

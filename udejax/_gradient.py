@@ -1,10 +1,10 @@
 """Forward-mode gradients of a rollout cost, with the directions as a batch.
 
 ``forward_gradient`` rolls out k copies of the scenario as one batch
-(``_simulate.rollout_batch``, batch last) and seeds member j with the j-th
+(``_engine.rollout_batch``, batch last) and seeds member j with the j-th
 unit direction: the primal and all k tangents then share the step's
 kernels. ``jax.grad`` and ``jax.jacfwd`` through ``simulate`` now do the
-same inside the rollout's jvp rule (``_simulate.rollout``), so the two give
+same inside the rollout's jvp rule (``_engine.rollout``), so the two give
 the same gradient at about the same cost; ``forward_gradient`` remains for
 costs with auxiliary outputs and for callers who want the mode spelled out.
 ``benchmarks/run.py`` measures both against one rollout.
@@ -24,7 +24,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ._simulate import rollout_batch
+from ._engine import rollout_batch
 
 
 def forward_gradient(make_scenario: Callable, cost: Callable, params, has_aux: bool = False):
@@ -45,14 +45,14 @@ def forward_gradient(make_scenario: Callable, cost: Callable, params, has_aux: b
     params = jnp.asarray(params)
     if params.ndim != 1:
         raise ValueError(f"forward_gradient: params must be a vector (k,), got shape {params.shape}")
-    return _forward_gradient(make_scenario, cost, has_aux, params)
+    return compiled_forward_gradient(make_scenario, cost, has_aux, params)
 
 
 # The functions are static (hashed by identity), the point is traced: a new
 # point of the same shape reuses the compilation. Under an outer jit or vmap
 # this inner jit is traced inline.
 @functools.partial(jax.jit, static_argnums=(0, 1, 2))
-def _forward_gradient(make_scenario, cost, has_aux, params):
+def compiled_forward_gradient(make_scenario, cost, has_aux, params):
     k = params.shape[0]
     template = jax.eval_shape(make_scenario, params)
     batched = jax.tree_util.tree_map(lambda _: True, template)

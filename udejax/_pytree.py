@@ -73,7 +73,35 @@ def as_float(value):
     Python numbers and integer arrays become the default float (float64 once
     x64 is on); floating arrays, tracers included, keep their dtype, so a
     float32 scenario stays float32.
+
+    A Python number, or a tuple or list of them, gives the same (immutable)
+    array object each time it recurs: scenarios built member by member then share every leaf they did
+    not change, and a batch sees that by identity instead of comparing 1024
+    copies of each default.
     """
+    if type(value) in (int, float):
+        number = (type(value), value)  # 1 and 1.0 apart
+    elif type(value) in (tuple, list) and all(type(v) in (int, float) for v in value):
+        number = (type(value), tuple((type(v), v) for v in value))
+    else:
+        return _as_float(value)
+    key = (number, jax.config.jax_enable_x64)
+    arr = _NUMBERS.get(key)
+    if arr is None:
+        arr = _as_float(value)
+        # Under jit the array is a tracer, which must not outlive its trace.
+        if not isinstance(arr, jax.core.Tracer) and len(_NUMBERS) < _MAX_NUMBERS:
+            _NUMBERS[key] = arr
+    return arr
+
+
+# as_float's arrays for Python numbers and their tuples and lists, by
+# (type and value, x64).
+_NUMBERS: dict = {}
+_MAX_NUMBERS = 4096
+
+
+def _as_float(value):
     arr = jnp.asarray(value)
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         arr = arr.astype(jnp.result_type(float))

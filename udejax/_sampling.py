@@ -2,7 +2,7 @@
 
 ``Scenario.sampling`` holds a ``Sampling`` (``sampled_control(...)``), or
 None for the paper's continuous controller; what the settings mean is
-described in _sampled.py, which runs the rollout. They live apart from it so
+described with the sampled-data rollout (``_engine.sampled``). They live apart from it so
 that the scenario can hold and check them without importing a rollout.
 """
 

@@ -45,7 +45,7 @@ class Scenario:
         default, without payload or friction); unused by the UDE.
       sampling: None for continuous-time control (the default), or a
         ``Sampling`` (``udejax.controller.sampled_control(...)``): controller rate with ZOH,
-        measurement noise and delay, torque saturation (_sampled.py).
+        measurement noise and delay, torque saturation (the engine's sampled-data rollout).
       feedback: "full" for (16) or "output" for (17) (static).
       controller: "ude" (the paper's law) or "computed_torque" (the
         model-based baseline, full state only) (static).
@@ -138,7 +138,9 @@ class Scenario:
         """
         def cast(leaf):
             leaf = jnp.asarray(leaf)
-            return leaf.astype(dtype) if jnp.issubdtype(leaf.dtype, jnp.floating) else leaf
+            if not jnp.issubdtype(leaf.dtype, jnp.floating) or leaf.dtype == dtype:
+                return leaf  # the same object, so batches still see it shared
+            return leaf.astype(dtype)
 
         return jax.tree_util.tree_map(cast, self)
 

@@ -5,7 +5,7 @@ differ in. Differing leaves are stacked along a batch axis B; shared ones
 stay single, so that what depends on them alone (the arm's constants, the
 filter's realization, the reference) is computed once per step for the
 whole batch. The batch runs through the structure-of-arrays fast path of
-``_kernel`` and, given several devices, is split over them with
+``_engine`` and, given several devices, is split over them with
 ``jax.shard_map``.
 
 Every member is checked first, so a bad input still raises naming its field
@@ -24,9 +24,8 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ._loop import Trajectory
+from ._engine import Trajectory, first_step_size_failure, rollout_batch
 from ._scenario import Scenario, check_scenario, first_failing_member
-from ._simulate import first_step_size_failure, rollout_batch
 
 # The name of the mesh axis that a sweep's batch is split over.
 BATCH_AXIS = "batch"
@@ -78,11 +77,11 @@ def share_scenarios(scenarios) -> tuple[Scenario, Scenario]:
     where the members' values differ, and are scenario 0's where all members
     agree; ``batched`` is the same tree of bools (True: stacked).
     """
-    batch, batched, _ = _share(list(scenarios))
+    batch, batched, _ = share_with_kinds(list(scenarios))
     return batch, batched
 
 
-def _share(scenarios: list):
+def share_with_kinds(scenarios: list):
     """``share_scenarios``, and the first member of each distinct set of leaf
     dtypes (ascending): what the members' structure checks can still differ
     in, once their structure and shapes agree."""
@@ -94,14 +93,13 @@ def _share(scenarios: list):
         # those need no comparison.
         shared = all(v is column[0] for v in column[1:])
         if not shared:
-            arrays = [v if isinstance(v, jax.Array) else jnp.asarray(v) for v in column]
-            dtypes.append([v.dtype for v in arrays])
-            # One stack on the device and one copy back: a copy per member
-            # cost about 16 µs each, as did jnp.asarray of an array.
-            stacked = jnp.stack(arrays)
-            values = np.asarray(stacked)
-            shared = bool(np.all(values == values[:1]))
-        leaves.append(jnp.asarray(column[0]) if shared else stacked)
+            # One device_get for the column: it cost about a third of a
+            # copy per member (np.asarray) or of a stack on the device.
+            values = [np.asarray(v) for v in jax.device_get(list(column))]
+            dtypes.append([v.dtype for v in values])
+            host = np.stack(values)
+            shared = bool(np.all(host == host[:1]))
+        leaves.append(jnp.asarray(column[0]) if shared else jnp.asarray(host))
         flags.append(not shared)
     treedef = jax.tree_util.tree_structure(scenarios[0])
     kinds = {}
@@ -176,11 +174,11 @@ def run_batch(batch: Scenario, batched: Scenario, mesh: Mesh | None = None) -> T
     return jax.tree_util.tree_map(lambda v: v[:size], traj)
 
 
-def _check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> None:
+def check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> None:
     """``check_scenario`` and ``check_step_size`` for every member, raising
     what the lowest-index failing member alone raises, prefixed with its index.
 
-    ``kinds``: ``_share``'s members whose structure checks stand for the
+    ``kinds``: ``share_with_kinds``'s members whose structure checks stand for the
     rest. The checks run in the order that checking one member runs them:
     structure, values (``first_failing_member``), step size
     (``first_step_size_failure``), each only on the members below the
@@ -223,9 +221,9 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
     (``default_mesh()``). A single scenario is allowed (B = 1).
     """
     scenarios = list(scenarios)
-    batch, batched, kinds = _share(scenarios)
+    batch, batched, kinds = share_with_kinds(scenarios)
     if check:
-        _check_members(scenarios, batch, batched, kinds)
+        check_members(scenarios, batch, batched, kinds)
     if not any(jax.tree_util.tree_leaves(batched)):
         # Give the members a batch axis on a leaf every scenario has.
         batch = batch.replace(q0=jnp.broadcast_to(batch.q0, (len(scenarios),) + batch.q0.shape))

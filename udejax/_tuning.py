@@ -241,7 +241,7 @@ def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
-def _batched_cost_and_grad(thetas, problem, mode):
+def batched_cost_and_grad(thetas, problem, mode):
     return jax.vmap(lambda t: cost_and_grad(t, problem, mode))(thetas)
 
 
@@ -397,7 +397,7 @@ def certificate(problem: TuningProblem, schedule: Sinusoid) -> dict:
                 margin=float(r.margin))
 
 
-class _Progress:
+class Progress:
     """A one-line progress bar on stderr: count (``unit``: iterations, or a
     grid's rollouts), cost, its terms where known, best cost, elapsed time."""
 
@@ -475,14 +475,14 @@ def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, 
         os.makedirs(out, exist_ok=True)
 
     update = jax.jit(jax.vmap(opt.update))
-    bar = _Progress(steps, progress)
+    bar = Progress(steps, progress)
     t_start = time.perf_counter() - st["seconds"]
     thetas, opt_state = st["thetas"], st["opt_state"]
     it = st["iteration"]
     last = steps if stop_after is None else min(steps, it + stop_after)
     try:
         while it < last:
-            j, grad, terms = _batched_cost_and_grad(thetas, problem, gradient_mode)
+            j, grad, terms = batched_cost_and_grad(thetas, problem, gradient_mode)
             j_np = np.asarray(j)
             terms_np = {k: np.asarray(v) for k, v in terms.items()}
             if it == 0:
@@ -633,7 +633,7 @@ def grid_search(problem: TuningProblem, n: int, *, batch: int = 8, progress: boo
     alphas = np.log(np.logspace(0, 5, 25))
     t0 = time.perf_counter()
     best_j, best_k = math.inf, 0
-    bar = _Progress(len(pts), progress, unit="rollouts")
+    bar = Progress(len(pts), progress, unit="rollouts")
     for s in range(0, len(pts), batch):
         chunk = pts[s:s + batch]
         pad = np.concatenate([chunk, np.tile(chunk[-1:], (batch - len(chunk), 1))])
@@ -670,11 +670,11 @@ def measure_gradient_modes(problem: TuningProblem, starts: int = 1, repeats: int
     out, grads = {}, {}
     for mode in GRADIENT_MODES:
         t = time.perf_counter()
-        jax.block_until_ready(_batched_cost_and_grad(thetas, problem, mode))
+        jax.block_until_ready(batched_cost_and_grad(thetas, problem, mode))
         first = time.perf_counter() - t
         t = time.perf_counter()
         for _ in range(repeats):
-            r = jax.block_until_ready(_batched_cost_and_grad(thetas + 1e-9, problem, mode))
+            r = jax.block_until_ready(batched_cost_and_grad(thetas + 1e-9, problem, mode))
         run = (time.perf_counter() - t) / repeats
         grads[mode] = np.asarray(r[1])
         out[mode] = dict(compile_s=first - run, run_s=run)

@@ -11,8 +11,24 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._events import contact_mode
 from ._pytree import as_float, pytree_dataclass
+
+
+def in_contact(depth, push):
+    """The wall law's mode: ``depth`` δ > 0 [m] and ``push`` k_w δ + b_w δ̇ > 0 [N]."""
+    return (depth > 0) & (push > 0)
+
+
+def contact_mode(depth, push, mode=None):
+    """The mode a right-hand side uses: the law's (``in_contact``) for
+    ``mode`` None or -1, else the mode held (1 or True in contact, 0 out)."""
+    law = in_contact(depth, push)
+    return law if mode is None else jnp.where(mode < 0, law, mode > 0)
+
+
+def switching_value(depth, push):
+    """g = min(δ, k_w δ + b_w δ̇): contact iff g > 0; the root that is bracketed."""
+    return jnp.minimum(depth, push)
 
 
 @pytree_dataclass

@@ -8,6 +8,13 @@ The names here are re-exported from private modules; this module holds no logic.
 
 from ._baseline import computed_torque as computed_torque, impedance_acceleration as impedance_acceleration
 from ._controller import control as control, control_inputs as control_inputs, impedance as impedance
+from ._engine import (
+    MAX_JOINT_RATE as MAX_JOINT_RATE,
+    State as State,
+    closed_loop as closed_loop,
+    controller_blocks as controller_blocks,
+    initial_state as initial_state,
+)
 from ._filters import (
     Filter as Filter,
     StateSpace as StateSpace,
@@ -17,13 +24,6 @@ from ._filters import (
     rational as rational,
     realize as realize,
     ude_blocks as ude_blocks,
-)
-from ._loop import (
-    MAX_JOINT_RATE as MAX_JOINT_RATE,
-    State as State,
-    closed_loop as closed_loop,
-    controller_blocks as controller_blocks,
-    initial_state as initial_state,
 )
 from ._sampling import (
     Sampling as Sampling,

@@ -115,7 +115,7 @@ def plot_convergence(result, grid_cost: float | None = None):
 _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
 
 
-def _parameter_lines(result) -> list:
+def parameter_lines(result) -> list:
     """The before/after box: each schedule parameter and α with its unit, and J."""
 
     unit = _SCHEDULE_UNITS[result.target]
@@ -156,7 +156,7 @@ def plot_before_after(result):
     ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
     a = ax[1, 2]
     a.axis("off")
-    a.text(0.0, 0.9, "\n".join(_parameter_lines(result)), va="top", family="monospace", fontsize=9)
+    a.text(0.0, 0.9, "\n".join(parameter_lines(result)), va="top", family="monospace", fontsize=9)
     for a in ax.flat[:5]:
         a.grid(alpha=0.3)
         a.legend(fontsize=8)

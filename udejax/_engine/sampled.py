@@ -6,7 +6,7 @@ the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_samp
 - The controller samples the plant every ``period`` [s] (a whole number of
   plant steps dt) and holds its joint torque until the next sample
   (zero-order hold, ZOH). The plant and the wall are still integrated by RK4
-  at dt (``_kernel.plant_rk4_step``), so the wall's force stays continuous.
+  at dt (``kernel.plant_rk4_step``), so the wall's force stays continuous.
 - The UDE filter states are discretised by exact ZOH: with the block
   ż = A z + B u, y = C z + D u of ``ude_blocks``,
 
@@ -38,14 +38,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from . import _kernel
-from ._baseline import computed_torque
-from ._controller import control_inputs
-from ._loop import axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
-from ._plant import forward_kinematics, jacobian
-from ._reference import reference_derivatives
-from ._sampling import check_sampling_structure, samples_per
-from ._wall import contact_force
+from .._baseline import computed_torque
+from .._controller import control_inputs
+from .._plant import forward_kinematics, jacobian
+from .._reference import reference_derivatives
+from .._sampling import check_sampling_structure, samples_per
+from .._wall import contact_force
+from . import kernel
+from .loop import axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
 
 
 def zoh(blocks, period):
@@ -70,7 +70,7 @@ def rollout(s):
     delay = samples_per(smp.delay, smp.period)
     per_record = samples_per(s.record_every * s.dt, smp.period)
     n_records = samples_per(s.t_final, smp.period) // per_record
-    k = _kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
+    k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     phi, gamma = zoh(blocks, smp.period) if n else (blocks.A, blocks.B)
     dtype = jnp.result_type(s.q0)
     dt = jnp.asarray(s.dt, dtype)
@@ -106,7 +106,7 @@ def rollout(s):
 
     def plant_step(carry, _):
         y, bad, tau, z = carry
-        y_new = _kernel.plant_rk4_step(k, y, dt, (tau[0], tau[1]))
+        y_new = kernel.plant_rk4_step(k, y, dt, (tau[0], tau[1]))
         bad = bad | ~healthy(pack(y_new, z), s.dt)
         return (jnp.where(bad, y, y_new), bad, tau, z), None
 

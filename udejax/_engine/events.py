@@ -17,7 +17,7 @@ smooth in it, and splits the step where the mode changes:
    step. The test costs a few multiplications. A block of steps with no
    suspect step in any member costs nothing more; one with a suspect step
    is redone with the steps below (``lax.cond`` once per block, in
-   ``_simulate._integrate``).
+   ``fast.integrate``).
 3. Where a switch is suspected, g is probed along the step's continuous
    extension (RK4's third-order dense output, from the four stages; no new
    right-hand sides) at ``PROBES`` points. The first sign change is refined
@@ -34,8 +34,8 @@ smooth function of the state wherever the crossing is transversal, and is
 differentiated implicitly (``locate``), not through the search.
 
 This module holds the control flow only. The two rollout paths supply
-their own RK4 stages and probes: the scalar kernel (``_kernel``) and the
-matrix reference path (``_simulate``); ``tests/test_kernel.py`` holds them
+their own RK4 stages and probes: the scalar kernel (``kernel``) and the
+matrix reference path (``reference``); ``tests/test_kernel.py`` holds them
 together and ``tests/test_reference.py`` checks both against an
 independent event-located integration.
 """
@@ -48,6 +48,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.custom_batching import custom_vmap
+
+from .._wall import in_contact, switching_value
 
 # Points at which g is probed along a suspect step, as fractions of it.
 PROBES = 8
@@ -74,23 +76,6 @@ def batch_any(flags):
 def _batch_any_vmap(axis_size, in_batched, flags):
     del axis_size, in_batched
     return jnp.any(flags), False
-
-
-def in_contact(depth, push):
-    """The wall law's mode: ``depth`` δ > 0 [m] and ``push`` k_w δ + b_w δ̇ > 0 [N]."""
-    return (depth > 0) & (push > 0)
-
-
-def contact_mode(depth, push, mode=None):
-    """The mode a right-hand side uses: the law's (``in_contact``) for
-    ``mode`` None or -1, else the mode held (1 or True in contact, 0 out)."""
-    law = in_contact(depth, push)
-    return law if mode is None else jnp.where(mode < 0, law, mode > 0)
-
-
-def switching_value(depth, push):
-    """g = min(δ, k_w δ + b_w δ̇): contact iff g > 0; the root that is bracketed."""
-    return jnp.minimum(depth, push)
 
 
 def dense_weights(theta):

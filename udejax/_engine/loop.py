@@ -1,11 +1,11 @@
 """The closed loop in matrix form, and what every rollout path shares.
 
 ``closed_loop`` states the loop in vectors and matrices, as _controller and
-_plant do: the reference form that ``_kernel``'s scalar right-hand side is
+_plant do: the reference form that ``kernel``'s scalar right-hand side is
 held to (tests/test_kernel.py). Beside it: the integrated ``State``, the
 recorded ``Trajectory``, the controller's realization and start, the health
-test of a packed state, and the small helpers the fast path
-(``_simulate``) and the sampled-data path (``_sampled``) both use.
+test of a packed state, and the small helpers that the continuous paths
+(``fast``, ``reference``) and the sampled-data path (``sampled``) share.
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import _kernel
-from ._baseline import computed_torque
-from ._controller import control, control_inputs
-from ._filters import StateSpace, ude_blocks
-from ._plant import forward_dynamics, forward_kinematics, jacobian
-from ._pytree import pytree_dataclass
-from ._wall import contact_force
+from .._baseline import computed_torque
+from .._controller import control, control_inputs
+from .._filters import StateSpace, ude_blocks
+from .._plant import forward_dynamics, forward_kinematics, jacobian
+from .._pytree import pytree_dataclass
+from .._wall import contact_force
+from . import kernel
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
 MAX_JOINT_RATE = 1e3
@@ -119,11 +119,11 @@ def healthy(y, dt):
     """Per member: the state is finite and both joint rates are below the
     divergence limit; ``y: (d, ...)`` packed, returns shape ``y.shape[1:]``.
 
-    The limit is MAX_JOINT_RATE, or a turn of ``_kernel.MAX_STEP_ANGLE``
+    The limit is MAX_JOINT_RATE, or a turn of ``kernel.MAX_STEP_ANGLE``
     per step if that is lower (only for dt > 1e-4 s), beyond which the fast
     step's sin/cos series would lose accuracy.
     """
-    limit = min(MAX_JOINT_RATE, _kernel.MAX_STEP_ANGLE / dt)
+    limit = min(MAX_JOINT_RATE, kernel.MAX_STEP_ANGLE / dt)
     return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
 
 

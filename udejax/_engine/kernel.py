@@ -1,6 +1,6 @@
 """The closed loop as scalar arithmetic: the fast path of every rollout.
 
-``_loop.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
+``loop.closed_loop`` states the loop in (2,)-vectors and 2×2 matrices,
 as the paper writes it; it is the reference. This module computes the same
 right-hand side with every quantity a scalar, or a ``(B,)`` vector over the
 members of a batch. What was measured to matter, on a CPU
@@ -15,9 +15,9 @@ members of a batch. What was measured to matter, on a CPU
   (``Constants``), and so do time terms that every member shares
   (``TERM_ROWS``): they cost the batch nothing per member.
 - **Fewer transcendentals.** sin and cos of q1 + q2 follow from those of q1
-  and q2; one range reduction serves sin and cos (``_sin_cos``); and the RK4
+  and q2; one range reduction serves sin and cos (``sin_cos``); and the RK4
   stages shift them by a series instead of evaluating them again
-  (``_sincos_shift``).
+  (``sincos_shift``).
 - **Materialised intermediates.** XLA builds one loop per row of ẏ and
   evaluates in it everything that row needs; optimisation barriers make
   the shared parts (sin/cos, kinematics and wall, controller, each stage's ẏ)
@@ -35,9 +35,10 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from . import _events
-from ._plant import link2_moments
-from ._reference import reference_derivatives
+from .._plant import link2_moments
+from .._reference import reference_derivatives
+from .._wall import contact_mode
+from . import events
 
 
 class Constants(NamedTuple):
@@ -181,7 +182,7 @@ _S3, _S5, _S7, _S9 = 1 / 6, 1 / 120, 1 / 5040, 1 / 362880
 _C2, _C4, _C6, _C8, _C10 = 1 / 2, 1 / 24, 1 / 720, 1 / 40320, 1 / 3628800
 
 
-def _sincos_shift(trig, d1, d2):
+def sincos_shift(trig, d1, d2):
     """``(sin, cos)`` of (q1 + d1, q2 + d2) from those of (q1, q2).
 
     The angle-addition formulas with sin d and cos d by their Taylor series
@@ -206,7 +207,7 @@ def _sincos_shift(trig, d1, d2):
     return s1n, c1n, s2n, c2n
 
 
-# A step may turn a joint by at most this [rad]; see _sincos_shift.
+# A step may turn a joint by at most this [rad]; see sincos_shift.
 MAX_STEP_ANGLE = 0.1
 
 
@@ -229,7 +230,7 @@ def _measure(k: Constants, trig, w1, w2, mode=None):
     Kelvin-Voigt along x1, tanh friction along x2), and the penetration
     δ [m] with push = k_w δ + b_w δ̇ [N] and the contact mode used.
     ``mode``: None (or -1) for the wall law as written, else the contact mode
-    held through a step (_events.py: 1 or True in contact, 0 out of it), in
+    held through a step (events.py: 1 or True in contact, 0 out of it), in
     which f_n = push in contact and 0 out of it.
     """
     s1, c1, s2, c2 = trig
@@ -241,7 +242,7 @@ def _measure(k: Constants, trig, w1, w2, mode=None):
     position, k_w, b_w, mu, inv_slip = k.wall
     depth = x[0] - position
     push = k_w * depth + b_w * xdot[0]
-    contact = _events.contact_mode(depth, push, mode)
+    contact = contact_mode(depth, push, mode)
     fn = jnp.where(contact, push, 0.0)
     f = (-fn, -mu * fn * jnp.tanh(xdot[1] * inv_slip))
     return s12, c12, j12, j22, x, xdot, f, (depth, push, contact)
@@ -262,7 +263,7 @@ def rhs(k: Constants, terms, y, trig, split: bool = False, mode=None):
 
 
 def _rhs(k: Constants, terms, y, trig, split, mode):
-    """``rhs``, and ``(δ, δ̇, push, mode)`` for the contact switches (_events.py)."""
+    """``rhs``, and ``(δ, δ̇, push, mode)`` for the contact switches (events.py)."""
     n = len(k.C)
     ref, md, inv_md, cd, kd = terms[0:6], terms[6:8], terms[8:10], terms[10:12], terms[12:14]
     w1, w2 = y[2], y[3]
@@ -313,7 +314,7 @@ def _joint_accel(k, trig, w1, w2, t1, t2):
 def plant_rhs(k: Constants, y, trig, tau):
     """``(ẏ, (x, ẋ, f))`` of the plant alone under a held joint torque.
 
-    For sampled-data control (``_sampled.py``): the controller's torque
+    For sampled-data control (``sampled``): the controller's torque
     ``tau = (τ1, τ2)`` [N m] is constant between samples (zero-order hold),
     while the wall's force follows the state. ``y: (4, ...)`` is (q, q̇);
     ``trig`` as in ``rhs``.
@@ -335,7 +336,7 @@ def plant_rk4_step(k: Constants, y, dt, tau):
         return _stacked(plant_rhs(k, v, trig_v, tau)[0], y)
 
     def shifted(d, kv):
-        return _sincos_shift(trig, d * kv[0], d * kv[1])
+        return sincos_shift(trig, d * kv[0], d * kv[1])
 
     k1 = f(y, trig)
     k2 = f(y + half * k1, shifted(half, k1))
@@ -391,7 +392,7 @@ def _horner(coeffs, z):
     return acc
 
 
-def _sin_cos(x):
+def sin_cos(x):
     """``(sin x, cos x)``, to within 3e-15 of ``jnp.sin``/``jnp.cos`` for |x| < 1e4.
 
     One reduction to r = x - k π/2 with |r| ≤ π/4 serves both, and each is a
@@ -416,8 +417,8 @@ def sincos(y):
     In a kernel of their own: otherwise XLA fuses them into the kernel that
     assembles ẏ and evaluates them again for each of its d rows.
     """
-    s1, c1 = _sin_cos(y[0])
-    s2, c2 = _sin_cos(y[1])
+    s1, c1 = sin_cos(y[0])
+    s2, c2 = sin_cos(y[1])
     return _materialise((s1, c1, s2, c2), True)
 
 
@@ -427,12 +428,12 @@ def _stacked(values, like):
 
 
 def _rk4(k: Constants, terms, y, trig, dt, split, mode):
-    """One classic RK4 step with the contact mode held (_events.py).
+    """One classic RK4 step with the contact mode held (events.py).
 
     ``mode``: None or -1 for the wall law's mode at ``y``, else 0/1 (one per
     member). Returns ``(y_end, (trig, k1, k2, k3, k4), mode, stages)``, with
     the mode held and ``stages`` the four ``(δ, δ̇, push)`` of
-    ``_events.suspect``.
+    ``events.suspect``.
     """
     half = 0.5 * dt
 
@@ -443,7 +444,7 @@ def _rk4(k: Constants, terms, y, trig, dt, split, mode):
         return jax.lax.optimization_barrier(_stacked(ydot, y)), contact
 
     def shifted(d, kv):
-        return _materialise(_sincos_shift(trig, d * kv[0], d * kv[1]), split)
+        return _materialise(sincos_shift(trig, d * kv[0], d * kv[1]), split)
 
     k1, c1 = f(0, y, trig, mode)
     held = c1[3]
@@ -457,9 +458,9 @@ def _rk4(k: Constants, terms, y, trig, dt, split, mode):
 def _probe(k: Constants, y, stages_k, dt, theta):
     """``(δ, push)`` at θ along a step, on RK4's continuous extension."""
     trig, *ks = stages_k
-    b = _events.dense_weights(theta)
+    b = events.dense_weights(theta)
     dy = [dt * sum(bi * ki[r] for bi, ki in zip(b, ks)) for r in range(4)]
-    trig_t = _sincos_shift(trig, dy[0], dy[1])
+    trig_t = sincos_shift(trig, dy[0], dy[1])
     *_, (depth, push, _) = _measure(k, trig_t, y[2] + dy[2], y[3] + dy[3])
     return depth, push
 
@@ -470,7 +471,7 @@ def rk4_step(k: Constants, terms, y, dt, split: bool = False):
     ``terms``: the TERM_ROWS at t, t + dt/2 and t + dt, three tuples.
     Returns ``(y_end, suspect)``: the step with the wall law's mode at ``y``
     held throughout, and, per member, whether it may have crossed a contact
-    switch (``_events.suspect``); such a step is redone by ``split_step``.
+    switch (``events.suspect``); such a step is redone by ``split_step``.
 
     XLA builds one kernel per row of ẏ and evaluates in it everything that
     row needs, so the quantities that several rows share are computed
@@ -480,7 +481,7 @@ def rk4_step(k: Constants, terms, y, dt, split: bool = False):
     own.
     """
     y_end, _, held, stages = _rk4(k, terms, y, sincos(y), dt, split, None)
-    return y_end, _events.suspect(held, stages, dt)
+    return y_end, events.suspect(held, stages, dt)
 
 
 def split_step(k: Constants, terms_at, y, t, dt, split: bool = False):
@@ -496,4 +497,4 @@ def split_step(k: Constants, terms_at, y, t, dt, split: bool = False):
         terms = tuple(tuple(r[i] for r in rows) for i in range(3))
         return _rk4(k, terms, v, sincos(v), h, split, mode)
 
-    return _events.resolve(rk4, _probe, k, y, t, dt)
+    return events.resolve(rk4, _probe, k, y, t, dt)

@@ -1,0 +1,91 @@
+"""The test-only hook: every internal that udejax's tests and benchmarks reach.
+
+Nothing here is public API, and nothing in udejax imports this module. A
+test that holds one internal to another (the fast path to the reference
+path, a right-hand side to the matrix form, a search to a curve with a
+known switch) takes both from here, by name, instead of reassembling the
+pipeline from private pieces; so this module is also the list of what the
+tests depend on beyond the public API.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import jax
+import jax.numpy as jnp
+
+from ._engine import fast
+from ._engine.events import dense_weights as dense_weights, locate as locate, suspect as suspect
+from ._engine.kernel import (
+    MAX_STEP_ANGLE as MAX_STEP_ANGLE,
+    constants,
+    rhs,
+    sin_cos as sin_cos,
+    sincos,
+    sincos_shift as sincos_shift,
+)
+from ._engine.loop import axis_pair, controller_blocks, healthy as healthy, nominal_model
+from ._engine.reference import reference_rollout as reference_rollout
+from ._engine.rules import FORWARD_COLUMNS as FORWARD_COLUMNS
+from ._engine.sampled import zoh as zoh
+from ._engine.step_size import (
+    RK4_MIN_RADIUS as RK4_MIN_RADIUS,
+    fastest_modes as fastest_modes,
+    first_step_size_failure as first_step_size_failure,
+    member_modes as member_modes,
+    rk4_ray_limits as rk4_ray_limits,
+    spectral_radius_bound as spectral_radius_bound,
+    step_size_bounds as step_size_bounds,
+)
+from ._filter_maps import step_for as step_for
+from ._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz
+from ._gradient import compiled_forward_gradient as compiled_forward_gradient
+from ._pytree import pytree_dataclass as pytree_dataclass
+from ._simulate import compiled_rollout as compiled_rollout
+from ._sweep import check_members as check_members, share_with_kinds as share_with_kinds
+from ._tuning import (
+    Progress as Progress,
+    batched_cost_and_grad as batched_cost_and_grad,
+    cost as cost,
+    decode as decode,
+    encode as encode,
+    frequency_step_scale as frequency_step_scale,
+    initial_theta as initial_theta,
+)
+
+compiled_reference_rollout = jax.jit(reference_rollout)
+
+
+def kernel_rhs(s, t, y):
+    """The fast path's right-hand side at one instant: ``(ẏ, (x, ẋ, f, F, τ))``.
+
+    ``y``: a ``State`` of one scenario ``s``; ``ẏ`` is packed as the kernel
+    packs the state, ``(q̇, q̈, ż)`` with ż flattened axis by axis.
+    """
+    blocks = controller_blocks(s)
+    k = constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
+    time_terms, layout, _ = fast.time_terms_fn(s)
+    terms = fast.rows(layout, *(None if g is None else g[0] for g in time_terms(jnp.array([t]))))
+    packed = jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)])
+    return rhs(k, terms, packed, sincos(packed))
+
+
+def time_term_arrays(batch, batched, times):
+    """``(shared, per_member)``: the time terms of a ``share_scenarios`` batch
+    at ``times: (n_t,)``, those every member shares ``(n_t, rows)`` and the
+    others ``(n_t, rows, B)`` (either may be None)."""
+    time_terms, _, _ = fast.time_terms_fn(batch, batched)
+    return time_terms(jnp.asarray(times))
+
+
+@contextlib.contextmanager
+def batch_chunk(members: int):
+    """Within the block, batches run in chunks of at most ``members``
+    (``BATCH_CHUNK``), so that a test can cross chunk edges with a few."""
+    saved = fast.BATCH_CHUNK
+    fast.BATCH_CHUNK = members
+    try:
+        yield
+    finally:
+        fast.BATCH_CHUNK = saved
