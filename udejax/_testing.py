@@ -55,6 +55,9 @@ from ._tuning import (
 )
 
 compiled_reference_rollout = jax.jit(reference_rollout)
+# The scan of the fast path without the rollout's vmap and jvp rules (its
+# ``checkpoint`` and ``events`` switches measure what each costs).
+fast_rollout = fast.rollout_single
 
 
 def kernel_rhs(s, t, y):
