@@ -57,6 +57,7 @@ def test_wrong_model_breaks_the_impedance_model_and_tracking(runs):
     assert np.all(err_bad > 3 * err_ok), (err_ok, err_bad)
 
 
+@pytest.mark.slow
 def test_with_an_exact_model_the_error_follows_the_impedance_model_alone():
     """(4) with f = 0 is linear in e and does not involve the arm, so with an
     exact model two very different arms give the same noncontact error."""

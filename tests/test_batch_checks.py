@@ -170,6 +170,7 @@ def test_bad_sampled_data_and_computed_torque_members_are_named():
     assert _batch_error(members) == f"scenario 3: {_single_error(members[3])}"
 
 
+@pytest.mark.slow
 def test_a_rest_start_with_an_unstable_controller_mode_is_named():
     rest = _base(start="rest")
     # D - N = s² + 2 s + (2 - c): an unstable controller mode for c > 2.

@@ -85,6 +85,7 @@ def test_free_rms_error_leaves_out_the_flights():
     assert float(u.noncontact_rms_error(tr)[0]) > 0.3  # counts every f = 0 sample
 
 
+@pytest.mark.slow
 def test_a_diverged_rollout_is_flagged_not_nan(base):
     """RK4 at dt = 1e-4 s cannot hold the T = 1e-6 filter's fastest mode."""
     s = base.replace(filter=u.first_order(TOO_WIDE))

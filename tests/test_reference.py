@@ -215,6 +215,7 @@ def test_butterworth_zero_start_matches_reference():
     _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
 
 
+@pytest.mark.slow
 def test_internal_model_filter_default_start_matches_reference():
     """Internal-model filter (33) as printed, T2 = 10, from Section IV-D's
     x(0) = (0.9, 0.6), with the default start: all controller states zero,
@@ -279,6 +280,7 @@ def test_output_feedback_matches_reference():
     assert abs(tc_u - tc_r) <= 1.5e-3
 
 
+@pytest.mark.slow
 def test_butterworth_fast_filter_contact_converges_in_dt():
     """The chattering contact phase of T1 = 1e-3 (dozens of switches in 3 s).
 

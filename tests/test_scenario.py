@@ -182,6 +182,7 @@ def test_traced_rest_start_flags_the_unstable_member_and_spares_the_others():
     assert np.abs(np.asarray(good.z[0])).max() > 0  # it did start from rest, not zero
 
 
+@pytest.mark.slow
 def test_rest_and_zero_starts_coincide_for_the_first_order_filter():
     """Its controller, H1 = 1 + 1/(Ts) and H2 = 1/T, is one integrator and no
     other mode, which both starts set to zero. From x(0) = (0.9, 0.6), off

@@ -43,6 +43,7 @@ def test_tau_is_jacobian_transpose_of_F(paper):
     np.testing.assert_allclose(tau, tr.tau[::500], atol=1e-10)
 
 
+@pytest.mark.slow
 def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
     s, tr = paper
     fine = u.simulate(s.replace(dt=s.dt / 2, record_every=2 * s.record_every))
