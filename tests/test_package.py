@@ -63,6 +63,11 @@ OLD_NAMESPACE = {
 }
 
 
+# Names a submodule has gained since that release, which no flat name ever
+# spelled: name -> private module.
+ADDED = {"Plant": "_plant"}
+
+
 def _old_names() -> dict:
     """flat name -> (private module, name there), for all of OLD_NAMESPACE."""
     out = {}
@@ -77,7 +82,7 @@ OLD_NAMES = _old_names()
 
 
 def _origin(flat: str):
-    module, private = OLD_NAMES[flat]
+    module, private = OLD_NAMES[flat] if flat in OLD_NAMES else (ADDED[flat], flat)
     return getattr(importlib.import_module(f"udejax.{module}"), private)
 
 
@@ -189,7 +194,8 @@ def test_every_old_name_has_one_home():
     for sub in SUBMODULES:
         for name in getattr(u, sub).__all__:
             homes.setdefault(renamed.get(name, name), []).append(sub)
-    assert set(homes) <= set(OLD_NAMES)
+    assert set(homes) <= set(OLD_NAMES) | set(ADDED)
+    assert not set(ADDED) & set(OLD_NAMES) and not set(ADDED) & set(u._DEPRECATED)
     core = _core()
     for flat in OLD_NAMES:
         if flat in core:

@@ -1,4 +1,12 @@
-"""The 2-link planar arm of Table I: kinematics and joint-space dynamics (1).
+"""The plant interface, and the 2-link planar arm of Table I that implements it.
+
+``Plant`` is what the controller's closed loop and the matrix-form rollout
+need of an arm: forward kinematics, the Jacobian, M(q) and the rest of (1)
+as one bias torque, and the joint acceleration solved from them. ``Arm`` is
+Table I's arm; its kinematics and dynamics (1) are written below as its
+methods, and the module-level functions of the same names (``jacobian(arm,
+q)``, ...) call them, so that they take any Plant where the interface has
+the method.
 
 Conventions (docs/model.md): q1 is measured from the x1 axis, q2 relative
 to link 1; the arm moves in a vertical plane with gravity along -x2. Each
@@ -25,16 +33,77 @@ Shapes: ``q, qdot: (2,)`` [rad, rad/s]; ``x: (2,)`` end-effector position [m].
 
 from __future__ import annotations
 
+import abc
+
 import jax
 import jax.numpy as jnp
 
 from ._pytree import as_float, pytree_dataclass
 
 
+class Plant(abc.ABC):
+    """What a rollout needs of an arm: its kinematics and joint-space dynamics.
+
+    The arm moves as (1): M(q) q̈ + b(q, q̇) = τ, with the bias torque b the
+    sum of everything but the inertial term (Coriolis and centrifugal
+    C(q, q̇) q̇, gravity G(q), joint friction) and τ the total joint torque,
+    the actuators' Jᵀ F plus the contact force's Jᵀ f. The controller and
+    the wall see the arm only through x = FK(q) and ẋ = J(q) q̇.
+
+    A subclass must be a pytree (a ``pytree_dataclass``, say) whose numbers
+    are leaves, and give ``n_joints`` and ``task_dim`` as static ints (class
+    attributes or static fields). Shapes, with n = n_joints and
+    m = task_dim (2 for the planar wall and controller of the paper):
+    ``q, qdot, tau: (n,)`` [rad, rad/s, N m]; ``x: (m,)`` [m].
+    """
+
+    @property
+    @abc.abstractmethod
+    def n_joints(self) -> int:
+        """Number of joints n (static)."""
+
+    @property
+    @abc.abstractmethod
+    def task_dim(self) -> int:
+        """Dimension m of the task space x (static)."""
+
+    @abc.abstractmethod
+    def forward_kinematics(self, q) -> jax.Array:
+        """End-effector position ``x: (m,)`` [m] at joint angles ``q: (n,)``."""
+
+    @abc.abstractmethod
+    def jacobian(self, q) -> jax.Array:
+        """Jacobian ``J: (m, n)`` with ẋ = J(q) q̇ [m/rad]."""
+
+    @abc.abstractmethod
+    def mass_matrix(self, q) -> jax.Array:
+        """Joint-space inertia ``M(q): (n, n)`` [kg m²] of (1), symmetric positive definite."""
+
+    @abc.abstractmethod
+    def bias_torque(self, q, qdot) -> jax.Array:
+        """``b(q, q̇): (n,)`` [N m]: C(q, q̇) q̇ + G(q) + joint friction, the
+        torque (1) needs beyond M q̈ to hold the motion."""
+
+    def forward_dynamics(self, q, qdot, tau) -> jax.Array:
+        """Joint acceleration ``q̈: (n,)`` [rad/s²] from (1): M q̈ = tau - b(q, q̇).
+
+        ``tau: (n,)`` [N m] is the total joint torque, the actuators' plus
+        the contact force's Jᵀ f.
+        """
+        return solve(self.mass_matrix(q), tau - self.bias_torque(q, qdot))
+
+
+def solve(A, b) -> jax.Array:
+    """Solve A v = b: in closed form for 2×2 (``solve2``), else by LU."""
+    if A.shape == (2, 2):
+        return solve2(A, b)
+    return jnp.linalg.solve(A, b)
+
+
 @pytree_dataclass
-class Arm:
-    """Physical parameters of the arm. Every field is a leaf (vmap and grad
-    reach it).
+class Arm(Plant):
+    """Physical parameters of the Table I arm, a ``Plant`` with n = m = 2.
+    Every field is a leaf (vmap and grad reach it).
 
     m1, m2 [kg]: link masses. l1, l2 [m]: link lengths. I1, I2 [kg m²]: link
     inertias about their centres of mass. g [m/s²]: gravity along -x2.
@@ -51,6 +120,82 @@ class Arm:
     g: jax.Array
     payload: jax.Array
     friction: jax.Array
+
+    # Not dataclass fields (no annotation): static structure, as Plant asks.
+    n_joints = 2
+    task_dim = 2
+
+    def forward_kinematics(self, q) -> jax.Array:
+        """End-effector position ``x: (2,)`` [m] at joint angles ``q: (2,)``."""
+        q12 = q[0] + q[1]
+        return jnp.stack(
+            [
+                self.l1 * jnp.cos(q[0]) + self.l2 * jnp.cos(q12),
+                self.l1 * jnp.sin(q[0]) + self.l2 * jnp.sin(q12),
+            ]
+        )
+
+    def jacobian(self, q) -> jax.Array:
+        """Jacobian ``J: (2, 2)`` with ẋ = J(q) q̇ [m/rad]."""
+        s1, c1 = jnp.sin(q[0]), jnp.cos(q[0])
+        s12, c12 = jnp.sin(q[0] + q[1]), jnp.cos(q[0] + q[1])
+        return jnp.array(
+            [
+                [-self.l1 * s1 - self.l2 * s12, -self.l2 * s12],
+                [self.l1 * c1 + self.l2 * c12, self.l2 * c12],
+            ]
+        )
+
+    def mass_matrix(self, q) -> jax.Array:
+        """Joint-space inertia ``M(q): (2, 2)`` [kg m²] of (1), payload included."""
+        lc1 = self.l1 / 2
+        mass2, moment2, m22 = link2_moments(self)
+        c2 = jnp.cos(q[1])
+        m12 = m22 + self.l1 * moment2 * c2
+        m11 = self.m1 * lc1**2 + self.I1 + mass2 * self.l1**2 + 2 * m12 - m22
+        return jnp.array([[m11, m12], [m12, m22]])
+
+    def coriolis_matrix(self, q, qdot) -> jax.Array:
+        """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s] of (1).
+
+        Built from the Christoffel symbols of M(q), so that Ṁ - 2C is
+        skew-symmetric (the joint-space counterpart of Property 2). The payload
+        enters through link 2's first moment; friction is not part of C (it is
+        ``friction_torque``).
+        """
+        h = self.l1 * link2_moments(self)[1] * jnp.sin(q[1])
+        return jnp.array(
+            [
+                [-h * qdot[1], -h * (qdot[0] + qdot[1])],
+                [h * qdot[0], jnp.zeros_like(h)],
+            ]
+        )
+
+    def gravity(self, q) -> jax.Array:
+        """Gravity torque ``G(q): (2,)`` [N m] of (1), gravity along -x2, payload included."""
+        lc1 = self.l1 / 2
+        mass2, moment2, _ = link2_moments(self)
+        c1, c12 = jnp.cos(q[0]), jnp.cos(q[0] + q[1])
+        g2 = moment2 * self.g * c12
+        return jnp.stack([(self.m1 * lc1 + mass2 * self.l1) * self.g * c1 + g2, g2])
+
+    def friction_torque(self, qdot) -> jax.Array:
+        """Joint viscous friction B q̇ ``: (2,)`` [N m], B = diag(friction).
+
+        It opposes the motion: (1) reads M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f.
+        """
+        return self.friction * qdot
+
+    def bias_torque(self, q, qdot) -> jax.Array:
+        """``C(q, q̇) q̇ + G(q) + B q̇: (2,)`` [N m] of (1)."""
+        return self.coriolis_matrix(q, qdot) @ qdot + self.gravity(q) + self.friction_torque(qdot)
+
+
+def runs_in_kernel(arm) -> bool:
+    """Whether the fast path's scalar kernel models ``arm``: Table I's
+    ``Arm`` itself, whose formulas the kernel holds, and not a subclass
+    that may change them. Every other Plant takes the matrix form."""
+    return type(arm) is Arm
 
 
 def table1_arm(**overrides) -> Arm:
@@ -86,87 +231,45 @@ def link2_moments(arm: Arm) -> tuple:
     return mass, moment, inertia
 
 
-def forward_kinematics(arm: Arm, q) -> jax.Array:
-    """End-effector position ``x: (2,)`` [m] at joint angles ``q: (2,)``."""
-    q12 = q[0] + q[1]
-    return jnp.stack(
-        [
-            arm.l1 * jnp.cos(q[0]) + arm.l2 * jnp.cos(q12),
-            arm.l1 * jnp.sin(q[0]) + arm.l2 * jnp.sin(q12),
-        ]
-    )
+def forward_kinematics(arm: Plant, q) -> jax.Array:
+    """End-effector position ``x`` [m] at joint angles ``q``: ``arm.forward_kinematics(q)``."""
+    return arm.forward_kinematics(q)
 
 
-def jacobian(arm: Arm, q) -> jax.Array:
-    """Jacobian ``J: (2, 2)`` with ẋ = J(q) q̇ [m/rad]."""
-    s1, c1 = jnp.sin(q[0]), jnp.cos(q[0])
-    s12, c12 = jnp.sin(q[0] + q[1]), jnp.cos(q[0] + q[1])
-    return jnp.array(
-        [
-            [-arm.l1 * s1 - arm.l2 * s12, -arm.l2 * s12],
-            [arm.l1 * c1 + arm.l2 * c12, arm.l2 * c12],
-        ]
-    )
+def jacobian(arm: Plant, q) -> jax.Array:
+    """Jacobian ``J`` with ẋ = J(q) q̇ [m/rad]: ``arm.jacobian(q)``."""
+    return arm.jacobian(q)
 
 
-def jacobian_dot(arm: Arm, q, qdot) -> jax.Array:
-    """Time derivative ``J̇: (2, 2)`` along the motion q̇ [m/(rad s)]."""
-    return jax.jvp(lambda qq: jacobian(arm, qq), (q,), (qdot,))[1]
+def jacobian_dot(arm: Plant, q, qdot) -> jax.Array:
+    """Time derivative ``J̇: (m, n)`` along the motion q̇ [m/(rad s)], by autodiff."""
+    return jax.jvp(arm.jacobian, (q,), (qdot,))[1]
 
 
-def mass_matrix(arm: Arm, q) -> jax.Array:
-    """Joint-space inertia ``M(q): (2, 2)`` [kg m²] of (1), payload included."""
-    lc1 = arm.l1 / 2
-    mass2, moment2, m22 = link2_moments(arm)
-    c2 = jnp.cos(q[1])
-    m12 = m22 + arm.l1 * moment2 * c2
-    m11 = arm.m1 * lc1**2 + arm.I1 + mass2 * arm.l1**2 + 2 * m12 - m22
-    return jnp.array([[m11, m12], [m12, m22]])
+def mass_matrix(arm: Plant, q) -> jax.Array:
+    """Joint-space inertia ``M(q)`` [kg m²] of (1): ``arm.mass_matrix(q)``."""
+    return arm.mass_matrix(q)
 
 
 def coriolis_matrix(arm: Arm, q, qdot) -> jax.Array:
-    """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s] of (1).
-
-    Built from the Christoffel symbols of M(q), so that Ṁ - 2C is
-    skew-symmetric (the joint-space counterpart of Property 2). The payload
-    enters through link 2's first moment; friction is not part of C (it is
-    ``friction_torque``).
-    """
-    h = arm.l1 * link2_moments(arm)[1] * jnp.sin(q[1])
-    return jnp.array(
-        [
-            [-h * qdot[1], -h * (qdot[0] + qdot[1])],
-            [h * qdot[0], jnp.zeros_like(h)],
-        ]
-    )
+    """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s]: ``arm.coriolis_matrix``."""
+    return arm.coriolis_matrix(q, qdot)
 
 
 def gravity(arm: Arm, q) -> jax.Array:
-    """Gravity torque ``G(q): (2,)`` [N m] of (1), gravity along -x2, payload included."""
-    lc1 = arm.l1 / 2
-    mass2, moment2, _ = link2_moments(arm)
-    c1, c12 = jnp.cos(q[0]), jnp.cos(q[0] + q[1])
-    g2 = moment2 * arm.g * c12
-    return jnp.stack([(arm.m1 * lc1 + mass2 * arm.l1) * arm.g * c1 + g2, g2])
+    """Gravity torque ``G(q): (2,)`` [N m]: ``arm.gravity(q)``."""
+    return arm.gravity(q)
 
 
 def friction_torque(arm: Arm, qdot) -> jax.Array:
-    """Joint viscous friction B q̇ ``: (2,)`` [N m], B = diag(arm.friction).
-
-    It opposes the motion: (1) reads M q̈ + C q̇ + G + B q̇ = τ + Jᵀ f.
-    """
-    return arm.friction * qdot
+    """Joint viscous friction B q̇ ``: (2,)`` [N m]: ``arm.friction_torque(qdot)``."""
+    return arm.friction_torque(qdot)
 
 
-def forward_dynamics(arm: Arm, q, qdot, tau) -> jax.Array:
-    """Joint acceleration ``q̈: (2,)`` [rad/s²] from (1) with joint friction:
-    M q̈ + C q̇ + G + B q̇ = tau.
-
-    ``tau: (2,)`` [N m] is the total joint torque, the actuators' plus the
-    contact force's Jᵀ f.
-    """
-    rhs = tau - coriolis_matrix(arm, q, qdot) @ qdot - gravity(arm, q) - friction_torque(arm, qdot)
-    return solve2(mass_matrix(arm, q), rhs)
+def forward_dynamics(arm: Plant, q, qdot, tau) -> jax.Array:
+    """Joint acceleration ``q̈`` [rad/s²] from (1) for the total joint torque
+    ``tau`` [N m]: ``arm.forward_dynamics(q, qdot, tau)``."""
+    return arm.forward_dynamics(q, qdot, tau)
 
 
 def solve2(A, b) -> jax.Array:
@@ -178,9 +281,9 @@ def solve2(A, b) -> jax.Array:
     return jnp.stack([A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]]) / det
 
 
-def kinetic_energy(arm: Arm, q, qdot) -> jax.Array:
+def kinetic_energy(arm: Plant, q, qdot) -> jax.Array:
     """½ q̇ᵀ M(q) q̇ [J]."""
-    return 0.5 * qdot @ mass_matrix(arm, q) @ qdot
+    return 0.5 * qdot @ arm.mass_matrix(q) @ qdot
 
 
 def potential_energy(arm: Arm, q) -> jax.Array:

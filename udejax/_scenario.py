@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._filters import Filter, check_filter, first_order, ude_blocks
-from ._plant import Arm, forward_kinematics, inverse_kinematics, jacobian, reach, table1_arm
+from ._plant import Arm, Plant, forward_kinematics, inverse_kinematics, jacobian, reach, runs_in_kernel, table1_arm
 from ._pytree import as_float, is_concrete, is_plain_number, pytree_dataclass, static_field
 from ._reference import Circle, circle
 from ._sampling import Sampling, check_sampling_structure, check_sampling_values
@@ -33,13 +33,16 @@ class Scenario:
     """One robot–wall rollout.
 
     Fields:
-      arm: the plant (Table I). Only the simulation sees it.
+      arm: the plant, a ``Plant`` (Table I's ``Arm`` by default; another
+        Plant rolls out through the matrix form, see docs/architecture.md).
+        Only the simulation sees it.
       wall: the compliant wall.
       reference: x_d(t), a pytree callable returning (2,) [m].
       filter: the UDE filter G_f(s).
       Mx0: (2,) nominal Cartesian inertia [kg], the UDE controller's only model.
       Md, Cd, Kd: impedance schedules of (4), scalar or per-axis (2,).
-      q0, qdot0: (2,) initial joint angles [rad] and rates [rad/s].
+      q0, qdot0: (n_joints,) initial joint angles [rad] and rates [rad/s]
+        ((2,) for the Table I arm).
       tau_d: roll-off time [s] of H3/(τ_d s + 1) in (17); unused by (16).
       model: the nominal Arm of the computed-torque baseline (Table I by
         default, without payload or friction); unused by the UDE.
@@ -64,7 +67,7 @@ class Scenario:
       record_every: keep every k-th step in the Trajectory (static).
     """
 
-    arm: Arm
+    arm: Plant
     wall: Wall
     reference: Circle
     filter: Filter
@@ -103,9 +106,9 @@ class Scenario:
         """A copy with fields changed.
 
         Besides the fields, ``x0=(x1, x2)`` [m] sets q0 by inverse kinematics on
-        the elbow branch of the current pose, and ``xdot0`` [m/s] sets qdot0
-        through the Jacobian. ``x0`` is applied after every other change, so a
-        new arm is used for it.
+        the elbow branch of the current pose (Table I's ``Arm`` only), and
+        ``xdot0`` [m/s] sets qdot0 through the Jacobian (a square one). ``x0``
+        is applied after every other change, so a new arm is used for it.
         """
         x0 = changes.pop("x0", None)
         xdot0 = changes.pop("xdot0", None)
@@ -127,6 +130,10 @@ class Scenario:
             new = dataclasses.replace(new, q0=_initial_joints(new.arm, as_float(x0), new.q0))
         if xdot0 is not None:
             J = jacobian(new.arm, new.q0)
+            if J.shape[0] != J.shape[1]:
+                raise ValueError(
+                    f"Scenario.xdot0: needs a square Jacobian to solve for qdot0, but Scenario.arm "
+                    f"({type(new.arm).__name__}) has J of shape {J.shape}; give qdot0")
             new = dataclasses.replace(new, qdot0=jnp.linalg.solve(J, as_float(xdot0)))
         return new
 
@@ -146,6 +153,10 @@ class Scenario:
 
 
 def _initial_joints(arm, x0, q_branch):
+    if not isinstance(arm, Arm):
+        raise ValueError(
+            f"Scenario.x0: the start is set by the inverse kinematics of Table I's Arm, and "
+            f"Scenario.arm is a {type(arm).__name__}; give q0 instead")
     if x0.shape != (2,):
         raise ValueError(f"Scenario.x0: expected shape (2,), got {x0.shape}")
     if is_concrete(arm, x0):
@@ -226,7 +237,55 @@ def check_scenario(s: Scenario, numeric: bool = True) -> None:
         _check_values(s)
 
 
+# What ``Plant`` asks of an arm (see _plant.Plant).
+PLANT_INTERFACE = ("n_joints", "task_dim", "forward_kinematics", "jacobian", "mass_matrix",
+                   "bias_torque", "forward_dynamics")
+
+
+def _check_plant(s: Scenario) -> None:
+    """Scenario.arm is a Plant with the planar task space of the wall and
+    the controller, whose methods give the shapes the rollout expects.
+    Table I's Arm is known to (its fields are checked with the others)."""
+    arm = s.arm
+    if isinstance(arm, Arm):
+        return
+    name = type(arm).__name__
+    missing = [n for n in PLANT_INTERFACE if not hasattr(arm, n)]
+    if missing or not isinstance(arm, Plant):
+        why = f"lacks {', '.join(missing)}" if missing else "does not subclass it"
+        raise ValueError(
+            f"Scenario.arm: expected a Plant (udejax.plant.Plant, with {', '.join(PLANT_INTERFACE)}), "
+            f"got a {name}, which {why}")
+    n, m = arm.n_joints, arm.task_dim
+    if not (isinstance(n, int) and isinstance(m, int) and n >= 1):
+        raise ValueError(f"Scenario.arm: n_joints and task_dim must be static ints, got {n!r} and {m!r}")
+    if m != 2:
+        raise ValueError(
+            f"Scenario.arm: task_dim must be 2 (the wall, the reference and the controller are "
+            f"planar), got {m}")
+    if s.sampling is not None and not runs_in_kernel(arm):
+        raise ValueError(
+            f"Scenario.arm: the sampled-data rollout (Scenario.sampling) steps the plant in the "
+            f"fast path's kernel, written for Table I's Arm; a {name} runs with sampling=None")
+    if s.controller == "computed_torque" and n != Arm.n_joints:
+        raise ValueError(
+            f"Scenario.arm: the computed-torque baseline evaluates its model (an Arm, "
+            f"{Arm.n_joints} joints) at the arm's joint state, but the arm has {n} joints")
+    dtype = jnp.result_type(s.q0)
+    q = jax.ShapeDtypeStruct((n,), dtype)
+    calls = (("forward_kinematics", (q,), (m,)), ("jacobian", (q,), (m, n)),
+             ("mass_matrix", (q,), (n, n)), ("bias_torque", (q, q), (n,)))
+    for method, args, want in calls:
+        try:
+            got = jax.eval_shape(lambda a, *v: getattr(a, method)(*v), arm, *args).shape  # noqa: B023
+        except (NotImplementedError, AttributeError, TypeError) as err:
+            raise ValueError(f"Scenario.arm: {name}.{method} fails on q: ({n},): {err}") from err
+        if tuple(got) != want:
+            raise ValueError(f"Scenario.arm: {name}.{method} returns shape {tuple(got)}, expected {want}")
+
+
 def _check_structure(s: Scenario) -> None:
+    _check_plant(s)
     if not isinstance(s.filter, Filter):
         raise ValueError(f"Scenario.filter: expected a Filter, got {type(s.filter).__name__}")
     for name in ("Md", "Cd", "Kd"):
@@ -242,16 +301,18 @@ def _check_structure(s: Scenario) -> None:
                 f"Scenario.{name}: the simulation takes scalar or per-axis (2,) schedules, got "
                 f"values of shape {shape}"
             )
+    joints = (s.arm.n_joints,)
     for name in ("q0", "qdot0"):
-        if _shape_of(getattr(s, name)) != (2,):
-            raise ValueError(f"Scenario.{name}: expected shape (2,), got {_shape_of(getattr(s, name))}")
+        if _shape_of(getattr(s, name)) != joints:
+            raise ValueError(f"Scenario.{name}: expected shape {joints}, got {_shape_of(getattr(s, name))}")
     if _shape_of(s.Mx0) not in ((), (2,)):
         raise ValueError(f"Scenario.Mx0: expected shape () or (2,), got {_shape_of(s.Mx0)}")
     if _shape_of(s.tau_d) != ():
         raise ValueError(f"Scenario.tau_d: expected a scalar, got shape {_shape_of(s.tau_d)}")
     if not isinstance(s.model, Arm):
         raise ValueError(f"Scenario.model: expected an Arm, got {type(s.model).__name__}")
-    for group in ("arm", "wall", "model"):
+    # Another Plant's fields are its own; its methods' shapes are checked above.
+    for group in ("arm", "wall", "model") if isinstance(s.arm, Arm) else ("wall", "model"):
         for f in dataclasses.fields(getattr(s, group)):
             want = (2,) if f.name == "friction" and group != "wall" else ()
             if _shape_of(getattr(getattr(s, group), f.name)) != want:
@@ -340,6 +401,8 @@ _WALL_RULES = dict(position="any", stiffness=">=0", damping=">=0", friction=">=0
 def _rules(group: str, rules: dict):
     def check(s: Scenario) -> None:
         obj = getattr(s, group)
+        if group == "arm" and not isinstance(obj, Arm):
+            return  # Table I's rules, for the Arm's fields; another Plant has its own
         for name, rule in rules.items():
             v = float(getattr(obj, name))
             ok = np.isfinite(v) and (rule == "any" or (v > 0 if rule == ">0" else v >= 0))
@@ -351,6 +414,8 @@ def _rules(group: str, rules: dict):
 
 def _joint_friction(group: str):
     def check(s: Scenario) -> None:
+        if not isinstance(getattr(s, group), Arm):
+            return  # joint friction is an Arm field; another Plant folds it in its bias torque
         b = np.asarray(getattr(s, group).friction)
         if not np.all(np.isfinite(b) & (b >= 0)):
             raise ValueError(f"Scenario.{group}.friction: joint friction must be finite and >= 0, "
@@ -407,7 +472,13 @@ def _reference_points(s: Scenario) -> np.ndarray:
 
 
 def _check_reference(s: Scenario, points: np.ndarray | None = None) -> None:
-    """``points``: ``_reference_points(s)``, if already computed."""
+    """``points``: ``_reference_points(s)``, if already computed.
+
+    The reach is the Arm's annulus; another Plant states no reach, and a
+    reference beyond it shows as the rollout's tracking error instead.
+    """
+    if not isinstance(s.arm, Arm):
+        return
     pts = _reference_points(s) if points is None else points
     _check_reachable(s.arm, pts, "Scenario.reference", _reference_times(s))
 

@@ -1,12 +1,14 @@
-"""The arm and the wall: Table I's 2-link planar arm (kinematics, joint-space
-dynamics (1), Cartesian dynamics (2), energies) and the compliant, push-only
-Kelvin–Voigt wall with its contact force.
+"""The arm and the wall: the ``Plant`` interface a rollout's arm implements,
+Table I's 2-link planar arm (kinematics, joint-space dynamics (1), Cartesian
+dynamics (2), energies) and the compliant, push-only Kelvin–Voigt wall with
+its contact force.
 
 The names here are re-exported from private modules; this module holds no logic.
 """
 
 from ._plant import (
     Arm as Arm,
+    Plant as Plant,
     cartesian_dynamics as cartesian_dynamics,
     coriolis_matrix as coriolis_matrix,
     forward_dynamics as forward_dynamics,
@@ -31,6 +33,7 @@ from ._wall import (
 )
 
 __all__ = [
+    "Plant",
     "Arm",
     "table1_arm",
     "forward_kinematics",

@@ -13,7 +13,9 @@ Steps are grouped in blocks of ``record_every``; one sample is kept per block
 block and recompute the steps inside it.
 
 ``rollout_single`` is one rollout, ``rollout_batch`` a batch with shared
-leaves; ``rules.rollout`` wraps the first with rules for vmap and jvp.
+leaves; ``rules.rollout`` wraps the first with rules for vmap and jvp. The
+kernel holds Table I's ``Arm`` in scalars, so both hand a scenario whose
+arm is any other ``Plant`` to the matrix-form rollout (``reference``).
 """
 
 from __future__ import annotations
@@ -21,10 +23,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .._plant import runs_in_kernel
 from .._scenario import Scenario
 from . import kernel
 from .events import batch_any
 from .loop import Trajectory, axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
+from .reference import reference_rollout
 from .sampled import rollout as sampled_rollout
 
 
@@ -199,10 +203,14 @@ def rows(layout, shared, per_member):
 def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True) -> Trajectory:
     """One rollout of ``s`` through ``kernel`` (the fast path); traceable.
 
-    A sampled-data scenario (``s.sampling`` set) goes to ``sampled.rollout``.
+    A sampled-data scenario (``s.sampling`` set) goes to ``sampled.rollout``;
+    one whose arm is not Table I's ``Arm`` to ``reference.reference_rollout``
+    (``checkpoint`` and ``events`` are then unused).
     """
     if s.sampling is not None:
         return sampled_rollout(s)
+    if not runs_in_kernel(s.arm):
+        return reference_rollout(s)
     blocks = controller_blocks(s)
     k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     recs, bad = integrate(
@@ -258,6 +266,8 @@ def _rollout_members(s: Scenario, batched) -> Trajectory:
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
     if s.sampling is not None:
         return jax.vmap(sampled_rollout, in_axes=(axes,))(s)
+    if not runs_in_kernel(s.arm):
+        return jax.vmap(reference_rollout, in_axes=(axes,))(s)
     last = jax.tree_util.tree_map(lambda v, b: jnp.moveaxis(v, 0, -1) if b else v, s, batched)
 
     def any_batched(tree):

@@ -2,7 +2,9 @@
 
 ``closed_loop`` states the loop in vectors and matrices, as _controller and
 _plant do: the reference form that ``kernel``'s scalar right-hand side is
-held to (tests/test_kernel.py). Beside it: the integrated ``State``, the
+held to (tests/test_kernel.py). It sees the arm only through the ``Plant``
+interface (kinematics, Jacobian, forward dynamics), so that it runs any
+plant, not only Table I's ``Arm``. Beside it: the integrated ``State``, the
 recorded ``Trajectory``, the controller's realization and start, the health
 test of a packed state, and the small helpers that the continuous paths
 (``fast``, ``reference``) and the sampled-data path (``sampled``) share.
@@ -18,7 +20,6 @@ import jax.numpy as jnp
 from .._baseline import computed_torque
 from .._controller import control, control_inputs
 from .._filters import StateSpace, ude_blocks
-from .._plant import forward_dynamics, forward_kinematics, jacobian
 from .._pytree import pytree_dataclass
 from .._wall import contact_force
 from . import kernel
@@ -28,7 +29,8 @@ MAX_JOINT_RATE = 1e3
 
 
 class State(NamedTuple):
-    """Integrated state. q, qdot: (2,) [rad, rad/s]; z: (2, n) controller."""
+    """Integrated state. q, qdot: (n_joints,) [rad, rad/s] (2 for the Table I
+    arm); z: (2, n) controller, one row per Cartesian axis."""
 
     q: jax.Array
     qdot: jax.Array
@@ -39,12 +41,12 @@ class State(NamedTuple):
 class Trajectory:
     """A recorded rollout, time-major: N samples every ``record_every`` steps.
 
-    t: (N,) [s]. q, qdot: (N, 2) joint angles [rad] and rates [rad/s].
+    t: (N,) [s]. q, qdot: (N, n_joints) joint angles [rad] and rates [rad/s].
     x, xdot: (N, 2) end-effector position [m] and velocity [m/s].
     xd, xd_dot: (N, 2) reference [m] and its velocity [m/s].
     e: (N, 2) tracking error x - x_d [m].
     f: (N, 2) contact force on the arm [N]. F: (N, 2) Cartesian control [N].
-    tau: (N, 2) joint torques Jᵀ F [N m]. z: (N, 2, n) controller states.
+    tau: (N, n_joints) joint torques Jᵀ F [N m]. z: (N, 2, n) controller states.
     diverged: () bool, True if the rollout blew up (non-finite state or a
     joint rate above MAX_JOINT_RATE); every sample from then on is NaN.
     """
@@ -76,9 +78,10 @@ def controller_blocks(s) -> StateSpace:
 
 
 def measure(s, y: State, mode=None):
-    """x, ẋ (2,), J (2, 2) and the wall's force f (2,) of the matrix form at state ``y``."""
-    x = forward_kinematics(s.arm, y.q)
-    J = jacobian(s.arm, y.q)
+    """x, ẋ (2,), J (2, n_joints) and the wall's force f (2,) of the matrix
+    form at state ``y``."""
+    x = s.arm.forward_kinematics(y.q)
+    J = s.arm.jacobian(y.q)
     xdot = J @ y.qdot
     return x, xdot, J, contact_force(s.wall, x, xdot, mode)
 
@@ -86,7 +89,7 @@ def measure(s, y: State, mode=None):
 def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     """Right-hand side of the closed loop: ``(ẏ, outputs)``.
 
-    ``outputs`` holds x, ẋ, f, F, τ at (t, y), each (2,). ``mode``: the
+    ``outputs`` holds x, ẋ, f, F (2,) and τ (n_joints,) at (t, y). ``mode``: the
     wall's contact mode (``_wall.normal_force``); None for the law as written.
     """
     x, xdot, J, f = measure(s, y, mode)
@@ -97,7 +100,7 @@ def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     else:
         raise NotImplementedError(f"Scenario.controller {s.controller!r}")
     tau = J.T @ F
-    qddot = forward_dynamics(s.arm, y.q, y.qdot, tau + J.T @ f)
+    qddot = s.arm.forward_dynamics(y.q, y.qdot, tau + J.T @ f)
     return State(y.qdot, qddot, zdot), dict(x=x, xdot=xdot, f=f, F=F, tau=tau)
 
 
@@ -115,16 +118,20 @@ def initial_state(s, blocks: StateSpace) -> State:
     return State(s.q0, s.qdot0, z0)
 
 
-def healthy(y, dt):
-    """Per member: the state is finite and both joint rates are below the
-    divergence limit; ``y: (d, ...)`` packed, returns shape ``y.shape[1:]``.
+def healthy(y, dt, n_joints: int = 2):
+    """Per member: the state is finite and every joint rate is below the
+    divergence limit; ``y: (d, ...)`` packed as (q, q̇, z) with q and q̇
+    ``n_joints`` rows each, returns shape ``y.shape[1:]``.
 
     The limit is MAX_JOINT_RATE, or a turn of ``kernel.MAX_STEP_ANGLE``
     per step if that is lower (only for dt > 1e-4 s), beyond which the fast
     step's sin/cos series would lose accuracy.
     """
     limit = min(MAX_JOINT_RATE, kernel.MAX_STEP_ANGLE / dt)
-    return jnp.all(jnp.isfinite(y), axis=0) & (jnp.abs(y[2]) < limit) & (jnp.abs(y[3]) < limit)
+    ok = jnp.all(jnp.isfinite(y), axis=0)
+    for i in range(n_joints, 2 * n_joints):
+        ok = ok & (jnp.abs(y[i]) < limit)
+    return ok
 
 
 def axis_pair(value, batched: bool):

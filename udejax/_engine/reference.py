@@ -4,7 +4,9 @@ The closed loop exactly as ``_controller`` and ``_plant`` state it, in
 vectors and matrices (``loop.closed_loop``), integrated by RK4 with the same
 contact-switch handling (``events``) and the same records as the fast path.
 It is slower, and exists to check the fast path (the tests hold the two
-together to 1e-9 m) and for readers.
+together to 1e-9 m), for readers, and to roll out a plant other than Table
+I's ``Arm``: it reaches the arm only through the ``Plant`` interface, where
+the fast path's scalar kernel is written for the 2-link arm.
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._plant import forward_kinematics, jacobian
 from .._reference import reference_derivatives
 from .._scenario import Scenario
 from .._wall import contact_mode, penetration
@@ -24,8 +25,8 @@ def _rk4(s, blocks, t, y, dt, mode):
     """One RK4 step of ``closed_loop`` with the contact mode held, in the
     form ``events.resolve`` takes: ``(y_end, stages_k, mode, stages)``."""
     def contact(v):
-        x = forward_kinematics(s.arm, v.q)
-        xdot = jacobian(s.arm, v.q) @ v.qdot
+        x = s.arm.forward_kinematics(v.q)
+        xdot = s.arm.jacobian(v.q) @ v.qdot
         depth, push = penetration(s.wall, x, xdot)
         return depth, xdot[0], push
 
@@ -51,7 +52,7 @@ def _probe(s, y, ks, dt, theta):
     b = dense_weights(theta)
     q = y.q + dt * sum(bi * ki.q for bi, ki in zip(b, ks))
     qdot = y.qdot + dt * sum(bi * ki.qdot for bi, ki in zip(b, ks))
-    return penetration(s.wall, forward_kinematics(s.arm, q), jacobian(s.arm, q) @ qdot)
+    return penetration(s.wall, s.arm.forward_kinematics(q), s.arm.jacobian(q) @ qdot)
 
 
 def reference_rollout(s: Scenario) -> Trajectory:
@@ -63,7 +64,7 @@ def reference_rollout(s: Scenario) -> Trajectory:
     stride, n_blocks = s.record_every, s.n_steps // s.record_every
 
     def state_healthy(y: State):
-        return healthy(jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)]), s.dt)
+        return healthy(jnp.concatenate([y.q, y.qdot, y.z.reshape(-1)]), s.dt, s.arm.n_joints)
 
     def sample(t, y, bad):
         _, out = closed_loop(s, blocks, t, y)

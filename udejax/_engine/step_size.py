@@ -14,7 +14,6 @@ import jax.flatten_util  # the Jacobians ravel the state
 import jax.numpy as jnp
 import numpy as np
 
-from .._plant import forward_kinematics
 from .._scenario import Scenario
 from .loop import closed_loop, controller_blocks, initial_state
 
@@ -86,7 +85,7 @@ def _linearised_modes(s: Scenario, ts):
     blocks = controller_blocks(s)
     y0 = initial_state(s, blocks)
     flat, unravel = jax.flatten_util.ravel_pytree(y0)
-    x0 = forward_kinematics(s.arm, s.q0)
+    x0 = s.arm.forward_kinematics(s.q0)
 
     def jac(position, t):
         scn = s.replace(wall=s.wall.replace(position=position))
