@@ -169,3 +169,25 @@ def test_checks_that_need_the_table1_arm_say_so():
         u.paper_scenario(arm=GENERIC, sampling=u.controller.sampled_control(period=1e-3))
     with pytest.raises(ValueError, match=r"Scenario\.xdot0: needs a square Jacobian"):
         u.paper_scenario(arm=three, q0=jnp.array([1.0, -0.5, -0.5]), qdot0=jnp.zeros(3), xdot0=(0.1, 0.0))
+
+
+# About 50 s on a 2-core machine, nearly all of it compiling the vmapped
+# matrix form twice (the batch, and the jvp rule's columns).
+@pytest.mark.slow
+def test_a_batch_and_a_gradient_of_another_plant_match_the_arms():
+    """simulate_batch vmaps the matrix form; jax.grad goes through the
+    rollout's jvp rule, whose columns are a batch of the matrix form too."""
+    s = u.paper_scenario(t_final=T_FINAL)
+    members = [s.replace(wall=u.paper_wall(position=p)) for p in (0.82, 0.83)]
+    fast = u.simulate_batch(members)
+    generic = u.simulate_batch([m.replace(arm=GENERIC) for m in members])
+    np.testing.assert_allclose(generic.x, fast.x, rtol=0, atol=1e-9)
+
+    def force(arm, k):
+        wall = u.paper_wall(position=0.83, stiffness=k)
+        return jnp.sum(u.simulate(s.replace(arm=arm, wall=wall)).f[:, 0])
+
+    g_fast = jax.grad(lambda k: force(ARM, k))(1000.0)
+    g_generic = jax.grad(lambda k: force(GENERIC, k))(1000.0)
+    assert abs(float(g_fast)) > 1e-4
+    np.testing.assert_allclose(g_generic, g_fast, rtol=1e-7)
