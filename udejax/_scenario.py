@@ -245,7 +245,7 @@ PLANT_INTERFACE = ("n_joints", "task_dim", "forward_kinematics", "jacobian", "ma
 def _check_plant(s: Scenario) -> None:
     """Scenario.arm is a Plant with the planar task space of the wall and
     the controller, whose methods give the shapes the rollout expects.
-    Table I's Arm is known to (its fields are checked with the others)."""
+    Table I's Arm passes as it is: its fields are checked with the wall's and the model's."""
     arm = s.arm
     if isinstance(arm, Arm):
         return
