@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ._controller import impedance
 from ._plant import cartesian_dynamics, jacobian
 from ._reference import reference_derivatives
 
@@ -36,7 +37,7 @@ from ._reference import reference_derivatives
 def impedance_acceleration(scenario, t, x, xdot, f) -> jnp.ndarray:
     """``a: (2,)`` [m/s²]: the ẍ that makes (4) hold at (t, x, ẋ, f)."""
     xd, vd, ad = reference_derivatives(scenario.reference, t)
-    md, cd, kd = (jnp.broadcast_to(sc(t), (2,)) for sc in (scenario.Md, scenario.Cd, scenario.Kd))
+    md, cd, kd = impedance(scenario, t)
     return ad + (f - cd * (xdot - vd) - kd * (x - xd)) / md  # (4)
 
 

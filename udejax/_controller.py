@@ -23,7 +23,13 @@ from ._reference import reference_derivatives
 
 
 def impedance(scenario, t):
-    """``(M_d, C_d, K_d)`` at time t, each broadcast to ``(2,)``."""
+    """``(M_d, C_d, K_d)`` at time t, each broadcast to ``(2,)`` [kg, N s/m, N/m].
+
+    The matrix form's one place that reads the schedules per axis: the UDE
+    laws, the computed-torque baseline, the sampled-data path and the
+    linearised contact loop take them from here (the fast path's own copy
+    is ``kernel``'s time terms).
+    """
     return tuple(jnp.broadcast_to(s(t), (2,)) for s in (scenario.Md, scenario.Cd, scenario.Kd))
 
 
@@ -53,5 +59,5 @@ def control(scenario, blocks, t, z, x, xdot, f):
     u = control_inputs(scenario, t, x, xdot, f)
     zdot = z @ blocks.A.T + u @ blocks.B.T
     y = z @ blocks.C + u @ blocks.D
-    md = jnp.broadcast_to(scenario.Md(t), (2,))
-    return jnp.broadcast_to(scenario.Mx0, (2,)) / md * y, zdot
+    md, _, _ = impedance(scenario, t)
+    return jnp.broadcast_to(scenario.Mx0, (2,)) / md * y, zdot  # F = M_x0 M_d⁻¹ y
