@@ -49,7 +49,10 @@ def control(scenario, blocks, t, z, x, xdot, f):
 
     Args:
       scenario: the Scenario (schedules, reference, M_x0, feedback mode).
-      blocks: ``StateSpace`` of ``ude_blocks(scenario.filter, ...)``.
+      blocks: ``StateSpace`` of ``ude_blocks(scenario.filter, ...)``; or its
+        exact-ZOH discretisation, (Φ, Γ) in place of (A, B), for which the
+        second output is the next sample's state z[k+1] = Φ z[k] + Γ u[k]
+        instead of ż (the sampled-data path).
       t: time [s]. z: (2, n) controller state. x: (2,) position [m].
       xdot: (2,) velocity [m/s]; unused by (17). f: (2,) contact force [N].
 

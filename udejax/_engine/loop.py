@@ -77,12 +77,13 @@ def controller_blocks(s) -> StateSpace:
     return ude_blocks(s.filter, s.feedback, s.tau_d)
 
 
-def measure(s, y: State, mode=None):
+def measure(s, q, qdot, mode=None):
     """x, ẋ (2,), J (2, n_joints) and the wall's force f (2,) of the matrix
-    form at state ``y``."""
-    x = s.arm.forward_kinematics(y.q)
-    J = s.arm.jacobian(y.q)
-    xdot = J @ y.qdot
+    form at the joint state ``q, qdot: (n_joints,)``: what every matrix-form
+    path measures."""
+    x = s.arm.forward_kinematics(q)
+    J = s.arm.jacobian(q)
+    xdot = J @ qdot
     return x, xdot, J, contact_force(s.wall, x, xdot, mode)
 
 
@@ -92,7 +93,7 @@ def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     ``outputs`` holds x, ẋ, f, F (2,) and τ (n_joints,) at (t, y). ``mode``: the
     wall's contact mode (``_wall.normal_force``); None for the law as written.
     """
-    x, xdot, J, f = measure(s, y, mode)
+    x, xdot, J, f = measure(s, y.q, y.qdot, mode)
     if s.controller == "ude":
         F, zdot = control(s, blocks, t, y.z, x, xdot, f)
     elif s.controller == "computed_torque":
@@ -111,8 +112,7 @@ def initial_state(s, blocks: StateSpace) -> State:
     if s.start == "zero" or n == 0:
         z0 = jnp.zeros((2, n), dtype)
     else:
-        y = State(s.q0, s.qdot0, jnp.zeros((2, n), dtype))
-        x, xdot, _, f = measure(s, y)
+        x, xdot, _, f = measure(s, s.q0, s.qdot0)
         t0 = jnp.zeros((), dtype)
         z0 = blocks.rest_state(control_inputs(s, t0, x, xdot, f))
     return State(s.q0, s.qdot0, z0)

@@ -15,8 +15,9 @@ the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_samp
 
   which is exact for inputs u held constant over a period (they are: u is
   computed from the sampled measurements). F[k] = M_x0 M_d(t_k)⁻¹ y[k] as in
-  (16)/(17). The computed-torque baseline has no state and is evaluated at
-  each sample.
+  (16)/(17): ``_controller.control`` with (Φ, Γ) in place of (A, B), on
+  the measurements of ``loop.measure``, as in the matrix form. The
+  computed-torque baseline has no state and is evaluated at each sample.
 - Measurements x, ẋ, f may carry Gaussian noise (standard deviations
   ``noise_x`` [m], ``noise_xdot`` [m/s], ``noise_f`` [N], per axis), drawn
   from ``key`` folded with the sample index, so the same key gives the same
@@ -39,13 +40,12 @@ import jax
 import jax.numpy as jnp
 
 from .._baseline import computed_torque
-from .._controller import control_inputs
-from .._plant import forward_kinematics, jacobian
+from .._controller import control
+from .._plant import jacobian
 from .._reference import reference_derivatives
 from .._sampling import check_sampling_structure, samples_per
-from .._wall import contact_force
 from . import kernel
-from .loop import axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
+from .loop import axis_pair, controller_blocks, healthy, initial_state, measure, nominal_model, trajectory
 
 
 def zoh(blocks, period):
@@ -71,31 +71,30 @@ def rollout(s):
     per_record = samples_per(s.record_every * s.dt, smp.period)
     n_records = samples_per(s.t_final, smp.period) // per_record
     k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
-    phi, gamma = zoh(blocks, smp.period) if n else (blocks.A, blocks.B)
+    discrete = blocks
+    if n:  # the filter as the map z[k] -> z[k+1], which control() steps in place of ż
+        phi, gamma = zoh(blocks, smp.period)
+        discrete = blocks.replace(A=phi, B=gamma)
     dtype = jnp.result_type(s.q0)
     dt = jnp.asarray(s.dt, dtype)
     period = jnp.asarray(smp.period, dtype)
     sigma = jnp.stack([smp.noise_x] * 2 + [smp.noise_xdot] * 2 + [smp.noise_f] * 2).astype(dtype)
-    mx0 = jnp.broadcast_to(s.Mx0, (2,))
 
-    def measure(y):
+    def measured(y):
         """True (q, q̇, x, ẋ, f): (10,)."""
-        x = forward_kinematics(s.arm, y[0:2])
-        xdot = jacobian(s.arm, y[0:2]) @ y[2:4]
-        return jnp.concatenate([y[0:4], x, xdot, contact_force(s.wall, x, xdot)])
+        x, xdot, _, f = measure(s, y[0:2], y[2:4])
+        return jnp.concatenate([y[0:4], x, xdot, f])
 
     def controller(i, y, z, buf):
         """The control at sample i: ``(F, τ, z_next, buf_next, true measurement)``."""
         t = i * period
-        true = measure(y)
+        true = measured(y)
         noise = sigma * jax.random.normal(jax.random.fold_in(smp.key, i), (6,), dtype)
         buf = jnp.concatenate([buf[1:], (true.at[4:].add(noise))[None]])
         m = buf[0]  # the measurement `delay` samples old
         q, qdot, x, xdot, f = m[0:2], m[2:4], m[4:6], m[6:8], m[8:10]
         if s.controller == "ude":
-            u = control_inputs(s, t, x, xdot, f)
-            F = mx0 / jnp.broadcast_to(s.Md(t), (2,)) * (z @ blocks.C + u @ blocks.D)  # (16)/(17)
-            z = z @ phi.T + u @ gamma.T  # exact ZOH
+            F, z = control(s, discrete, t, z, x, xdot, f)  # (16)/(17); z by exact ZOH
         else:
             F = computed_torque(s, t, q, qdot, x, xdot, f)
         tau = jnp.clip(jacobian(s.arm, q).T @ F, -smp.torque_limit, smp.torque_limit)
@@ -136,7 +135,7 @@ def rollout(s):
 
     y0 = initial_state(s, blocks)
     y = jnp.concatenate([y0.q, y0.qdot])
-    buf0 = jnp.broadcast_to(measure(y), (delay + 1, 10))
+    buf0 = jnp.broadcast_to(measured(y), (delay + 1, 10))
     start = (y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt))
     (y, z, buf, bad), recs = jax.lax.scan(jax.checkpoint(block), start, jnp.arange(n_records))
     last = record(n_records * per_record, y, z, buf, bad)
