@@ -60,6 +60,7 @@ from ._controller import impedance
 from ._filters import StateSpace, ude_blocks
 from ._plant import cartesian_dynamics, inverse_kinematics
 from ._reference import reference_derivatives
+from ._rk4_region import ray_limits
 
 # A mode counts as oscillatory when |Im λ| exceeds this fraction of |λ|.
 _OSCILLATORY = 1e-6
@@ -214,25 +215,11 @@ class ContactStability(NamedTuple):
 def rk4_max_step(lam) -> jax.Array:
     """[s]: the largest h with |R(h λ)| ≤ 1 for every λ of ``lam: (d,)`` with
     Re λ < 0, R the amplification of classic RK4 (by bisection along each
-    ray); inf if no mode decays."""
+    ray, ``_rk4_region``); inf if no mode decays."""
     lam = jnp.asarray(lam).reshape(-1)
     decays = lam.real < 0
-    lam = jnp.where(decays, lam, -1.0)
-
-    def amp(h):
-        z = h * lam
-        return jnp.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
-
-    def halve(_, bounds):
-        lo, hi = bounds
-        mid = 0.5 * (lo + hi)
-        ok = amp(mid) <= 1
-        return jnp.where(ok, mid, lo), jnp.where(ok, hi, mid)
-
-    # The region reaches |z| ≈ 2.83 at most, so 3/|λ| brackets every limit.
-    hi = 3.0 / jnp.abs(lam)
-    lo, _ = jax.lax.fori_loop(0, 60, halve, (jnp.zeros_like(hi), hi))
-    return jnp.min(jnp.where(decays, lo, jnp.inf))
+    limits = ray_limits(jnp.where(decays, lam, -1.0), jnp)
+    return jnp.min(jnp.where(decays, limits, jnp.inf))
 
 
 @jax.jit

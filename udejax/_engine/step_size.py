@@ -14,6 +14,7 @@ import jax.flatten_util  # the Jacobians ravel the state
 import jax.numpy as jnp
 import numpy as np
 
+from .._rk4_region import halve, ray_limits, ray_start
 from .._scenario import Scenario
 from .loop import closed_loop, controller_blocks, initial_state
 
@@ -31,43 +32,19 @@ _DECAYING = -1e-9
 RK4_MIN_RADIUS = 2.6
 
 
-def _rk4_amplification(z):
-    # np.power(z, 2.0), not z**2: on arrays numpy squares through a fast
-    # path that rounds differently from the general power of its scalars,
-    # and the limits are kept bitwise those of a loop over numpy scalars.
-    return np.abs(1 + z + np.power(z, 2.0) / 2 + z**3 / 6 + z**4 / 24)
-
-
-def _ray_start(lam):
-    """The bisection's first bracket ``(lo, hi)`` [s] for each λ: [0, 3/|λ|],
-    or [3/|λ|, 3/|λ|] (which halving keeps) where R is stable out there."""
-    # hypot, as abs() of a numpy complex scalar rounds (np.abs differs).
-    top = 3.0 / np.hypot(lam.real, lam.imag)
-    return np.where(_rk4_amplification(top * lam) <= 1, top, 0.0), top
-
-
-def _halve(lam, lo, hi, n: int):
-    """``n`` bisection steps on each bracket: lo stays stable, hi not."""
-    for _ in range(n):
-        mid = 0.5 * (lo + hi)
-        ok = _rk4_amplification(mid * lam) <= 1
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    return lo, hi
-
-
-# The 60 bisection steps in rounds, brackets that cannot hold their
-# member's smallest limit dropped between rounds (``fastest_modes``).
+# The RAY_STEPS (60) bisection steps in rounds, brackets that cannot hold
+# their member's smallest limit dropped between rounds (``fastest_modes``).
 _ROUNDS = (3, 3, 6, 12, 36)
 
 
 def rk4_ray_limits(lam) -> np.ndarray:
     """Largest h [s] with |R(h λ)| ≤ 1 along the ray of each λ, R the
-    amplification of classic RK4: 60 bisection steps on [0, 3/|λ|].
+    amplification of classic RK4 (``_rk4_region``): 60 bisection steps on
+    [0, 3/|λ|].
 
     lam: (N,) complex [1/s], each with Re λ < 0. Returns (N,) [s].
     """
-    lam = np.asarray(lam, dtype=complex)
-    return _halve(lam, *_ray_start(lam), sum(_ROUNDS))[0]
+    return ray_limits(np.asarray(lam, dtype=complex))
 
 
 def _mode_times(s: Scenario):
@@ -127,10 +104,10 @@ def fastest_modes(jacs: np.ndarray):
     decaying = lams.real < _DECAYING
     rows, cols = np.nonzero(decaying)
     lam = lams[rows, cols]
-    lo, hi = _ray_start(lam)
+    lo, hi = ray_start(lam)
     alive = np.arange(lam.size)
     for n in _ROUNDS:
-        lo[alive], hi[alive] = _halve(lam[alive], lo[alive], hi[alive], n)
+        lo[alive], hi[alive] = halve(lam[alive], lo[alive], hi[alive], n)
         ceiling = np.full(lams.shape[0], np.inf)
         np.minimum.at(ceiling, rows[alive], hi[alive])
         alive = alive[lo[alive] <= ceiling[rows[alive]]]
