@@ -56,7 +56,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import impedance
+from ._controller import impedance, law_inputs, law_output
 from ._filters import StateSpace, ude_blocks
 from ._plant import cartesian_dynamics, inverse_kinematics
 from ._reference import reference_derivatives
@@ -83,27 +83,26 @@ def contact_matrix(blocks: StateSpace, Mx, Mx0, Md, Cd, Kd, stiffness, damping, 
       feedback: "full" (16) or "output" (17) (static).
 
     State order: x (k,) [m], ẋ (k,) [m/s], then z of axis 0, z of axis 1.
-    The matrix is the Jacobian of the linear right-hand side written out
-    below, so the two cannot disagree. jit-compiled.
+    The matrix is the Jacobian of the linear right-hand side below, whose
+    controller is ``_controller``'s law itself (``law_inputs``,
+    ``law_output``), so the two cannot disagree. jit-compiled.
     """
     Mx = jnp.atleast_2d(jnp.asarray(Mx))
     k = Mx.shape[0]
     n = blocks.A.shape[0]
     dtype = jnp.result_type(Mx, blocks.A)
+    if feedback not in ("full", "output"):
+        raise ValueError(f"feedback must be 'full' or 'output', got {feedback!r}")
     Mx0, Md, Cd, Kd = (jnp.broadcast_to(jnp.asarray(v, dtype), (k,)) for v in (Mx0, Md, Cd, Kd))
     share = jnp.ones((k,), dtype).at[1:].set(slip)  # f_i = share_i · f_1
+    # x_d, ẋ_d, ẍ_d only shift the equilibrium: the homogeneous part has none.
+    still = (jnp.zeros((k,), dtype),) * 3
 
     def rhs(state):
         x, v, z = state[:k], state[k:2 * k], state[2 * k:].reshape(k, n)
         f = -share * (stiffness * x[0] + damping * v[0])
-        if feedback == "full":  # (16): inputs (f - C_d ė - K_d e, M_d ẋ)
-            u = jnp.stack([f - Cd * v - Kd * x, Md * v], axis=-1)
-        elif feedback == "output":  # (17): inputs (f - K_d e, C_d e, M_d x)
-            u = jnp.stack([f - Kd * x, Cd * x, Md * x], axis=-1)
-        else:
-            raise ValueError(f"feedback must be 'full' or 'output', got {feedback!r}")
-        zdot = z @ blocks.A.T + u @ blocks.B.T
-        F = Mx0 / Md * (z @ blocks.C + u @ blocks.D)
+        u = law_inputs(feedback, (Md, Cd, Kd), still, x, v, f)  # (16) or (17)
+        F, zdot = law_output(blocks, Mx0, Md, z, u)
         a = jnp.linalg.solve(Mx, F + f)
         return jnp.concatenate([v, a, zdot.reshape(-1)])
 

@@ -12,7 +12,10 @@ output of the MISO filter of ``ude_blocks``:
     (17)  y = H1 ∗ [f + M_d ẍ_d - K_d e] - H3/(τ_d s + 1) ∗ [C_d e] - H4 ∗ [M_d x]
 
 Shapes: ``x, xdot, f, F: (2,)``; controller state ``z: (2, n)``, one row per
-Cartesian axis.
+Cartesian axis. ``law_inputs`` and ``law_output`` are the law on arrays
+alone, on any number k of axes: ``control`` evaluates them on a scenario at
+time t, and the linearised contact loop (``_contact_model``) on frozen
+schedules.
 """
 
 from __future__ import annotations
@@ -33,15 +36,40 @@ def impedance(scenario, t):
     return tuple(jnp.broadcast_to(s(t), (2,)) for s in (scenario.Md, scenario.Cd, scenario.Kd))
 
 
-def control_inputs(scenario, t, x, xdot, f):
-    """The signals the UDE blocks filter, ``(2, m)``; m = 2 for (16), 3 for (17)."""
-    xd, vd, ad = reference_derivatives(scenario.reference, t)
-    md, cd, kd = impedance(scenario, t)
+def law_inputs(feedback, target, reference, x, xdot, f):
+    """The signals the UDE blocks filter, from arrays: ``(k, m)``, m = 2 for
+    (16), 3 for (17).
+
+    Args:
+      feedback: "full" (16) or "output" (17).
+      target: the target impedance ``(M_d, C_d, K_d)``, each (k,) [kg, N s/m, N/m].
+      reference: ``(x_d, ẋ_d, ẍ_d)``, each (k,) [m, m/s, m/s²].
+      x, xdot, f: (k,) position [m], velocity [m/s] (unused by (17)) and
+        contact force [N], on k Cartesian axes.
+    """
+    md, cd, kd = target
+    xd, vd, ad = reference
     e = x - xd
-    if scenario.feedback == "full":
+    if feedback == "full":
         edot = xdot - vd
         return jnp.stack([f + md * ad - cd * edot - kd * e, md * xdot], axis=-1)  # (16)
     return jnp.stack([f + md * ad - kd * e, cd * e, md * x], axis=-1)  # (17)
+
+
+def law_output(blocks, mx0, md, z, u):
+    """The UDE blocks on the inputs ``u: (k, m)`` at state ``z: (k, n)``:
+    ``(F, zdot)``, F = M_x0 M_d⁻¹ (C z + D u): (k,) [N] with ``mx0, md:
+    (k,)`` [kg], and zdot = A z + B u: (k, n) (for (Φ, Γ) in place of (A,
+    B), the next sample's state; see ``control``)."""
+    zdot = z @ blocks.A.T + u @ blocks.B.T
+    y = z @ blocks.C + u @ blocks.D
+    return mx0 / md * y, zdot
+
+
+def control_inputs(scenario, t, x, xdot, f):
+    """The signals the UDE blocks filter, ``(2, m)``; m = 2 for (16), 3 for (17)."""
+    return law_inputs(scenario.feedback, impedance(scenario, t),
+                      reference_derivatives(scenario.reference, t), x, xdot, f)
 
 
 def control(scenario, blocks, t, z, x, xdot, f):
@@ -60,7 +88,5 @@ def control(scenario, blocks, t, z, x, xdot, f):
       ``(F, zdot)``: F (2,) Cartesian control force [N]; zdot (2, n).
     """
     u = control_inputs(scenario, t, x, xdot, f)
-    zdot = z @ blocks.A.T + u @ blocks.B.T
-    y = z @ blocks.C + u @ blocks.D
     md, _, _ = impedance(scenario, t)
-    return jnp.broadcast_to(scenario.Mx0, (2,)) / md * y, zdot  # F = M_x0 M_d⁻¹ y
+    return law_output(blocks, jnp.broadcast_to(scenario.Mx0, (2,)), md, z, u)
