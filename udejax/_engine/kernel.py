@@ -328,21 +328,15 @@ def plant_rhs(k: Constants, y, trig, tau):
 
 
 def plant_rk4_step(k: Constants, y, dt, tau):
-    """One RK4 step of the plant alone, ``y: (4, ...)``, under the held torque ``tau``."""
-    half = 0.5 * dt
-    trig = sincos(y)
+    """One RK4 step of the plant alone, ``y: (4, ...)``, under the held torque ``tau``.
 
-    def f(v, trig_v):
-        return _stacked(plant_rhs(k, v, trig_v, tau)[0], y)
+    The wall law is evaluated as written at every stage, without locating
+    contact switches (the sampled path's plant, ``sampled``).
+    """
+    def stage(i, v, trig_v, first):
+        return _stacked(plant_rhs(k, v, trig_v, tau)[0], y), None
 
-    def shifted(d, kv):
-        return sincos_shift(trig, d * kv[0], d * kv[1])
-
-    k1 = f(y, trig)
-    k2 = f(y + half * k1, shifted(half, k1))
-    k3 = f(y + half * k2, shifted(half, k2))
-    k4 = f(y + dt * k3, shifted(dt, k3))
-    return y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return _rk4_stages(stage, y, sincos(y), dt, False)[0]
 
 
 def _computed_torque(km: ArmConstants, ref, inv_md, cd, kd, trig, w1, w2, x, xdot, f):
@@ -427,6 +421,29 @@ def _stacked(values, like):
     return jnp.stack([jnp.broadcast_to(v, like.shape[1:]) for v in values])
 
 
+def _rk4_stages(stage, y, trig, dt, split):
+    """One classic RK4 step from ``y: (d, ...)`` over dt [s], the stage
+    arithmetic that the closed loop's step and the plant's share.
+
+    ``stage(i, v, trig_v, first)`` returns ``(ẏ, aux)`` at the stage state
+    ``v``, at time t + (0, dt/2, dt)[i], with ``trig_v`` its sin/cos, shifted
+    from ``trig`` (those of ``y``) by ``sincos_shift``; ``first`` is the first
+    stage's aux (None in the first stage itself). ``split``: see
+    ``rk4_step``. Returns ``(y_end, (k1, k2, k3, k4), (aux1, ..., aux4))``.
+    """
+    half = 0.5 * dt
+
+    def shifted(d, kv):
+        return _materialise(sincos_shift(trig, d * kv[0], d * kv[1]), split)
+
+    k1, a1 = stage(0, y, trig, None)
+    k2, a2 = stage(1, y + half * k1, shifted(half, k1), a1)
+    k3, a3 = stage(1, y + half * k2, shifted(half, k2), a1)
+    k4, a4 = stage(2, y + dt * k3, shifted(dt, k3), a1)
+    y_end = y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y_end, (k1, k2, k3, k4), (a1, a2, a3, a4)
+
+
 def _rk4(k: Constants, terms, y, trig, dt, split, mode):
     """One classic RK4 step with the contact mode held (events.py).
 
@@ -435,24 +452,15 @@ def _rk4(k: Constants, terms, y, trig, dt, split, mode):
     the mode held and ``stages`` the four ``(δ, δ̇, push)`` of
     ``events.suspect``.
     """
-    half = 0.5 * dt
-
-    def f(i, v, trig_v, m):
-        ydot, _, contact = _rhs(k, terms[i], v, trig_v, split, m)
+    def stage(i, v, trig_v, first):
+        # The first stage finds the mode (or takes ``mode``); the others hold it.
+        ydot, _, contact = _rhs(k, terms[i], v, trig_v, split, mode if first is None else first[3])
         # Materialise each stage: XLA would otherwise fuse it into the next
         # stage's kernel and recompute it there for every row.
         return jax.lax.optimization_barrier(_stacked(ydot, y)), contact
 
-    def shifted(d, kv):
-        return _materialise(sincos_shift(trig, d * kv[0], d * kv[1]), split)
-
-    k1, c1 = f(0, y, trig, mode)
-    held = c1[3]
-    k2, c2 = f(1, y + half * k1, shifted(half, k1), held)
-    k3, c3 = f(1, y + half * k2, shifted(half, k2), held)
-    k4, c4 = f(2, y + dt * k3, shifted(dt, k3), held)
-    y_end = y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)
-    return y_end, (trig, k1, k2, k3, k4), held, tuple(c[:3] for c in (c1, c2, c3, c4))
+    y_end, ks, contacts = _rk4_stages(stage, y, trig, dt, split)
+    return y_end, (trig, *ks), contacts[0][3], tuple(c[:3] for c in contacts)
 
 
 def _probe(k: Constants, y, stages_k, dt, theta):
