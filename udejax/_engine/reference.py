@@ -18,15 +18,14 @@ from .._reference import reference_derivatives
 from .._scenario import Scenario
 from .._wall import contact_mode, penetration
 from .events import dense_weights, event_step
-from .loop import State, Trajectory, closed_loop, controller_blocks, healthy, initial_state
+from .loop import State, Trajectory, closed_loop, controller_blocks, healthy, initial_state, measure
 
 
 def _rk4(s, blocks, t, y, dt, mode):
     """One RK4 step of ``closed_loop`` with the contact mode held, in the
     form ``events.resolve`` takes: ``(y_end, stages_k, mode, stages)``."""
     def contact(v):
-        x = s.arm.forward_kinematics(v.q)
-        xdot = s.arm.jacobian(v.q) @ v.qdot
+        x, xdot, _, _ = measure(s, v.q, v.qdot)
         depth, push = penetration(s.wall, x, xdot)
         return depth, xdot[0], push
 
@@ -52,7 +51,8 @@ def _probe(s, y, ks, dt, theta):
     b = dense_weights(theta)
     q = y.q + dt * sum(bi * ki.q for bi, ki in zip(b, ks))
     qdot = y.qdot + dt * sum(bi * ki.qdot for bi, ki in zip(b, ks))
-    return penetration(s.wall, s.arm.forward_kinematics(q), s.arm.jacobian(q) @ qdot)
+    x, xdot, _, _ = measure(s, q, qdot)
+    return penetration(s.wall, x, xdot)
 
 
 def reference_rollout(s: Scenario) -> Trajectory:
