@@ -47,6 +47,24 @@ def test_a_fast_rate_without_noise_or_delay_approaches_continuous_control():
 
 
 @pytest.mark.slow
+def test_output_feedback_with_a_small_tau_d_samples_without_diverging():
+    # (17)'s extended block with τ_d = 1e-4 s has entries of 1e10 [1/s]: its
+    # exact ZOH at a 0.1 ms period needs more squarings than expm's default.
+    s = BASE.replace(filter=u.butterworth(0.01), feedback="output", tau_d=1e-4, start="rest",
+                     t_final=0.3)
+    assert np.isfinite(np.asarray(H.zoh(u.controller.controller_blocks(s), 1e-4)[0])).all()
+    cont = u.simulate(s)
+    err = {}
+    for period in (2e-4, 1e-4):
+        tr = u.simulate(s.replace(sampling=u.controller.sampled_control(period=period)))
+        assert not bool(tr.diverged)
+        err[period] = float(np.abs(np.asarray(tr.x - cont.x)).max())
+    # The hold's error shrinks with the period (measured: 5.1e-4 m at 0.2 ms,
+    # 3.2e-4 m at 0.1 ms, 1.8e-4 m at 0.05 ms with dt = 0.05 ms).
+    assert err[1e-4] < 0.8 * err[2e-4] and err[1e-4] < 1e-3
+
+
+@pytest.mark.slow
 def test_noise_is_reproducible_from_its_key_and_vmaps():
     noisy = lambda key: BASE.replace(  # noqa: E731
         t_final=0.2, sampling=u.controller.sampled_control(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05, key=key))

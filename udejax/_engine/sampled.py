@@ -53,7 +53,10 @@ def zoh(blocks, period):
     n, m = blocks.B.shape
     aug = jnp.zeros((n + m, n + m), blocks.A.dtype)
     aug = aug.at[:n, :n].set(blocks.A * period).at[:n, n:].set(blocks.B * period)
-    e = jax.scipy.linalg.expm(aug)
+    # More squarings than JAX's default 16: output feedback's extended block
+    # (17) with a small τ_d reaches entries of 1e6 at a 0.1 ms period, and
+    # expm gave NaN there with 16 (finite with 32; SciPy's agrees to 3e-11).
+    e = jax.scipy.linalg.expm(aug, max_squarings=64)
     return e[:n, :n], e[:n, n:]
 
 
