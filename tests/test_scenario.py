@@ -221,3 +221,25 @@ def test_rest_start_holds_a_loop_at_rest_where_the_zero_start_kicks_it():
     # Zero: the kick of H4's direct term, and the arm is thrown off x(0).
     np.testing.assert_allclose(zero.F[0], -0.15 * x0 / 0.001**2, rtol=1e-9)
     assert np.abs(np.asarray(zero.x) - x0).max() > 0.05
+
+
+def test_members_built_apart_share_unchanged_leaves_and_no_tracer_is_kept():
+    # Built apart, two scenarios share the arrays of the numbers they agree
+    # on (a batch then sees them shared by identity), astype to the dtype
+    # they have keeps them, and different values stay apart.
+    a, b = u.paper_scenario(), u.paper_scenario(Kd=u.sinusoid(10.0, np.pi / 2, 21.0))
+    assert a.arm.m1 is b.arm.m1 and a.wall.stiffness is b.wall.stiffness
+    assert a.astype(jnp.float64).arm.m1 is a.arm.m1
+    assert a.Kd.offset is not b.Kd.offset and float(b.Kd.offset) == 21.0
+    # A number first met inside jit is a tracer there; it must not be kept
+    # for later calls, which would then fail with a leaked tracer.
+    w = 1.2345678901234
+
+    @jax.jit
+    def frequency_times(k):
+        return u.sinusoid(k, w, 20.0).frequency * k
+
+    assert float(frequency_times(2.0)) == pytest.approx(2 * w)
+    later = u.sinusoid(1.0, w, 20.0).frequency
+    assert isinstance(later, jax.Array) and not isinstance(later, jax.core.Tracer)
+    assert float(later * 2.0) == pytest.approx(2 * w)

@@ -75,9 +75,9 @@ def as_float(value):
     float32 scenario stays float32.
 
     A Python number, or a tuple or list of them, gives the same (immutable)
-    array object each time it recurs: scenarios built member by member then share every leaf they did
-    not change, and a batch sees that by identity instead of comparing 1024
-    copies of each default.
+    array object each time it recurs: scenarios built member by member then
+    share every leaf they did not change, and a batch sees that by identity
+    instead of comparing 1024 copies of each default.
     """
     if type(value) in (int, float):
         number = (type(value), value)  # 1 and 1.0 apart
