@@ -266,12 +266,3 @@ def resolve(rk4, probe, context, y, t, h):
              count - 1, jnp.ones(batch, bool), count + MAX_SWITCHES)
     y, *_ = jax.lax.fori_loop(0, 2 * MAX_SWITCHES + 1, stage, start)
     return y
-
-
-def event_step(rk4, probe, context, y, t, h):
-    """``resolve``, behind a trial step in the wall law's mode: the split
-    step is taken only if some member's trial is ``suspect``."""
-    y_try, _, held, stages = rk4(y, t, h, -jnp.ones((), jnp.int32))
-    hit = suspect(held, stages, h)
-    return jax.lax.cond(batch_any(hit), lambda v: resolve(rk4, probe, context, v, t, h),
-                        lambda _: y_try, y)

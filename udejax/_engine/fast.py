@@ -90,19 +90,14 @@ def integrate(
         y, flag = trial(y, inputs[1])
         return y, jnp.any(flag)
 
-    def split_step(carry, inputs):
-        # The steps of a block again: up to the first that may cross a
-        # switch, the plain steps, recomputed; from it on, each step split
-        # at the switches it crosses. Recomputing them in the few blocks
-        # redone is cheaper than storing every step's state in all blocks
-        # (a batch of 1024 ran about 20 % faster, measured).
-        y, redo = carry
-        t, groups = inputs
-        y_plain, suspect = trial(y, groups)
-        redo = redo | jnp.any(suspect)
-        y = jax.lax.cond(batch_any(redo), lambda v: kernel.split_step(k, terms_at, v, t, dt, split),
-                         lambda _: y_plain, y)
-        return (y, redo), None
+    def split_step(y, t):
+        # The steps of a block again, each split at the switches it crosses
+        # (``events.resolve``). Its first pass is the plain step itself, so
+        # a step that crosses none costs little more than that; and the
+        # compiled rollout holds two copies of the RK4 step, not three
+        # (redoing the steps before the first suspect one as plain steps
+        # took 2.2 s of compiling against 1.35 s, for the same results).
+        return kernel.split_step(k, terms_at, y, t, dt, split), None
 
     half_steps = jnp.arange(2 * stride + 1, dtype=y0.dtype) * 0.5
 
@@ -123,7 +118,7 @@ def integrate(
         if events:
             y_new = jax.lax.cond(
                 batch_any(suspect),
-                lambda v: jax.lax.scan(split_step, (v, jnp.zeros((), bool)), inputs)[0][0],
+                lambda v: jax.lax.scan(split_step, v, inputs[0])[0],
                 lambda _: y_new, y)
         # Health is checked once per block, where samples are taken: a NaN
         # or inf anywhere in the block reaches its end. The last healthy

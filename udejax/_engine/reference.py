@@ -17,7 +17,7 @@ import jax.numpy as jnp
 from .._reference import reference_derivatives
 from .._scenario import Scenario
 from .._wall import contact_mode, penetration
-from .events import dense_weights, event_step
+from .events import dense_weights, resolve
 from .loop import State, Trajectory, closed_loop, controller_blocks, healthy, initial_state, measure
 
 
@@ -74,8 +74,9 @@ def reference_rollout(s: Scenario) -> Trajectory:
 
     def step(carry, _):
         i, y, bad = carry
-        y_new = event_step(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m), _probe, s, y,
-                           i * dt, dt)
+        # Each step through ``resolve``, whose first pass is the plain step:
+        # one copy of the RK4 step in the compiled loop besides the split.
+        y_new = resolve(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m), _probe, s, y, i * dt, dt)
         bad = bad | ~state_healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
         return (i + 1, y, bad), None
