@@ -37,11 +37,30 @@ def test_inverse_kinematics_round_trip_on_its_branch(q):
     np.testing.assert_allclose(np.sin(q_back - q), 0.0, atol=1e-10)
 
 
-@pytest.mark.parametrize("q", POSES)
-def test_mass_matrix_symmetric_positive_definite(q):
-    M = np.asarray(u.plant.mass_matrix(ARM, jnp.array(q)))
-    np.testing.assert_array_equal(M, M.T)
-    assert np.linalg.eigvalsh(M).min() > 0
+def _kinetic_energy(arm, q, qdot):
+    """Σ ½ m v_c² + ½ I ω² over the links, each centre of mass at mid-link
+    (Table I), from the links' own velocities: independent of M(q)."""
+    def centres(q):
+        a1, a12 = q[0], q[0] + q[1]
+        elbow = arm.l1 * jnp.stack([jnp.cos(a1), jnp.sin(a1)])
+        c1 = 0.5 * elbow
+        c2 = elbow + 0.5 * arm.l2 * jnp.stack([jnp.cos(a12), jnp.sin(a12)])
+        return c1, c2
+
+    _, (v1, v2) = jax.jvp(centres, (q,), (qdot,))
+    w1, w12 = qdot[0], qdot[0] + qdot[1]
+    return 0.5 * (arm.m1 * v1 @ v1 + arm.m2 * v2 @ v2 + arm.I1 * w1**2 + arm.I2 * w12**2)
+
+
+@pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES)))
+def test_mass_matrix_is_the_kinetic_energy_and_positive_definite(q, qdot):
+    """½ q̇ᵀ M(q) q̇ is the links' kinetic energy; M is positive definite
+    (Property 1)."""
+    q, qdot = jnp.array(q), jnp.array(qdot)
+    M = u.plant.mass_matrix(ARM, q)
+    want = _kinetic_energy(ARM, q, qdot)
+    assert float(0.5 * qdot @ M @ qdot) == pytest.approx(float(want), rel=1e-13)
+    assert np.linalg.eigvalsh(np.asarray(M)).min() > 0
 
 
 @pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES)))

@@ -17,6 +17,8 @@ switches are located: there a step through the kink would cost 1e-4 m.
 
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import reference_model as R
@@ -185,6 +187,87 @@ def test_reference_model_self_checks():
             st = rng.normal(size=loop.initial_state().size)
             a, b_ = loop.rhs(0.7, st, mode), loop.rhs_slow(0.7, st, mode)
             np.testing.assert_allclose(a, b_, rtol=1e-11, atol=1e-9 * np.abs(b_).max())
+
+
+def _random_states(rng, n):
+    """n joint states (q, q̇) spread over the workspace, about half of them
+    past a wall at x1 = 1.0 (the paper's arm reaches x1 = 1.8)."""
+    q = np.stack([rng.uniform(-0.5, 1.5, n), rng.uniform(-2.5, -0.3, n)], axis=1)
+    return q, rng.normal(scale=0.5, size=(n, 2))
+
+
+@pytest.mark.parametrize("feedback", ["full", "output"])
+def test_matrix_closed_loop_matches_the_reference_at_random_states(feedback):
+    """The matrix path's closed_loop, which the trajectory tests reach only
+    through the fast path, against the reference's right-hand side.
+
+    With the controller's state at z = 0 the output y = D u and so q̈, F, f
+    and τ do not depend on how either side realizes its blocks, so the two
+    can be compared at any (t, q, q̇), in contact and out of it.
+    """
+    wall = dict(R.WALL, position=1.0, friction=0.2)
+    if feedback == "full":
+        s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2))
+        loop = R.ReferenceLoop(wall=wall)
+    else:
+        s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), feedback="output",
+                             filter=u.butterworth(0.01))
+        loop = R.ReferenceLoop(wall=wall, filter=R.butterworth(0.01), feedback="output")
+    _check_scenario_matches_reference(s.replace(q0=jnp.asarray(loop.q0)), loop)
+    blocks = u.controller.controller_blocks(s)
+    rng = np.random.default_rng(3)
+    q, qdot = _random_states(rng, 40)
+    ts = rng.uniform(0.0, 16.0, 40)
+    z = jnp.zeros((40, 2, blocks.A.shape[0]))
+
+    @jax.jit
+    @jax.vmap
+    def matrix_form(t, q, qdot, z):
+        ydot, out = u.controller.closed_loop(s, blocks, t, u.controller.State(q, qdot, z))
+        return ydot.qdot, out
+
+    qdd, out = matrix_form(ts, q, qdot, z)
+    modes = []
+    for i in range(40):
+        x = R.forward_kinematics(q[i], loop.arm)
+        J = R.jacobian(q[i], loop.arm)
+        contact = loop.contact_switch(x[0], (J @ qdot[i])[0]) > 0
+        modes.append(contact)
+        state = np.concatenate([q[i], qdot[i], np.zeros(2 * loop.nz)])
+        want_qdd = loop.rhs(ts[i], state, contact)[2:4]
+        _, xdot, _, _, f, F, _, _ = loop.signals(ts[i], q[i], qdot[i], np.zeros((loop.nz, 2)), contact)
+        np.testing.assert_allclose(np.asarray(out["x"][i]), x, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(np.asarray(out["xdot"][i]), xdot, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(out["f"][i]), f, rtol=1e-13, atol=1e-12)
+        # F and q̈ reach 1e4-1e5 (F carries M_x0/M_d ≈ 150 times the
+        # impedance terms); measured to within 2e-16 of that size.
+        np.testing.assert_allclose(np.asarray(out["F"][i]), F, rtol=0, atol=1e-13 * max(1.0, np.abs(F).max()))
+        np.testing.assert_allclose(np.asarray(out["tau"][i]), J.T @ F, rtol=0,
+                                   atol=1e-13 * max(1.0, np.abs(F).max()))
+        np.testing.assert_allclose(np.asarray(qdd[i]), want_qdd, rtol=0,
+                                   atol=1e-13 * max(1.0, np.abs(want_qdd).max()))
+    assert 5 < sum(modes) < 35  # both contact modes are compared
+
+
+def test_plant_functions_match_the_reference_at_random_states():
+    """The arm's plant interface against the reference's kinematics and
+    joint-space dynamics (1): M, and q̈ = M⁻¹ (τ - C q̇ - G)."""
+    arm = u.table1_arm()
+    rng = np.random.default_rng(4)
+    q, qdot = _random_states(rng, 20)
+    tau = rng.normal(scale=10.0, size=(20, 2))
+    fk, jac, mass = jax.jit(jax.vmap(arm.forward_kinematics)), jax.jit(jax.vmap(arm.jacobian)), \
+        jax.jit(jax.vmap(arm.mass_matrix))
+    fd = jax.jit(jax.vmap(arm.forward_dynamics))
+    got = [np.asarray(v) for v in (fk(q), jac(q), mass(q), fd(q, qdot, tau))]
+    for i in range(20):
+        np.testing.assert_allclose(got[0][i], R.forward_kinematics(q[i]), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(got[1][i], R.jacobian(q[i]), rtol=0, atol=1e-15)
+        M = R.mass_matrix(q[i])
+        np.testing.assert_allclose(got[2][i], M, rtol=1e-14, atol=0)
+        _, _, _, cq1, cq2, g1, g2 = R._plant_terms(*q[i], *qdot[i], R.TABLE1)
+        want = np.linalg.solve(M, tau[i] - np.array([cq1 + g1, cq2 + g2]))
+        np.testing.assert_allclose(got[3][i], want, rtol=0, atol=1e-13 * max(1.0, np.abs(want).max()))
 
 
 @pytest.mark.slow

@@ -114,9 +114,13 @@ def test_filter_checks_run_in_the_scenario_too():
 
 def test_value_checks_do_not_break_tracing():
     """Under vmap the value checks are skipped; a bad member shows as diverged."""
-    ks = jnp.array([20.0, 25.0])
-    xs = jax.vmap(lambda k: u.simulate(u.paper_scenario(Kd=u.constant(k), t_final=0.1)).x)(ks)
-    assert xs.shape == (2, 101, 2)
+    ks = jnp.array([20.0, -1e6])  # a negative stiffness, refused outside a trace
+    with pytest.raises(ValueError, match=r"Scenario\.Kd"):
+        u.simulate(u.paper_scenario(Kd=u.constant(-1e6), t_final=0.1))
+    tr = jax.vmap(lambda k: u.simulate(u.paper_scenario(Kd=u.constant(k), t_final=0.1)))(ks)
+    assert tr.x.shape == (2, 101, 2)
+    assert np.asarray(tr.diverged).tolist() == [False, True]
+    assert np.isfinite(np.asarray(tr.x[0])).all()
 
 
 def test_batches_need_one_structure_and_name_a_bad_member():
