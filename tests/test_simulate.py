@@ -48,8 +48,20 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
     s, tr = paper
     fine = u.simulate(s.replace(dt=s.dt / 2, record_every=2 * s.record_every))
     diff = np.abs(np.asarray(fine.x) - np.asarray(tr.x)).max()
-    assert diff < 1e-6
-    assert diff > 0  # the two runs really differ in step
+    assert diff < 1e-6  # the contact switches set it; the order is checked below
+
+
+def test_rk4_converges_at_fourth_order_in_free_motion():
+    """Before the first contact (1.59 s) the loop is smooth, so halving the
+    step must divide the error by 2⁴ = 16: a second-order method gives 4,
+    wrong stage weights less. Measured: 17.6 and 16.8."""
+    s = u.paper_scenario(t_final=1.5)
+    x = {h: np.asarray(u.simulate(s.replace(dt=h, record_every=round(0.01 / h))).x)
+         for h in (1e-3, 5e-4, 2.5e-4, 5e-5)}
+    err = [np.abs(x[h] - x[5e-5]).max() for h in (1e-3, 5e-4, 2.5e-4)]
+    assert err[2] > 1e-11  # well above rounding: measured 5.1e-11 at 2.5e-4 s
+    for coarse, fine in zip(err, err[1:]):
+        assert 14 < coarse / fine < 21, err
 
 
 
