@@ -26,7 +26,6 @@ import reference_model as R
 import udejax as u
 
 T_SHORT = 3.0  # one horizon for all short runs, so that udejax compiles once per structure
-TOL_X = 1e-5  # m, the required agreement of end-effector positions
 
 
 def _check_scenario_matches_reference(s, loop):
@@ -108,21 +107,25 @@ def _before_contact(ud, ref):
     return ud["t"] < ref["switches"][0][0]
 
 
-def _assert_agreement(ud, ref, pre_x, pre_F_rel, F_rel=3e-3):
-    """x to TOL_X everywhere; tighter before the first contact, where the loop is smooth.
+def _assert_agreement(ud, ref, x, f, F_rel, pre_x=None, pre_F_rel=None):
+    """max |Δx| < x [m], max |Δf| < f [N] and max |ΔF| < F_rel max|F| over
+    the run; before the first contact switch, where the loop is smooth,
+    |Δx| < pre_x and |ΔF| < pre_F_rel max|F| (where given).
 
-    After contact the differences come from where udejax locates each switch
-    inside its step (RK4's dense output; _events.py); f inherits
-    k_w |dx| + b_w |dxdot|, and F, which carries (M_x0/M_d)(C_d + ...)
-    |dxdot|, stays within F_rel of max|F|.
+    Each test sets these to about 10× what it measured, so that an error in
+    the physics shows: both sides locate every switch (udejax inside its
+    step, on RK4's dense output; _engine/events.py), and what is left is
+    RK4's own error at dt = 1e-4 s.
     """
     pre = _before_contact(ud, ref)
     Fmax = np.abs(ref["F"]).max()
-    assert _maxdiff(ud, ref, "x") < TOL_X
-    assert _maxdiff(ud, ref, "x", pre) < pre_x
-    assert _maxdiff(ud, ref, "F", pre) < pre_F_rel * Fmax
-    assert _maxdiff(ud, ref, "f") < 2e-3
-    assert _maxdiff(ud, ref, "F") < F_rel * Fmax
+    assert _maxdiff(ud, ref, "x") < x, _maxdiff(ud, ref, "x")
+    assert _maxdiff(ud, ref, "f") < f, _maxdiff(ud, ref, "f")
+    assert _maxdiff(ud, ref, "F") < F_rel * Fmax, _maxdiff(ud, ref, "F") / Fmax
+    if pre_x is not None:
+        assert _maxdiff(ud, ref, "x", pre) < pre_x, _maxdiff(ud, ref, "x", pre)
+    if pre_F_rel is not None:
+        assert _maxdiff(ud, ref, "F", pre) < pre_F_rel * Fmax, _maxdiff(ud, ref, "F", pre) / Fmax
 
 
 def _first_contact(t, x, x_w):
@@ -279,8 +282,9 @@ def test_paper_scenario_matches_reference():
     _report("paper 16 s", ud, ref)
     _check_recorded_consistency(ud, loop)
 
-    # measured: dx 9.3e-7 (2.0e-12 before contact), df 7.6e-4 N, dF 0.11 N = 1.2e-3 max|F|
-    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-8)
+    # measured: dx 6.8e-12 m (2.0e-12 before contact), df 6.8e-9 N,
+    # dF 9.0e-7 N = 9.9e-9 max|F| (4.2e-10 before contact)
+    _assert_agreement(ud, ref, x=7e-11, f=7e-8, F_rel=1e-7, pre_x=2e-11, pre_F_rel=5e-9)
     # first contact near 1.6 s (x_d1 reaches 1.16 at t = 1.590 s), the same sample in both
     tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_r - 1.6) < 0.02 and abs(tc_u - tc_r) <= 1.5e-3
@@ -294,8 +298,8 @@ def test_butterworth_zero_start_matches_reference():
     _report("butterworth T1=0.01, x0=(0.9,0.6), 3 s", ud, ref)
     _check_recorded_consistency(ud, loop)
     # F starts at ~1.2 kN: e(0) = (0.1, -0.4) enters H1's direct term.
-    # measured: dx 7.2e-7 (7.8e-11 before contact), df 6.9e-4 N, dF 0.077 N = 6e-5 max|F|
-    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
+    # measured: dx 7.8e-11 m, df 4.3e-9 N, dF 4.4e-6 N = 3.5e-9 max|F|
+    _assert_agreement(ud, ref, x=8e-10, f=5e-8, F_rel=4e-8)
 
 
 @pytest.mark.slow
@@ -313,8 +317,8 @@ def test_internal_model_filter_default_start_matches_reference():
     ud, ref = _run(s, loop)
     _report("internal model T2=10, x0=(0.9,0.6), 3 s", ud, ref)
     _check_recorded_consistency(ud, loop)
-    # measured: dx 6.7e-7 (7.0e-11 before contact), df 6.9e-4 N, dF 0.090 N = 7e-5 max|F|
-    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-7)
+    # measured: dx 7.0e-11 m, df 1.8e-9 N, dF 3.2e-6 N = 2.6e-9 max|F|
+    _assert_agreement(ud, ref, x=7e-10, f=2e-8, F_rel=3e-8)
     tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_u - tc_r) <= 1.5e-3 and 1.55 < tc_r < 1.65
     peak_u, peak_r = np.abs(ud["f"][:, 0]).max(), np.abs(ref["f"][:, 0]).max()
@@ -335,8 +339,9 @@ def test_butterworth_fast_filter_noncontact_matches_reference():
     ud, ref = _run(s, loop, t_max=1.55)
     _report("butterworth T1=0.001, 0-1.55 s", ud, ref)
     assert not ref["switches"]
-    # measured: dx 3.4e-11, dF 3.0e-5 N = 6e-7 max|F|
-    _assert_agreement(ud, ref, pre_x=1e-9, pre_F_rel=1e-5)
+    # measured: dx 3.4e-11 m, dF 3.0e-5 N = 6.4e-7 max|F| (F's direct term
+    # 1/T1² amplifies the state's error)
+    _assert_agreement(ud, ref, x=4e-10, f=1e-12, F_rel=7e-6)
 
 
 @pytest.mark.slow
@@ -357,8 +362,9 @@ def test_output_feedback_matches_reference():
     F0 = -np.asarray(loop.Mx0) / Md0 * (Md0 * np.array([0.8, 1.0]) / T1**2)
     np.testing.assert_allclose(ref["F"][0], F0, rtol=1e-3)
     np.testing.assert_allclose(ud["F"][0], ref["F"][0], rtol=1e-9)
-    # measured: dx 2.6e-7 (2.8e-10 before contact), df 2.7e-4 N, dF 0.035 N = 2.3e-5 max|F|
-    _assert_agreement(ud, ref, pre_x=1e-8, pre_F_rel=1e-4)
+    # measured: dx 2.8e-10 m, df 1.1e-8 N, dF 8.6e-3 N = 5.7e-6 max|F| (the
+    # zero-start transient of 1.5 kN, through H3r's direct term 1/tau_d)
+    _assert_agreement(ud, ref, x=3e-9, f=1.1e-7, F_rel=6e-5)
     tc_u, tc_r = _first_contacts(ud, ref, loop)
     assert abs(tc_u - tc_r) <= 1.5e-3
 
