@@ -169,6 +169,8 @@ def test_checks_that_need_the_table1_arm_say_so():
         u.paper_scenario(arm=GENERIC, sampling=u.controller.sampled_control(period=1e-3))
     with pytest.raises(ValueError, match=r"Scenario\.xdot0: needs a square Jacobian"):
         u.paper_scenario(arm=three, q0=jnp.array([1.0, -0.5, -0.5]), qdot0=jnp.zeros(3), xdot0=(0.1, 0.0))
+    with pytest.raises(ValueError, match=r"Scenario\.arm: the contact model .* got a LagrangianArm"):
+        u.analysis.contact_modes(u.paper_scenario(arm=GENERIC), 1.6)
 
 
 # About 50 s on a 2-core machine, nearly all of it compiling the vmapped

@@ -58,7 +58,7 @@ import numpy as np
 
 from ._controller import impedance, law_inputs, law_output
 from ._filters import StateSpace, ude_blocks
-from ._plant import cartesian_dynamics, inverse_kinematics
+from ._plant import Arm, cartesian_dynamics, inverse_kinematics
 from ._reference import reference_derivatives
 from ._rk4_region import ray_limits
 
@@ -113,6 +113,13 @@ def contact_matrix(blocks: StateSpace, Mx, Mx0, Md, Cd, Kd, stiffness, damping, 
 def contact_pose(s, t) -> jax.Array:
     """Joint angles ``(2,)`` [rad] of the arm on the wall at the reference's
     height at time t: x = (x_w, x_d2(t)), on the elbow branch of ``s.q0``."""
+    if not isinstance(s.arm, Arm):
+        # The pose comes from the Table I arm's closed-form inverse
+        # kinematics, which another plant need not have.
+        raise ValueError(
+            f"Scenario.arm: the contact model puts the arm on the wall by the inverse "
+            f"kinematics of Table I's Arm; got a {type(s.arm).__name__}"
+        )
     xd = s.reference(t)
     elbow = jnp.where(s.q0[1] > 0, 1.0, -1.0)
     return inverse_kinematics(s.arm, jnp.stack([s.wall.position, xd[1]]), elbow)
