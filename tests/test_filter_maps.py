@@ -160,6 +160,11 @@ def test_first_order_normal_axis_is_the_cubic_of_the_docstring():
     assert (cubic[1] * cubic[2] < cubic[0] * cubic[3]) == (np.roots(cubic).real.max() > 0)
     low, high = (float(v) for v in u.analysis.first_order_band(Mx, Mx0, Md, Cd, Kd, kw, bw))
     assert 1e-4 < low < T < high < 1e-2
+    for edge in (low, high):  # Routh's a2 a1 - a3 a0 vanishes at each end of the band
+        a3, a2, a1, a0 = (mu * edge * Md, Md + edge * Cd + edge * bw * (1 + rho),
+                          Cd + bw + edge * (Kd + kw * (1 + rho)), Kd + kw)
+        # measured: 3.9e-16 and 0 of a2 a1
+        assert abs(a2 * a1 - a3 * a0) < 4e-15 * a2 * a1, edge
     for T_try, unstable in ((0.99 * low, False), (1.01 * low, True), (0.99 * high, True),
                             (1.01 * high, False)):
         blocks = u.controller.ude_blocks(u.first_order(T_try))

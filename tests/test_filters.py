@@ -69,6 +69,18 @@ def test_integrator_counts():
     assert u.rational([3.0, 1.0], [1.0, 3.0, 1.0]).integrators == 2
 
 
+@pytest.mark.parametrize("T", [1e-3, 1e-2])
+def test_butterworth_is_maximally_flat_and_first_order_is_a_lag(T):
+    """(32) is Butterworth: |G(jω)|² = 1/(1 + (ωT1)⁴), -3 dB at ω = 1/T1 with
+    a phase of -90°; the first-order filter is the lag 1/(1 + jωT)."""
+    for wt in (0.1, 0.5, 1.0, 2.0, 10.0):
+        w = wt / T
+        g = complex(u.butterworth(T)(1j * w))
+        assert abs(g) ** 2 == pytest.approx(1.0 / (1.0 + wt**4), rel=1e-13)
+        assert complex(u.first_order(T)(1j * w)) == pytest.approx(1.0 / (1.0 + 1j * wt), rel=1e-13)
+    assert np.angle(complex(u.butterworth(T)(1j / T))) == pytest.approx(-np.pi / 2, rel=1e-13)
+
+
 def test_internal_model_literal_dc_gain_and_exact_variant():
     lit, exact = u.internal_model(0.1), u.internal_model(0.1, exact=True)
     np.testing.assert_allclose(complex(lit(0.0)).real, 2.5 / (0.25 * np.pi**2), rtol=1e-14)

@@ -63,10 +63,13 @@ def test_fast_path_matches_reference_path(name):
         assert np.abs(np.asarray(fast.f)).max() > 0.1  # the comparison includes contact
 
 
-@pytest.mark.parametrize("arm", [u.table1_arm(), u.table1_arm(payload=1.2, friction=(0.5, 0.2))],
-                         ids=["table1", "payload_friction"])
-def test_rhs_matches_closed_loop_at_random_states(arm):
-    s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm)
+@pytest.mark.parametrize("arm, law", [
+    (u.table1_arm(), {}),
+    (u.table1_arm(payload=1.2, friction=(0.5, 0.2)), {}),
+    (u.table1_arm(), dict(feedback="output", filter=u.butterworth(0.01))),
+], ids=["table1", "payload_friction", "output_feedback"])
+def test_rhs_matches_closed_loop_at_random_states(arm, law):
+    s = u.paper_scenario(wall=u.paper_wall(position=1.0, friction=0.2), Mx0=[0.2, 0.3], arm=arm, **law)
     blocks = u.controller.controller_blocks(s)
     rng = np.random.default_rng(0)
     n = blocks.A.shape[0]

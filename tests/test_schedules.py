@@ -46,6 +46,23 @@ def test_sampled_spline_interpolates_and_is_smooth():
     np.testing.assert_allclose(left, right, atol=1e-6)
 
 
+def test_sampled_is_scipys_natural_cubic_spline():
+    """Value, slope and curvature between uneven knots, against SciPy's
+    CubicSpline with natural ends (written independently of ours)."""
+    from scipy.interpolate import CubicSpline
+
+    ts = np.array([0.0, 0.3, 0.5, 1.2, 1.6, 2.5, 3.0])
+    ys = np.array([1.0, 1.4, 1.1, 2.0, 0.7, 1.3, 1.0])
+    ref = CubicSpline(ts, ys, bc_type="natural")
+    s = u.sampled(ts, ys)
+    tm = np.linspace(0.01, 2.99, 57)
+    got = jax.jit(jax.vmap(lambda t: jnp.stack(u.schedules.derivatives(s, t, order=2))))(jnp.asarray(tm))
+    for order in range(3):
+        # measured: 3.3e-16 to 3.5e-16 of their size, for all three
+        np.testing.assert_allclose(got[:, order], ref(tm, order), rtol=0,
+                                   atol=4e-15 * np.abs(ref(tm, order)).max())
+
+
 def test_sampled_derivative_is_whole_at_the_end_knots():
     s = u.sampled([0.0, 1.0], [1.0, 1.5])  # a straight line, slope 0.5
     for t in (0.0, 0.5, 1.0):
