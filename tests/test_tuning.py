@@ -92,6 +92,42 @@ def test_parameters_satisfy_constraints_by_construction(runs):
         assert p["offset"] > abs(p["amplitude"]) > 0 and p["frequency"] > 0
 
 
+def test_the_cost_terms_are_the_metrics_of_a_fresh_rollout(runs):
+    """The saved terms are the cost as documented, recomputed from a rollout of
+    the tuned schedule through the public API: track = ‖noncontact RMS
+    error‖² [m²], force = (peak |f1|)² [N²], J = w·(track, force, stab)."""
+    r = runs["straight"]
+    tr = u.simulate(u.paper_scenario(t_final=PROBLEM.horizon, Kd=r.schedule()))
+    track = float(np.sum(np.asarray(u.noncontact_rms_error(tr)) ** 2))
+    force = float(u.peak_contact_force(tr)) ** 2
+    assert track > 0 and force > 0
+    # measured: the batch of starts against this single rollout, 1.6e-14 (track)
+    # and 8.9e-16 (force)
+    assert r.cost_terms["track"] == pytest.approx(track, rel=2e-13)
+    assert r.cost_terms["force"] == pytest.approx(force, rel=2e-13)
+    w = PROBLEM.weights
+    assert r.final_cost == pytest.approx(w.track * track + w.force * force + w.stab * r.cost_terms["stab"],
+                                         rel=1e-10)
+
+
+def test_decode_inverts_encode():
+    """θ ↔ (schedule, α): b = e^θ2, a = b σ(θ0), ω = e^θ1, φ = θ3, α = e^θ4,
+    and encode undoes it (a negative amplitude as |a| with φ + π)."""
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        b = rng.uniform(5.0, 40.0)
+        s = u.sinusoid(rng.uniform(0.05, 0.95) * b, rng.uniform(0.2, 5.0), b, rng.uniform(-3.0, 3.0))
+        alpha = rng.uniform(0.1, 10.0)
+        back, alpha_back = H.decode(H.encode(s, alpha))
+        for name in ("amplitude", "frequency", "offset", "phase"):
+            assert float(getattr(back, name)) == pytest.approx(float(getattr(s, name)), rel=1e-12), name
+        assert float(alpha_back) == pytest.approx(alpha, rel=1e-12)
+    theta = jnp.array([0.0, np.log(2.0), np.log(20.0), 0.3, np.log(0.5)])
+    s, alpha = H.decode(theta)
+    assert (float(s.amplitude), float(s.frequency), float(s.offset), float(s.phase), float(alpha)) == \
+        pytest.approx((10.0, 2.0, 20.0, 0.3, 0.5), rel=1e-14)
+
+
 def test_certificate_in_result_json_matches_fresh_check(runs):
     with open(os.path.join(runs["dir_a"], "result.json")) as fh:
         saved = json.load(fh)
