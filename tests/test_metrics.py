@@ -163,3 +163,16 @@ def test_a_metric_names_the_field_of_a_bad_trajectory():
     tr.f = tr.f[:, 0]
     with pytest.raises(ValueError, match=r"traj\.f must have shape \(\.\.\., N, 2\)"):
         u.peak_contact_force(tr)
+
+
+def test_noncontact_rms_error_leaves_out_the_contact_samples():
+    """In contact x_d lies beyond the wall, so e is large there by design and
+    must not count: with e = 1 m on every contact sample and (0.01, -0.02) m
+    off it, the noncontact RMS is exactly the free samples' (0.01, 0.02) m;
+    averaging the 28 contact samples in too would give about 0.53 m."""
+    tr = _traj()
+    touching = np.asarray(u.metrics.in_contact(tr))
+    assert 0 < touching.sum() < touching.size
+    tr.e = jnp.where(jnp.asarray(touching)[:, None], 1.0, tr.e)
+    # measured: equal to the bit (relative error 0)
+    np.testing.assert_allclose(u.noncontact_rms_error(tr), [0.01, 0.02], rtol=2e-15)
