@@ -1,8 +1,10 @@
 """Sampled-data control: ZOH at the controller's rate, noise, delay, saturation."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 
 import udejax as u
 from udejax import _testing as H
@@ -124,3 +126,76 @@ def test_bad_sampling_input_names_the_field(overrides, message):
     overrides.setdefault("sampling", u.controller.sampled_control())
     with pytest.raises(ValueError, match=message):
         u.simulate(BASE.replace(**overrides))
+
+
+def test_the_sampled_ude_outputs_the_law_at_the_state_before_its_update():
+    """y[k] = C z[k] + D u[k]: the recorded F of each sample (1 kHz, recorded
+    at every sample) is the law's output at that sample's recorded z and
+    measurements, not at the z[k+1] = Φ z[k] + Γ u[k] it hands on."""
+    s = BASE.replace(t_final=0.05, sampling=u.controller.sampled_control())
+    tr = u.simulate(s)
+    assert not bool(tr.diverged)
+    blocks = u.controller.controller_blocks(s)
+    want = jax.vmap(lambda t, z, x, xd, f: u.controller.control(s, blocks, t, z, x, xd, f)[0])(
+        tr.t, tr.z, tr.x, tr.xdot, tr.f)
+    scale = np.abs(np.asarray(want)).max()
+    # measured: max |F - want| = 3.3e-13 N of max |F| = 47 N (7e-15 of it)
+    assert np.abs(np.asarray(tr.F - want)).max() < 1e-13 * scale
+    # the state moves between samples (by up to 0.031), so the z[k + 1] output would differ
+    assert np.abs(np.diff(np.asarray(tr.z), axis=0)).max() > 1e-3
+
+
+def test_the_baseline_sees_each_channel_with_its_own_noise_a_whole_number_of_samples_late():
+    """F at sample k is the law at sample k - d's measurements, each channel
+    with its own noise: x + σ_x n[0:2], ẋ + σ_ẋ n[2:4], f + σ_f n[4:6], with n
+    the standard normals drawn from the key folded with that sample's index;
+    before the first delayed sample, at the true initial measurement.
+
+    The baseline is stateless, so each F can be recomputed from the recorded
+    true state. M_d = 0.05 kg, as in the delay test above, keeps the delayed
+    loop stable."""
+    d, period = 2, 1e-3
+    sigma = dict(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05)
+    smp = u.controller.sampled_control(period=period, delay=d * period, key=3, **sigma)
+    s = BASE.replace(controller="computed_torque", t_final=0.03, Md=u.constant(0.05), sampling=smp)
+    tr = u.simulate(s)
+    assert not bool(tr.diverged)
+    law = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))
+    ks = np.arange(d, tr.t.shape[0])
+    n = jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(smp.key, i), (6,), jnp.float64))(ks - d)
+    n = np.asarray(n) * np.repeat([sigma["noise_x"], sigma["noise_xdot"], sigma["noise_f"]], 2)
+    want = law(tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d] + n[:, 0:2],
+               tr.xdot[ks - d] + n[:, 2:4], tr.f[ks - d] + n[:, 4:6])
+    scale = np.abs(np.asarray(want)).max()
+    # measured: max |F - want| = 8.4e-14 N of max |F| = 7.5 N (1.1e-14 of it)
+    assert np.abs(np.asarray(tr.F[ks] - want)).max() < 1e-13 * scale
+    first = law(tr.t[:d], *(np.broadcast_to(v[0], (d, 2)) for v in (tr.q, tr.qdot, tr.x, tr.xdot, tr.f)))
+    # measured: equal to the bit
+    np.testing.assert_allclose(tr.F[:d], first, rtol=0, atol=1e-13 * scale)
+    # the noise moves F by up to 3.4 N, far more than that tolerance
+    assert np.abs(np.asarray(tr.F[ks] - law(tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d],
+                                             tr.xdot[ks - d], tr.f[ks - d]))).max() > 1e-3 * scale
+
+
+def test_a_torque_free_sampled_arm_moves_as_the_plant_equations_say():
+    """The sampled path's own plant integration: with the torque clipped to
+    ±1e-12 N m the arm falls freely under gravity (the wall out of reach),
+    integrated by RK4 at dt over whole holds of period / dt steps. Against
+    SciPy's DOP853 on forward_dynamics at rtol 1e-13.
+
+    A period of 3e-4 s, 2.9999999999999996 plant steps in floating point,
+    checks that the hold is rounded to 3 steps, not cut to 2."""
+    s = BASE.replace(wall=u.paper_wall(), t_final=0.06, record_every=3,
+                     sampling=u.controller.sampled_control(period=3e-4, torque_limit=1e-12))
+    tr = u.simulate(s)
+    assert not bool(tr.diverged) and not np.asarray(tr.f).any()
+    assert tr.t.shape == (201,)
+    accel = jax.jit(lambda y: jnp.concatenate(
+        [y[2:], u.plant.forward_dynamics(s.arm, y[:2], y[2:], jnp.zeros(2))]))
+    sol = solve_ivp(lambda t, y: np.asarray(accel(jnp.asarray(y))), (0.0, 0.06),
+                    np.concatenate([s.q0, s.qdot0]), method="DOP853", rtol=1e-13, atol=1e-14,
+                    t_eval=np.asarray(tr.t))
+    err = np.abs(np.asarray(tr.q) - sol.y[:2].T).max()
+    moved = np.abs(sol.y[:2, -1] - sol.y[:2, 0]).max()
+    # measured: err = 6.4e-15 rad after the arm turned by 0.022 rad
+    assert moved > 1e-2 and err < 1e-13
