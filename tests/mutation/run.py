@@ -188,7 +188,8 @@ def table(rows) -> str:
         tests = "<br>".join(short_test(t) for t in r["tests"])
         first = f"`{short_test(r['first_failure'])}`" if r["first_failure"] else ""
         verdict = f"**{r['verdict']}**" if r["verdict"] != "killed" else r["verdict"]
-        lines.append(f"| `{r['name']}` | {r['path']} | {r['why'].replace('|', '/')} | {tests} | {verdict} "
+        why = r["why"].replace("|", "\\|")  # a literal | would end the cell
+        lines.append(f"| `{r['name']}` | {r['path']} | {why} | {tests} | {verdict} "
                      f"| {first} | {r['seconds']:.1f} |")
     return "\n".join(lines)
 
