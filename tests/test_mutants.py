@@ -6,6 +6,7 @@ occurs twice would mutate the wrong place. ``tests/mutation/run.py`` runs them.
 """
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
@@ -16,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _load_mutants():
     spec = importlib.util.spec_from_file_location("udejax_mutants", ROOT / "tests" / "mutation" / "mutants.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up while the class is built
     spec.loader.exec_module(module)
     return module
 
