@@ -1,7 +1,7 @@
 """Run the physics mutation suite: does the quick tier catch each mutant?
 
 For each mutant of ``mutants.py`` (or those named by ``--only``), copy the
-repository's ``udejax/``, ``tests/`` and ``pyproject.toml`` into a scratch
+repository's ``udejax/``, ``tests/``, ``tuning/`` and ``pyproject.toml`` into a scratch
 directory, apply the mutant there, and run
 
     python -m pytest -q -x -m "not slow" -p no:cacheprovider <its tests>
@@ -44,9 +44,10 @@ sys.path.insert(0, str(HERE))
 
 import mutants as M  # noqa: E402  (the module next to this script)
 
-# What a scratch copy holds: the package, the tests (conftest.py included)
+# What a scratch copy holds: the package, the tests (conftest.py included),
+# the tuning scripts' shared command line (tests/test_tuning.py imports it)
 # and the pytest configuration.
-COPIED = ("udejax", "tests", "pyproject.toml")
+COPIED = ("udejax", "tests", "tuning", "pyproject.toml")
 PYTEST = ("-m", "pytest", "-q", "-x", "-m", "not slow", "-p", "no:cacheprovider")
 VERDICTS = ("killed", "survived", "error", "timeout")
 
