@@ -165,7 +165,9 @@ def git_commit() -> str:
     try:
         sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
                              text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--", "udejax", "tests"], cwd=ROOT,
+        # The previous run's result files do not change what is tested.
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "udejax", "tests",
+                                ":!tests/mutation/result.md", ":!tests/mutation/result.json"], cwd=ROOT,
                                capture_output=True, text=True, check=True).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
