@@ -63,6 +63,12 @@ KERNEL_CT = ("tests/test_kernel.py::test_computed_torque_rhs_matches_closed_loop
 FAST_VS_REF = ("tests/test_kernel.py::test_fast_path_matches_reference_path",)
 # Both paths against the independent, event-located SciPy reference, through contact.
 INDEPENDENT = ("tests/test_reference.py::test_butterworth_zero_start_matches_reference",)
+# The matrix path's closed loop and the arm's plant functions against the same
+# reference at random states, in contact and out of it, both laws.
+MATRIX_VS_REF = ("tests/test_reference.py::test_matrix_closed_loop_matches_the_reference_at_random_states",
+                 "tests/test_reference.py::test_plant_functions_match_the_reference_at_random_states")
+# The fast path's order in free motion: a wrong RK4 weight or stage shows.
+ORDER = ("tests/test_simulate.py::test_rk4_converges_at_fourth_order_in_free_motion",)
 SAMPLED = ("tests/test_sampled.py",)
 BASELINE = ("tests/test_baseline.py",)
 METRICS = ("tests/test_metrics.py",)
@@ -172,7 +178,7 @@ MUTANTS = (
     Mutant("controller_law17_inertia_input", "udejax/_controller.py",
            "return jnp.stack([f + md * ad - kd * e, cd * e, md * x], axis=-1)  # (17)",
            "return jnp.stack([f + md * ad - kd * e, cd * e, md * e], axis=-1)  # (17)",
-           INDEPENDENT + CONTACT_MODEL, "(17)'s H4 input M_d e instead of M_d x (matrix form)"),
+           MATRIX_VS_REF + INDEPENDENT + CONTACT_MODEL, "(17)'s H4 input M_d e instead of M_d x (matrix form)"),
     Mutant("controller_output_scale_inverted", "udejax/_controller.py",
            "return mx0 / md * y, zdot",
            "return md / mx0 * y, zdot",
@@ -396,4 +402,20 @@ MUTANTS = (
            "track = jnp.sum(noncontact_rms_error(traj) ** 2)",
            "track = jnp.sum(noncontact_rms_error(traj))",
            TUNING, "tracking term ‖e_rms‖₁ [m] instead of ‖e_rms‖² [m²] against w_track [1/m²]"),
+    Mutant("plant_link2_centre_at_a_third", "udejax/_plant.py",
+           "    lc2 = arm.l2 / 2",
+           "    lc2 = arm.l2 / 3",
+           PLANT + MATRIX_VS_REF, "link 2's centre of mass at a third of its length, in both paths at once"),
+    Mutant("plant_coriolis_c21_sign", "udejax/_plant.py",
+           "[h * qdot[0], jnp.zeros_like(h)],",
+           "[-h * qdot[0], jnp.zeros_like(h)],",
+           MATRIX_VS_REF, "C21 with the wrong sign: joint 2's centrifugal torque reversed (matrix form)"),
+    Mutant("wall_damping_halved", "udejax/_wall.py",
+           "return depth, wall.stiffness * depth + wall.damping * xdot[0]",
+           "return depth, wall.stiffness * depth + 0.5 * wall.damping * xdot[0]",
+           MATRIX_VS_REF, "the wall's damper at half its b_w (matrix form)"),
+    Mutant("kernel_rk4_three_eighths_weights", "udejax/_engine/kernel.py",
+           "y_end = y + (dt / 6) * (k1 + 2 * k2 + 2 * k3 + k4)",
+           "y_end = y + (dt / 8) * (k1 + 3 * k2 + 3 * k3 + k4)",
+           ORDER, "RK4's stages combined with weights (1,3,3,1)/8: consistent, but first order"),
 )
