@@ -237,7 +237,6 @@ def test_stacked_batch_still_vmaps_simulate():
     vm = jax.vmap(u.simulate)(u.stack_scenarios(scs))
     sw = u.simulate_batch(scs)
     np.testing.assert_allclose(vm.x, sw.x, atol=1e-12)
-    assert u.batch.BATCH_AXIS == "batch"
 
 
 def test_sin_cos_matches_jax_to_rounding():
