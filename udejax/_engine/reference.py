@@ -74,8 +74,10 @@ def reference_rollout(s: Scenario) -> Trajectory:
 
     def step(carry, _):
         i, y, bad = carry
-        # Each step through ``resolve``, whose first pass is the plain step:
-        # one copy of the RK4 step in the compiled loop besides the split.
+        # Each step through ``resolve``, whose first pass is the plain step,
+        # so the compiled loop holds one copy of the RK4 step, not a trial
+        # step outside ``resolve`` besides the one in it (compiles about 40 %
+        # faster; runs about 20 % slower, measured over 4 s).
         y_new = resolve(lambda v, tv, h, m: _rk4(s, blocks, tv, v, h, m), _probe, s, y, i * dt, dt)
         bad = bad | ~state_healthy(y_new)
         y = jax.tree_util.tree_map(lambda a, b: jnp.where(bad, a, b), y, y_new)
