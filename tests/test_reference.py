@@ -242,13 +242,14 @@ def test_matrix_closed_loop_matches_the_reference_at_random_states(feedback):
         np.testing.assert_allclose(np.asarray(out["x"][i]), x, rtol=0, atol=1e-15)
         np.testing.assert_allclose(np.asarray(out["xdot"][i]), xdot, rtol=0, atol=1e-14)
         np.testing.assert_allclose(np.asarray(out["f"][i]), f, rtol=1e-13, atol=1e-12)
-        # F and q̈ reach 1e4-1e5 (F carries M_x0/M_d ≈ 150 times the
-        # impedance terms); measured to within 2e-16 of that size.
-        np.testing.assert_allclose(np.asarray(out["F"][i]), F, rtol=0, atol=1e-13 * max(1.0, np.abs(F).max()))
+        # F and q̈ reach 2e5 (full) and 5e6 (output feedback) at these
+        # states, far from the reference; measured within 1.4e-15 (F) and
+        # 2.1e-15 (q̈) of their size, f within 3.4e-13 N.
+        np.testing.assert_allclose(np.asarray(out["F"][i]), F, rtol=0, atol=2e-14 * max(1.0, np.abs(F).max()))
         np.testing.assert_allclose(np.asarray(out["tau"][i]), J.T @ F, rtol=0,
-                                   atol=1e-13 * max(1.0, np.abs(F).max()))
+                                   atol=2e-14 * max(1.0, np.abs(F).max()))
         np.testing.assert_allclose(np.asarray(qdd[i]), want_qdd, rtol=0,
-                                   atol=1e-13 * max(1.0, np.abs(want_qdd).max()))
+                                   atol=2e-14 * max(1.0, np.abs(want_qdd).max()))
     assert 5 < sum(modes) < 35  # both contact modes are compared
 
 
@@ -263,14 +264,16 @@ def test_plant_functions_match_the_reference_at_random_states():
         jax.jit(jax.vmap(arm.mass_matrix))
     fd = jax.jit(jax.vmap(arm.forward_dynamics))
     got = [np.asarray(v) for v in (fk(q), jac(q), mass(q), fd(q, qdot, tau))]
+    # measured: x and J equal to the bit, M within 4.0e-16 relative, q̈
+    # within 6.5e-16 of its size
     for i in range(20):
         np.testing.assert_allclose(got[0][i], R.forward_kinematics(q[i]), rtol=0, atol=1e-15)
         np.testing.assert_allclose(got[1][i], R.jacobian(q[i]), rtol=0, atol=1e-15)
         M = R.mass_matrix(q[i])
-        np.testing.assert_allclose(got[2][i], M, rtol=1e-14, atol=0)
+        np.testing.assert_allclose(got[2][i], M, rtol=4e-15, atol=0)
         _, _, _, cq1, cq2, g1, g2 = R._plant_terms(*q[i], *qdot[i], R.TABLE1)
         want = np.linalg.solve(M, tau[i] - np.array([cq1 + g1, cq2 + g2]))
-        np.testing.assert_allclose(got[3][i], want, rtol=0, atol=1e-13 * max(1.0, np.abs(want).max()))
+        np.testing.assert_allclose(got[3][i], want, rtol=0, atol=7e-15 * max(1.0, np.abs(want).max()))
 
 
 @pytest.mark.slow
