@@ -59,7 +59,8 @@ def test_mass_matrix_is_the_kinetic_energy_and_positive_definite(q, qdot):
     q, qdot = jnp.array(q), jnp.array(qdot)
     M = u.plant.mass_matrix(ARM, q)
     want = _kinetic_energy(ARM, q, qdot)
-    assert float(0.5 * qdot @ M @ qdot) == pytest.approx(float(want), rel=1e-13)
+    # measured: within 2.2e-16 relative over the eight poses
+    assert float(0.5 * qdot @ M @ qdot) == pytest.approx(float(want), rel=2e-15)
     assert np.linalg.eigvalsh(np.asarray(M)).min() > 0
 
 
