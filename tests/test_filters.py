@@ -73,12 +73,13 @@ def test_integrator_counts():
 def test_butterworth_is_maximally_flat_and_first_order_is_a_lag(T):
     """(32) is Butterworth: |G(jω)|² = 1/(1 + (ωT1)⁴), -3 dB at ω = 1/T1 with
     a phase of -90°; the first-order filter is the lag 1/(1 + jωT)."""
+    # measured: within 2.2e-16 relative (Butterworth), exact (first order, phase)
     for wt in (0.1, 0.5, 1.0, 2.0, 10.0):
         w = wt / T
         g = complex(u.butterworth(T)(1j * w))
-        assert abs(g) ** 2 == pytest.approx(1.0 / (1.0 + wt**4), rel=1e-13)
-        assert complex(u.first_order(T)(1j * w)) == pytest.approx(1.0 / (1.0 + 1j * wt), rel=1e-13)
-    assert np.angle(complex(u.butterworth(T)(1j / T))) == pytest.approx(-np.pi / 2, rel=1e-13)
+        assert abs(g) ** 2 == pytest.approx(1.0 / (1.0 + wt**4), rel=2e-15)
+        assert complex(u.first_order(T)(1j * w)) == pytest.approx(1.0 / (1.0 + 1j * wt), rel=2e-15)
+    assert np.angle(complex(u.butterworth(T)(1j / T))) == pytest.approx(-np.pi / 2, rel=2e-15)
 
 
 def test_internal_model_literal_dc_gain_and_exact_variant():
