@@ -32,7 +32,7 @@ Before timing, the baselines and the fast path are checked against udejax's
 reference path on a horizon with wall contact. Prints tables and writes
 ``out/benchmarks/run.json`` (``--refresh-committed``: the committed
 ``benchmarks/results/run.json`` that docs/performance.md quotes). The default takes
-about 11 minutes on a 2-core CPU (641 s measured), ``--quick`` about 3; ``--full`` adds
+about 10 minutes on a 2-core CPU (559 s and 641 s in the last two runs), ``--quick`` about 3; ``--full`` adds
 gradients over 160 s.
 """
 

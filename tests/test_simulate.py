@@ -64,8 +64,6 @@ def test_rk4_converges_at_fourth_order_in_free_motion():
         assert 14 < coarse / fine < 21, err
 
 
-
-
 @pytest.mark.slow
 def test_impedance_model_holds_with_true_inertia_and_wide_filter():
     """(4) along the trajectory when M_x0 = M_x(q0) and G_f → 1 (docs/model.md).
