@@ -9,6 +9,8 @@ whose spectral radius is small enough needs no eigenvalues at all.
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.flatten_util  # the Jacobians ravel the state
 import jax.numpy as jnp
@@ -51,6 +53,14 @@ def _mode_times(s: Scenario):
     return jnp.linspace(0.0, s.t_final, _MODE_TIMES, dtype=jnp.result_type(s.q0))
 
 
+def _without_horizon(s: Scenario) -> Scenario:
+    """``s`` with the static settings that the linearisation never reads
+    (horizon, step, stride) set to fixed values: scenarios that differ only
+    in them then share one compiled linearisation. The instants come from
+    the real horizon, through ``_mode_times``, before this is applied."""
+    return dataclasses.replace(s, t_final=1.0, dt=1.0, record_every=1)
+
+
 @jax.jit
 def _linearised_modes(s: Scenario, ts):
     """Closed-loop Jacobians at the initial state: (2 · len(ts), d, d).
@@ -78,11 +88,12 @@ def _linearised_modes(s: Scenario, ts):
     )
 
 
-def _batch_modes(batch: Scenario, batched):
-    """Every member's Jacobians ``(B, 2 · 64, d, d)`` and their elementwise
-    largest magnitude ``(B, d, d)``, for a ``share_scenarios`` batch."""
+def _batch_modes(batch: Scenario, batched, ts):
+    """Every member's Jacobians ``(B, 2 · len(ts), d, d)`` and their
+    elementwise largest magnitude ``(B, d, d)``, for a ``share_scenarios``
+    batch."""
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
-    jacs = jax.vmap(_linearised_modes, in_axes=(axes, None))(batch, _mode_times(batch))
+    jacs = jax.vmap(_linearised_modes, in_axes=(axes, None))(batch, ts)
     return jacs, jnp.max(jnp.abs(jacs), axis=1)
 
 
@@ -137,7 +148,7 @@ def check_step_size(s: Scenario) -> float:
     This is an estimate, since the loop is nonlinear and time-varying; the
     ``diverged`` flag catches what it misses.
     """
-    jacs = np.asarray(_linearised_modes(s, _mode_times(s)), dtype=float)
+    jacs = np.asarray(_linearised_modes(_without_horizon(s), _mode_times(s)), dtype=float)
     limit, lam = fastest_modes(jacs[None])
     bound = STEP_SAFETY * limit[0]
     if s.dt > bound:
@@ -148,10 +159,11 @@ def check_step_size(s: Scenario) -> float:
 def member_modes(batch: Scenario, batched):
     """``_batch_modes`` as numpy, or one member's when no leaf is batched
     (every member is then the same)."""
+    ts = _mode_times(batch)
     if any(jax.tree_util.tree_leaves(batched)):
-        jacs, peak = _batch_modes_jit(batch, batched)
+        jacs, peak = _batch_modes_jit(_without_horizon(batch), _without_horizon(batched), ts)
     else:
-        jacs = _linearised_modes(batch, _mode_times(batch))[None]
+        jacs = _linearised_modes(_without_horizon(batch), ts)[None]
         peak = jnp.max(jnp.abs(jacs), axis=1)
     return np.asarray(jacs, dtype=float), np.asarray(peak, dtype=float)
 
