@@ -1,5 +1,6 @@
 """The metric definitions, on hand-built trajectories with known answers."""
 
+import inspect
 from types import SimpleNamespace
 
 import jax
@@ -131,7 +132,7 @@ def test_every_metric_on_a_batch_equals_it_member_by_member(wrap):
     members = [_member(i) for i in range(6)]
     batch = wrap(**_stack(members, (2, 3))) if wrap is SimpleNamespace else wrap(_stack(members, (2, 3)))
     singles = [wrap(**m) if wrap is SimpleNamespace else wrap(m) for m in members]
-    public = {name for name in dir(u.metrics) if getattr(getattr(u.metrics, name), "__wrapped__", None)}
+    public = {name for name in u.metrics.__all__ if inspect.isfunction(getattr(u.metrics, name))}
     assert public == {name for name, _ in METRICS}  # a new metric gets a case here
     for name, args in METRICS:
         metric = getattr(u.metrics, name)

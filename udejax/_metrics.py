@@ -377,7 +377,6 @@ SUMMARY_KEYS = (
 )
 
 
-@per_member
 def summary(traj, wall) -> dict:
     """Every metric above by name, NaN where the run diverged.
 
@@ -387,7 +386,19 @@ def summary(traj, wall) -> dict:
     ``force_variation``, ``impacts_per_contact``, ``rebounds`` (of
     ``contact_chatter``), ``control_rms`` (2,),
     ``control_peak`` (2,), ``first_contact``, ``diverged``.
+
+    Compiled once per shape of ``traj`` (one program, where the metrics
+    called one by one would compile each of their operations).
     """
+    # A hand-built record (a SimpleNamespace) is not a pytree, so it cannot
+    # pass through jit; it gets the same metrics uncompiled.
+    run = _summary_compiled if dataclasses.is_dataclass(traj) else _summary_members
+    out = run(traj, wall)
+    return {k: out[k] for k in SUMMARY_KEYS}
+
+
+@per_member
+def _summary_members(traj, wall) -> dict:
     over = velocity_overshoot(traj)
     out = dict(
         rms_error=noncontact_rms_error(traj),
@@ -406,3 +417,6 @@ def summary(traj, wall) -> dict:
     out = {k: jnp.where(traj.diverged, jnp.nan, v) for k, v in out.items()}
     out["diverged"] = traj.diverged
     return out
+
+
+_summary_compiled = jax.jit(_summary_members)
