@@ -78,21 +78,29 @@ def lagrangian_table1(arm=ARM) -> LagrangianArm:
 GENERIC = lagrangian_table1()
 
 
+@jax.jit
+def _plant_quantities(plant, q, qdot):
+    """What the Plant interface gives, at one state: one compiled program per
+    kind of plant (eagerly, the autodiff of LagrangianArm compiles each of
+    its operations)."""
+    tau = jnp.array([2.0, -1.0])
+    return dict(
+        forward_kinematics=plant.forward_kinematics(q), jacobian=plant.jacobian(q),
+        mass_matrix=plant.mass_matrix(q), bias_torque=plant.bias_torque(q, qdot),
+        forward_dynamics=plant.forward_dynamics(q, qdot, tau),
+        # The module-level functions take any Plant.
+        jacobian_dot=u.plant.jacobian_dot(plant, q, qdot),
+        kinetic_energy=u.plant.kinetic_energy(plant, q, qdot),
+    )
+
+
 @pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES)))
 def test_a_plant_from_the_energies_is_the_table1_arm(q, qdot):
     q, qdot = jnp.array(q), jnp.array(qdot)
-    for name in ("forward_kinematics", "jacobian", "mass_matrix"):
-        np.testing.assert_allclose(getattr(GENERIC, name)(q), getattr(ARM, name)(q), rtol=0, atol=1e-12,
-                                   err_msg=name)
-    np.testing.assert_allclose(GENERIC.bias_torque(q, qdot), ARM.bias_torque(q, qdot), rtol=0, atol=1e-12)
-    tau = jnp.array([2.0, -1.0])
-    np.testing.assert_allclose(GENERIC.forward_dynamics(q, qdot, tau), ARM.forward_dynamics(q, qdot, tau),
-                               rtol=0, atol=1e-11)
-    # The module-level functions take any Plant.
-    np.testing.assert_allclose(u.plant.jacobian_dot(GENERIC, q, qdot), u.plant.jacobian_dot(ARM, q, qdot),
-                               rtol=0, atol=1e-12)
-    np.testing.assert_allclose(u.plant.kinetic_energy(GENERIC, q, qdot), u.plant.kinetic_energy(ARM, q, qdot),
-                               rtol=0, atol=1e-12)
+    generic, arm = _plant_quantities(GENERIC, q, qdot), _plant_quantities(ARM, q, qdot)
+    for name, want in arm.items():
+        atol = 1e-11 if name == "forward_dynamics" else 1e-12
+        np.testing.assert_allclose(generic[name], want, rtol=0, atol=atol, err_msg=name)
 
 
 @pytest.mark.parametrize("q, qdot", list(zip(POSES, RATES))[:2])

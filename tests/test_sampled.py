@@ -78,28 +78,6 @@ def test_noise_is_reproducible_from_its_key_and_vmaps():
     np.testing.assert_allclose(batch.x[1], c.x, atol=1e-12)
 
 
-@pytest.mark.slow
-def test_the_controller_sees_measurements_a_whole_number_of_samples_late():
-    """Baseline (stateless): F at sample k is the law at the state of sample k - d.
-
-    M_d = 0.05 kg: with the paper's M_d = 0.001, the baseline's target
-    impedance has a pole at C_d / M_d = 500 rad/s, which 3 ms of delay
-    destabilise (the run diverges by t = 0.05 s)."""
-    d, period = 3, 1e-3
-    s = BASE.replace(controller="computed_torque", t_final=0.2, Md=u.constant(0.05),
-                     sampling=u.controller.sampled_control(period=period, delay=d * period))
-    tr = u.simulate(s)  # records every 1 ms = every sample
-    assert not bool(tr.diverged)
-    ks = np.arange(d, 200, 17)
-    want = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))(
-        tr.t[ks], tr.q[ks - d], tr.qdot[ks - d], tr.x[ks - d], tr.xdot[ks - d], tr.f[ks - d])
-    np.testing.assert_allclose(tr.F[ks], want, rtol=1e-10, atol=1e-9)
-    # and not the law at the current state: the delay matters here
-    now = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))(
-        tr.t[ks], tr.q[ks], tr.qdot[ks], tr.x[ks], tr.xdot[ks], tr.f[ks])
-    assert np.abs(np.asarray(now - want)).max() > 1e-3
-
-
 def test_joint_torque_saturates_at_its_limit():
     s = BASE.replace(t_final=0.2, sampling=u.controller.sampled_control(torque_limit=(25.0, 8.0)))
     tr = u.simulate(s)
@@ -136,7 +114,7 @@ def test_the_sampled_ude_outputs_the_law_at_the_state_before_its_update():
     tr = u.simulate(s)
     assert not bool(tr.diverged)
     blocks = u.controller.controller_blocks(s)
-    want = jax.vmap(lambda t, z, x, xd, f: u.controller.control(s, blocks, t, z, x, xd, f)[0])(
+    want = jax.jit(jax.vmap(lambda t, z, x, xd, f: u.controller.control(s, blocks, t, z, x, xd, f)[0]))(
         tr.t, tr.z, tr.x, tr.xdot, tr.f)
     scale = np.abs(np.asarray(want)).max()
     # measured: max |F - want| = 3.3e-13 N of max |F| = 47 N (7e-15 of it)
@@ -152,15 +130,17 @@ def test_the_baseline_sees_each_channel_with_its_own_noise_a_whole_number_of_sam
     before the first delayed sample, at the true initial measurement.
 
     The baseline is stateless, so each F can be recomputed from the recorded
-    true state. M_d = 0.05 kg, as in the delay test above, keeps the delayed
-    loop stable."""
+    true state. M_d = 0.05 kg keeps the delayed loop stable: with the
+    paper's M_d = 0.001, the baseline's target impedance has a pole at
+    C_d / M_d = 500 rad/s, which a delay of a few milliseconds destabilises
+    (at 3 ms the run diverges by t = 0.05 s)."""
     d, period = 2, 1e-3
     sigma = dict(noise_x=1e-5, noise_xdot=1e-3, noise_f=0.05)
     smp = u.controller.sampled_control(period=period, delay=d * period, key=3, **sigma)
     s = BASE.replace(controller="computed_torque", t_final=0.03, Md=u.constant(0.05), sampling=smp)
     tr = u.simulate(s)
     assert not bool(tr.diverged)
-    law = jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f))
+    law = jax.jit(jax.vmap(lambda t, q, qd, x, xd, f: u.controller.computed_torque(s, t, q, qd, x, xd, f)))
     ks = np.arange(d, tr.t.shape[0])
     n = jax.vmap(lambda i: jax.random.normal(jax.random.fold_in(smp.key, i), (6,), jnp.float64))(ks - d)
     n = np.asarray(n) * np.repeat([sigma["noise_x"], sigma["noise_xdot"], sigma["noise_f"]], 2)

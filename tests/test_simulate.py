@@ -54,14 +54,15 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
 def test_rk4_converges_at_fourth_order_in_free_motion():
     """Before the first contact (1.59 s) the loop is smooth, so halving the
     step must divide the error by 2⁴ = 16: a second-order method gives 4,
-    wrong stage weights less. Measured: 17.6 and 16.8."""
+    wrong stage weights less. The error of step h is estimated as the
+    change from h to h/2 (Richardson), so three rollouts give the ratio.
+    Measured: changes 1.4e-8 and 8.0e-10 m, ratio 17.7."""
     s = u.paper_scenario(t_final=1.5)
-    x = {h: np.asarray(u.simulate(s.replace(dt=h, record_every=round(0.01 / h))).x)
-         for h in (1e-3, 5e-4, 2.5e-4, 5e-5)}
-    err = [np.abs(x[h] - x[5e-5]).max() for h in (1e-3, 5e-4, 2.5e-4)]
-    assert err[2] > 1e-11  # well above rounding: measured 5.1e-11 at 2.5e-4 s
-    for coarse, fine in zip(err, err[1:]):
-        assert 14 < coarse / fine < 21, err
+    x = [np.asarray(u.simulate(s.replace(dt=h, record_every=round(0.01 / h))).x)
+         for h in (1e-3, 5e-4, 2.5e-4)]
+    change = [np.abs(coarse - fine).max() for coarse, fine in zip(x, x[1:])]
+    assert change[1] > 1e-11, change  # well above rounding
+    assert 14 < change[0] / change[1] < 21, change
 
 
 @pytest.mark.slow
@@ -242,15 +243,18 @@ def test_vmap_and_grad_compose_either_way_and_match_a_loop():
     np.testing.assert_allclose(grad_of_vmap, loop, rtol=1e-9, atol=1e-14)
 
 
-@pytest.mark.slow  # a second-order program compiles for about a minute
+@pytest.mark.slow  # a second-order program: about 35 s of tracing and compiling
 def test_second_derivatives_match_differences_of_the_gradient():
     k, a = jnp.array([20.0, 10.0])  # typed as the loop's arguments, so no new compile
     h = 1e-4
     fd = (_end_grad(k, a + h)[1] - _end_grad(k, a - h)[1]) / (2 * h)
     assert abs(fd) > 1e-9
-    # jax.hessian is forward over reverse: the jvp of the rule's transposed
-    # Jacobian columns, i.e. forward mode through the columns' own batch.
-    hessian = jax.jit(jax.hessian(lambda a_: _end_cost(k, a_)))(a)
+    # Forward over reverse, as jax.hessian composes them: the jvp of the
+    # rule's transposed Jacobian columns, i.e. forward mode through the
+    # columns' own batch. Taken over the compiled gradient, whose program is
+    # already traced: jax.hessian of _end_cost gives the same number
+    # (measured: 8e-15 apart, relative) but traces the rollout again (20 s, not 12).
+    hessian = jax.jit(jax.jacfwd(lambda a_: _end_grad(k, a_)[1]))(a)
     np.testing.assert_allclose(float(hessian), float(fd), rtol=1e-4)
 
 
