@@ -1,6 +1,7 @@
 """simulate_batch's checks: done for the batch at once, they must agree with
 checking each member alone (bounds, the member named, its message)."""
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -91,6 +92,22 @@ def test_spectral_radius_bound_holds_and_is_close():
 
 
 # ------------------------------------------------------------- step sizes
+
+
+@pytest.mark.parametrize("kind", ["full", "output_sampled"])
+def test_the_linearisation_reads_no_horizon_step_or_stride(kind):
+    """The step check compiles its linearisation once per structure, with
+    t_final, dt and record_every set to fixed values (``without_horizon``).
+    That is right only while the closed loop reads none of them: the
+    Jacobians must be the same to the bit with the real ones."""
+    s = u.paper_scenario(t_final=0.5, dt=5e-5, record_every=4)
+    if kind == "output_sampled":
+        s = s.replace(feedback="output", filter=u.butterworth(0.01), start="rest",
+                      sampling=u.controller.sampled_control(period=1e-3, delay=1e-3))
+    ts = jnp.linspace(0.0, s.t_final, 3)
+    real = np.asarray(H.linearised_modes(s, ts))
+    assert np.abs(real).max() > 1.0  # not trivially zero
+    np.testing.assert_array_equal(np.asarray(H.linearised_modes(H.without_horizon(s), ts)), real)
 
 
 def test_batched_bounds_equal_each_members_check_step_size():

@@ -33,10 +33,12 @@ from ._engine.step_size import (
     RK4_MIN_RADIUS as RK4_MIN_RADIUS,
     fastest_modes as fastest_modes,
     first_step_size_failure as first_step_size_failure,
+    linearised_modes as linearised_modes,
     member_modes as member_modes,
     rk4_ray_limits as rk4_ray_limits,
     spectral_radius_bound as spectral_radius_bound,
     step_size_bounds as step_size_bounds,
+    without_horizon as without_horizon,
 )
 from ._filter_maps import step_for as step_for
 from ._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz

@@ -53,7 +53,7 @@ def _mode_times(s: Scenario):
     return jnp.linspace(0.0, s.t_final, _MODE_TIMES, dtype=jnp.result_type(s.q0))
 
 
-def _without_horizon(s: Scenario) -> Scenario:
+def without_horizon(s: Scenario) -> Scenario:
     """``s`` with the static settings that the linearisation never reads
     (horizon, step, stride) set to fixed values: scenarios that differ only
     in them then share one compiled linearisation. The instants come from
@@ -62,7 +62,7 @@ def _without_horizon(s: Scenario) -> Scenario:
 
 
 @jax.jit
-def _linearised_modes(s: Scenario, ts):
+def linearised_modes(s: Scenario, ts):
     """Closed-loop Jacobians at the initial state: (2 · len(ts), d, d).
 
     The first half is the loop in free space; the second half the same loop
@@ -93,7 +93,7 @@ def _batch_modes(batch: Scenario, batched, ts):
     elementwise largest magnitude ``(B, d, d)``, for a ``share_scenarios``
     batch."""
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
-    jacs = jax.vmap(_linearised_modes, in_axes=(axes, None))(batch, ts)
+    jacs = jax.vmap(linearised_modes, in_axes=(axes, None))(batch, ts)
     return jacs, jnp.max(jnp.abs(jacs), axis=1)
 
 
@@ -148,7 +148,7 @@ def check_step_size(s: Scenario) -> float:
     This is an estimate, since the loop is nonlinear and time-varying; the
     ``diverged`` flag catches what it misses.
     """
-    jacs = np.asarray(_linearised_modes(_without_horizon(s), _mode_times(s)), dtype=float)
+    jacs = np.asarray(linearised_modes(without_horizon(s), _mode_times(s)), dtype=float)
     limit, lam = fastest_modes(jacs[None])
     bound = STEP_SAFETY * limit[0]
     if s.dt > bound:
@@ -161,9 +161,9 @@ def member_modes(batch: Scenario, batched):
     (every member is then the same)."""
     ts = _mode_times(batch)
     if any(jax.tree_util.tree_leaves(batched)):
-        jacs, peak = _batch_modes_jit(_without_horizon(batch), _without_horizon(batched), ts)
+        jacs, peak = _batch_modes_jit(without_horizon(batch), without_horizon(batched), ts)
     else:
-        jacs = _linearised_modes(_without_horizon(batch), ts)[None]
+        jacs = linearised_modes(without_horizon(batch), ts)[None]
         peak = jnp.max(jnp.abs(jacs), axis=1)
     return np.asarray(jacs, dtype=float), np.asarray(peak, dtype=float)
 
