@@ -29,6 +29,7 @@ members of a batch. What was measured to matter, on a CPU
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -334,9 +335,16 @@ def plant_rk4_step(k: Constants, y, dt, tau):
     contact switches (the sampled path's plant, ``sampled``).
     """
     def stage(i, v, trig_v, first):
-        return _stacked(plant_rhs(k, v, trig_v, tau)[0], y), None
+        return _plant_stage(k, v, trig_v, tau), None
 
     return _rk4_stages(stage, y, sincos(y), dt, False)[0]
+
+
+@jax.jit
+def _plant_stage(k: Constants, v, trig, tau):
+    """ẏ of ``plant_rhs``, stacked like ``v``: one trace for the four stages
+    (see ``_stage``)."""
+    return _stacked(plant_rhs(k, v, trig, tau)[0], v)
 
 
 def _computed_torque(km: ArmConstants, ref, inv_md, cd, kd, trig, w1, w2, x, xdot, f):
@@ -444,6 +452,21 @@ def _rk4_stages(stage, y, trig, dt, split):
     return y_end, (k1, k2, k3, k4), (a1, a2, a3, a4)
 
 
+@functools.partial(jax.jit, static_argnames="split")
+def _stage(k: Constants, terms, v, trig, mode, split):
+    """``(ẏ, contact)`` of one RK4 stage at ``v: (d, ...)``, ẏ stacked like ``v``.
+
+    A function of its own under jit so that the stages of every step share
+    one trace: a rollout holds eight (two RK4 steps), and its jvp and vmap
+    transform each trace once. XLA inlines the call, so the compiled
+    program is the same as with the stages written out.
+    """
+    ydot, _, contact = _rhs(k, terms, v, trig, split, mode)
+    # Materialise each stage: XLA would otherwise fuse it into the next
+    # stage's kernel and recompute it there for every row.
+    return jax.lax.optimization_barrier(_stacked(ydot, v)), contact
+
+
 def _rk4(k: Constants, terms, y, trig, dt, split, mode):
     """One classic RK4 step with the contact mode held (events.py).
 
@@ -454,10 +477,7 @@ def _rk4(k: Constants, terms, y, trig, dt, split, mode):
     """
     def stage(i, v, trig_v, first):
         # The first stage finds the mode (or takes ``mode``); the others hold it.
-        ydot, _, contact = _rhs(k, terms[i], v, trig_v, split, mode if first is None else first[3])
-        # Materialise each stage: XLA would otherwise fuse it into the next
-        # stage's kernel and recompute it there for every row.
-        return jax.lax.optimization_barrier(_stacked(ydot, y)), contact
+        return _stage(k, terms[i], v, trig_v, mode if first is None else first[3], split)
 
     y_end, ks, contacts = _rk4_stages(stage, y, trig, dt, split)
     return y_end, (trig, *ks), contacts[0][3], tuple(c[:3] for c in contacts)

@@ -34,13 +34,20 @@ def _rk4(s, blocks, t, y, dt, mode):
 
     depth, _, push = first = contact(y)
     held = contact_mode(depth, push, mode)
-    k1 = closed_loop(s, blocks, t, y, held)[0]
+
+    # Under jit of its own, one trace serves the four stages, and jvp and
+    # vmap transform it once; XLA inlines the call.
+    @jax.jit
+    def rate(t_v, v):
+        return closed_loop(s, blocks, t_v, v, held)[0]
+
+    k1 = rate(t, y)
     y2 = add(y, 0.5 * dt, k1)
-    k2 = closed_loop(s, blocks, t + 0.5 * dt, y2, held)[0]
+    k2 = rate(t + 0.5 * dt, y2)
     y3 = add(y, 0.5 * dt, k2)
-    k3 = closed_loop(s, blocks, t + 0.5 * dt, y3, held)[0]
+    k3 = rate(t + 0.5 * dt, y3)
     y4 = add(y, dt, k3)
-    k4 = closed_loop(s, blocks, t + dt, y4, held)[0]
+    k4 = rate(t + dt, y4)
     y_end = jax.tree_util.tree_map(
         lambda a, b1, b2, b3, b4: a + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4), y, k1, k2, k3, k4)
     return y_end, (k1, k2, k3, k4), held, (first, contact(y2), contact(y3), contact(y4))
