@@ -32,6 +32,7 @@ SCRIPTS = {
     "examples/robustness.py": ("figures", FIGURES, "out"),
     "examples/reproduce_section_iv.py": ("out", None, "out"),
     "benchmarks/run.py": ("json", RESULTS / "run.json", None),
+    "benchmarks/first_call.py": ("json", RESULTS / "first_call.json", None),
     "benchmarks/reproduce_section_iv.py": ("json", RESULTS / "reproduce_section_iv.json", None),
 }
 
