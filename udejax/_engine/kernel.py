@@ -183,6 +183,7 @@ _S3, _S5, _S7, _S9 = 1 / 6, 1 / 120, 1 / 5040, 1 / 362880
 _C2, _C4, _C6, _C8, _C10 = 1 / 2, 1 / 24, 1 / 720, 1 / 40320, 1 / 3628800
 
 
+@jax.jit
 def sincos_shift(trig, d1, d2):
     """``(sin, cos)`` of (q1 + d1, q2 + d2) from those of (q1, q2).
 
@@ -394,6 +395,7 @@ def _horner(coeffs, z):
     return acc
 
 
+@jax.jit
 def sin_cos(x):
     """``(sin x, cos x)``, to within 3e-15 of ``jnp.sin``/``jnp.cos`` for |x| < 1e4.
 
@@ -459,7 +461,9 @@ def _stage(k: Constants, terms, v, trig, mode, split):
     A function of its own under jit so that the stages of every step share
     one trace: a rollout holds eight (two RK4 steps), and its jvp and vmap
     transform each trace once. XLA inlines the call, so the compiled
-    program is the same as with the stages written out.
+    program is the same as with the stages written out. ``sin_cos`` and
+    ``sincos_shift``, which a step calls several times outside the stages,
+    are jitted for the same reason.
     """
     ydot, _, contact = _rhs(k, terms, v, trig, split, mode)
     # Materialise each stage: XLA would otherwise fuse it into the next
