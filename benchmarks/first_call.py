@@ -34,16 +34,16 @@ COMMITTED_JSON = os.path.join(HERE, "results", "first_call.json")  # what docs/p
 
 def _idiom(name: str, horizon: float):
     """``(f, args)``: the README idiom ``name`` as a function to jit."""
+    # Imported here, in the child process that measures: the parent that
+    # starts the children never loads JAX.
     import jax
     import jax.numpy as jnp
     import numpy as np
+    import readme_example
 
     import udejax as u
 
-    def cost(amplitude, frequency):
-        s = u.paper_scenario(Kd=u.sinusoid(amplitude, frequency, 20.0), t_final=horizon)
-        traj = u.simulate(s)
-        return 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + u.peak_contact_force(traj) ** 2
+    cost = readme_example.cost(horizon)
 
     def positions(offset):
         return u.simulate(u.paper_scenario(Kd=u.sinusoid(10.0, np.pi / 2, offset), t_final=horizon)).x

@@ -64,6 +64,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 import baselines  # noqa: E402
+import readme_example  # noqa: E402
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
 COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what docs/performance.md quotes
@@ -239,17 +240,6 @@ GRAD_MODES = ("readme_forward", "readme_value_and_grad", "forward", "value_and_g
               "forward_gradient", "reverse", "reverse_no_checkpoint")
 
 
-def _readme_cost(horizon):
-    """The README's example cost in (amplitude, frequency), as it is written there."""
-    def cost(amplitude, frequency):
-        s = u.paper_scenario(Kd=u.sinusoid(amplitude, frequency, 20.0), t_final=horizon)
-        traj = u.simulate(s)
-        tracking = jnp.sum(u.noncontact_rms_error(traj) ** 2)  # [m²]
-        return 1e6 * tracking + u.peak_contact_force(traj) ** 2
-
-    return cost
-
-
 def _grad_fn(mode, horizon):
     """``(fn, args)``: one gradient mode of the README's cost at its point.
 
@@ -258,17 +248,14 @@ def _grad_fn(mode, horizon):
     scan itself in reverse mode (``H.fast_rollout``, no jvp rule): what
     ``jax.grad`` does beyond ``H.FORWARD_COLUMNS`` parameters.
     """
-    cost = _readme_cost(horizon)
+    cost = readme_example.cost(horizon)
     point = (10.0, np.pi / 2)
 
     def make(p):
-        return u.paper_scenario(Kd=u.sinusoid(p[0], p[1], 20.0), t_final=horizon)
-
-    def metric(traj):
-        return 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + u.peak_contact_force(traj) ** 2
+        return readme_example.scenario(p[0], p[1], horizon)
 
     def scan_cost(p, checkpoint=True):
-        return metric(H.fast_rollout(make(p), checkpoint=checkpoint))
+        return readme_example.metric(H.fast_rollout(make(p), checkpoint=checkpoint))
 
     vector = jnp.asarray(point)
     fns = {
@@ -277,7 +264,7 @@ def _grad_fn(mode, horizon):
         "forward": (jax.jit(cost), point),
         "value_and_grad": (jax.jit(jax.value_and_grad(cost, argnums=(0, 1))), point),
         "jacfwd": (jax.jit(jax.jacfwd(cost, argnums=(0, 1))), point),
-        "forward_gradient": (lambda p: u.forward_gradient(make, metric, p), (vector,)),
+        "forward_gradient": (lambda p: u.forward_gradient(make, readme_example.metric, p), (vector,)),
         "reverse": (jax.jit(jax.value_and_grad(scan_cost)), (vector,)),
         "reverse_no_checkpoint": (
             jax.jit(jax.value_and_grad(lambda p: scan_cost(p, checkpoint=False))), (vector,)),
