@@ -7,12 +7,13 @@ pulls in cannot be seen from a session that has already imported it.
 import importlib
 import os
 import re
-import subprocess
 import sys
+import tempfile
 import types
 import warnings
 from pathlib import Path
 
+import background
 import pytest
 
 import udejax as u
@@ -90,33 +91,40 @@ def _core() -> list[str]:
     return [n for n in u.__all__ if not isinstance(getattr(u, n), types.ModuleType)]
 
 
-def _python(code: str, timeout: float = 120.0, cwd=None) -> subprocess.CompletedProcess:
+def _spawn_python(test: str, key: str, code: str, timeout: float = 120.0, cwd=None) -> None:
+    """Register ``python -c code`` for ``test`` (background.py), with the
+    repository first on the path and deprecated udejax names as errors."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
     # A deprecated udejax name in the README fails its block, as in the suite.
     env["PYTHONWARNINGS"] = ",".join(filter(None, [env.get("PYTHONWARNINGS"), DEPRECATED_IS_ERROR]))
-    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          timeout=timeout, env=env, cwd=cwd or ROOT)
+    background.spawn(f"test_package.py::{test}", key, [sys.executable, "-c", code],
+                     timeout=timeout, env=env, cwd=cwd or ROOT)
+
+
+_spawn_python(
+    "test_import_does_not_load_matplotlib_and_plotting_loads_on_use", "import",
+    "import sys, types\n"
+    "import udejax as u\n"
+    "assert 'matplotlib' not in sys.modules, 'import udejax loaded matplotlib'\n"
+    "assert 'udejax.plotting' not in sys.modules, 'plotting was imported eagerly'\n"
+    "modules = sorted(n for n in vars(u) if not n.startswith('_') and isinstance(vars(u)[n], types.ModuleType))\n"
+    f"assert modules == {sorted(SUBMODULES)!r}, f'modules in the public namespace: {{modules}}'\n"
+    "assert 'plotting' in dir(u) and 'plotting' not in vars(u)\n"
+    "assert callable(u.plotting.plot_trajectory)\n"
+    "assert 'udejax.plotting' in sys.modules\n"
+    "try:\n"
+    "    u.no_such_name\n"
+    "except AttributeError as err:\n"
+    "    assert 'no_such_name' in str(err)\n"
+    "else:\n"
+    "    raise AssertionError('no AttributeError')\n"
+    "print('ok')\n")
 
 
 def test_import_does_not_load_matplotlib_and_plotting_loads_on_use():
-    r = _python(
-        "import sys, types\n"
-        "import udejax as u\n"
-        "assert 'matplotlib' not in sys.modules, 'import udejax loaded matplotlib'\n"
-        "assert 'udejax.plotting' not in sys.modules, 'plotting was imported eagerly'\n"
-        "modules = sorted(n for n in vars(u) if not n.startswith('_') and isinstance(vars(u)[n], types.ModuleType))\n"
-        f"assert modules == {sorted(SUBMODULES)!r}, f'modules in the public namespace: {{modules}}'\n"
-        "assert 'plotting' in dir(u) and 'plotting' not in vars(u)\n"
-        "assert callable(u.plotting.plot_trajectory)\n"
-        "assert 'udejax.plotting' in sys.modules\n"
-        "try:\n"
-        "    u.no_such_name\n"
-        "except AttributeError as err:\n"
-        "    assert 'no_such_name' in str(err)\n"
-        "else:\n"
-        "    raise AssertionError('no AttributeError')\n"
-        "print('ok')\n")
+    r = background.result("test_package.py::test_import_does_not_load_matplotlib_and_plotting_loads_on_use",
+                          "import")
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "ok"
 
@@ -218,25 +226,38 @@ def test_the_readme_has_python_blocks():
     assert len(readme_python_blocks()) >= 2
 
 
+# Each block runs from an empty directory of its own, removed at exit.
+_BLOCK_DIRS = [tempfile.TemporaryDirectory() for _ in readme_python_blocks()]
+for _index, _code in enumerate(readme_python_blocks()):
+    _spawn_python(f"test_readme_block_runs_as_written[{_index}]", "block", _code, timeout=BLOCK_BUDGET,
+                  cwd=_BLOCK_DIRS[_index].name)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("index", range(len(readme_python_blocks())))
-def test_readme_block_runs_as_written(index, tmp_path):
+def test_readme_block_runs_as_written(index):
     """Each block on its own, as a user would paste it into a fresh
     interpreter, from an empty directory (so nothing relies on the
     repository's files but through the installed package)."""
+    r = background.result(f"test_package.py::test_readme_block_runs_as_written[{index}]", "block")
     code = readme_python_blocks()[index]
-    r = _python(code, timeout=BLOCK_BUDGET, cwd=tmp_path)
     assert r.returncode == 0, f"README python block {index} failed:\n{code}\n{r.stderr[-3000:]}"
 
 
+_EMITTERS_CODE = "import os, udejax; print(os.environ['XLA_FLAGS'])"
+_NAMED_FLAGS = "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=true"
+_env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+for _key, _extra in (("unset", {}), ("named", {"XLA_FLAGS": _NAMED_FLAGS})):
+    background.spawn("test_package.py::test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it",
+                     _key, [sys.executable, "-c", _EMITTERS_CODE], env=dict(_env, **_extra), cwd=ROOT)
+
+
 def test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it():
-    code = "import os, udejax; print(os.environ['XLA_FLAGS'])"
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
+    test = "test_package.py::test_import_adds_the_classic_cpu_emitters_flag_unless_the_user_named_it"
+    r = background.result(test, "unset")
     assert r.stdout.split() == ["--xla_cpu_use_fusion_emitters=false"], r.stderr
-    env["XLA_FLAGS"] = "--xla_force_host_platform_device_count=2 --xla_cpu_use_fusion_emitters=true"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, cwd=ROOT)
-    assert r.stdout.split() == env["XLA_FLAGS"].split(), r.stderr
+    r = background.result(test, "named")
+    assert r.stdout.split() == _NAMED_FLAGS.split(), r.stderr
 
 
 def _package_imports():

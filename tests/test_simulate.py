@@ -1,8 +1,8 @@
 """The closed-loop rollout: accuracy, the impedance model, transforms, failure."""
 
-import subprocess
 import sys
 
+import background
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -270,14 +270,16 @@ def test_float32_rollout_and_its_error(paper):
     assert err < 1e-4  # measured: see docs/performance.md, Precision
 
 
+_X64_CODE = "import udejax, jax.numpy as jnp; print(jnp.zeros(1).dtype)"
+for _key, _env in (("float32", {"JAX_ENABLE_X64": "0"}), ("float64", {})):
+    background.spawn("test_simulate.py::test_import_respects_jax_enable_x64_environment", _key,
+                     [sys.executable, "-c", _X64_CODE], env=dict(_env, JAX_PLATFORMS="cpu", PATH=""))
+
+
 def test_import_respects_jax_enable_x64_environment():
-    code = "import udejax, jax.numpy as jnp; print(jnp.zeros(1).dtype)"
-    env = {"JAX_ENABLE_X64": "0", "JAX_PLATFORMS": "cpu", "PATH": ""}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.stdout.strip() == "float32", out.stderr
-    env.pop("JAX_ENABLE_X64")
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
-    assert out.stdout.strip() == "float64", out.stderr
+    for dtype in ("float32", "float64"):  # JAX_ENABLE_X64=0, then unset
+        out = background.result("test_simulate.py::test_import_respects_jax_enable_x64_environment", dtype)
+        assert out.stdout.strip() == dtype, out.stderr
 
 
 def test_divergence_is_flagged_not_silent():
