@@ -113,6 +113,9 @@ def test_the_arm_bias_torque_is_coriolis_gravity_and_friction(q, qdot):
     assert isinstance(arm, u.plant.Plant) and (arm.n_joints, arm.task_dim) == (2, 2)
 
 
+# About 7 s, nearly all compiling three rollouts (the quick tier keeps this
+# plant's checks, step-size check and interface).
+@pytest.mark.slow
 @pytest.mark.parametrize("wall", [1.16, 0.83], ids=["free", "contact"])
 def test_simulate_with_another_plant_takes_the_matrix_form_and_agrees(wall):
     """The generic plant rolls out through the reference path; the Arm

@@ -123,6 +123,9 @@ def test_value_checks_do_not_break_tracing():
     assert np.isfinite(np.asarray(tr.x[0])).all()
 
 
+# About 4 s, compiling a batch and a single rollout (tests/test_batch_checks.py
+# names bad members in the quick tier).
+@pytest.mark.slow
 def test_batches_need_one_structure_and_name_a_bad_member():
     a = u.paper_scenario(t_final=0.5)
     with pytest.raises(ValueError, match="scenario 1 differs in structure"):

@@ -160,6 +160,8 @@ def test_vmap_matches_a_python_loop():
     assert np.abs(np.asarray(batched[0] - batched[2])).max() > 1e-3  # members differ
 
 
+# About 6 s, nearly all compiling the chunked batch and the single rollout.
+@pytest.mark.slow
 def test_a_batch_of_several_chunks_matches_its_members():
     # Chunks of 2 for five members: three chunks, the last padded with a
     # repeat of member 4, which must not show in the result.
