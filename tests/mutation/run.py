@@ -107,6 +107,10 @@ def scratch_env(scratch: Path) -> dict:
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(scratch)] + [p for p in [env.get("PYTHONPATH")] if p])
     env["PYTHONDONTWRITEBYTECODE"] = "1"
+    # The repository's compiled programs (tests/conftest.py): a mutant's run
+    # compiles only the programs its change alters, since the cache is keyed
+    # by the program itself.
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(ROOT / "out" / "jax-cache"))
     return env
 
 
