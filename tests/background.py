@@ -25,6 +25,8 @@ _COMMANDS: dict[str, dict[str, tuple]] = {}
 _FUTURES: dict[tuple[str, str], Future] = {}
 _RUNNING: list[subprocess.Popen] = []
 _STOPPED = threading.Event()
+# Held while a command starts and while ``stop`` kills: none starts after it.
+_LOCK = threading.Lock()
 
 
 def spawn(test: str, key: str, args, **kwargs) -> None:
@@ -34,8 +36,11 @@ def spawn(test: str, key: str, args, **kwargs) -> None:
 
 
 def _run(args, timeout=None, **kwargs) -> subprocess.CompletedProcess:
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
-    _RUNNING.append(proc)
+    with _LOCK:
+        if _STOPPED.is_set():
+            raise RuntimeError("background: the session is over")
+        proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kwargs)
+        _RUNNING.append(proc)
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -62,9 +67,6 @@ def start(test_ids) -> None:
 
     def work():
         for future, (args, kwargs) in jobs:
-            if _STOPPED.is_set():
-                future.cancel()
-                continue
             try:
                 future.set_result(_run(args, **kwargs))
             except BaseException as err:  # handed to the test that reads it
@@ -77,9 +79,10 @@ def start(test_ids) -> None:
 def stop() -> None:
     """Kill the command that is running, if any, and start no other (the
     session is over)."""
-    _STOPPED.set()
-    for proc in list(_RUNNING):
-        proc.kill()
+    with _LOCK:
+        _STOPPED.set()
+        for proc in _RUNNING:
+            proc.kill()
 
 
 def result(test: str, key: str) -> subprocess.CompletedProcess:

@@ -30,7 +30,8 @@ jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
 
 
 def pytest_collection_finish(session):
-    background.start(item.nodeid for item in session.items)
+    if not session.config.option.collectonly:
+        background.start(item.nodeid for item in session.items)
 
 
 def pytest_sessionfinish(session, exitstatus):
