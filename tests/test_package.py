@@ -14,6 +14,8 @@ import warnings
 from pathlib import Path
 
 import background
+import jax
+import numpy as np
 import pytest
 
 import udejax as u
@@ -224,6 +226,23 @@ def readme_python_blocks() -> list[str]:
 
 def test_the_readme_has_python_blocks():
     assert len(readme_python_blocks()) >= 2
+
+
+def test_the_benchmarks_time_the_readme_cost_as_written():
+    """benchmarks/readme_example.py holds a copy of the README's ``cost`` (the
+    benchmarks time its idioms): both trace to the same program."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    try:
+        import readme_example
+    finally:
+        sys.path.remove(str(ROOT / "benchmarks"))
+    block = readme_python_blocks()[0]
+    namespace = {}
+    exec(block[: block.index("\nvalue, ")], namespace)  # the imports and ``def cost``
+    point = (10.0, np.pi / 2)
+    readme = str(jax.make_jaxpr(namespace["cost"])(*point))
+    assert str(jax.make_jaxpr(readme_example.cost(4.0))(*point)) == readme
+    assert str(jax.make_jaxpr(readme_example.cost(3.0))(*point)) != readme  # the check can tell
 
 
 # Each block runs from an empty directory of its own, removed at exit.
