@@ -92,8 +92,11 @@ def main() -> None:
         print(json.dumps(measure(args.one, args.horizon)))
         return
     runs = {name: [] for name in IDIOMS}
-    for _ in range(args.repeats):
-        for name in IDIOMS:  # in turn, so that the machine's drift hits each alike
+    total, start = args.repeats * len(IDIOMS), time.perf_counter()
+    for r in range(args.repeats):
+        for i, name in enumerate(IDIOMS):  # in turn, so that the machine's drift hits each alike
+            print(f"[{r * len(IDIOMS) + i + 1}/{total}] {name}, a fresh process "
+                  f"({time.perf_counter() - start:.0f} s elapsed)", file=sys.stderr, flush=True)
             out = subprocess.run([sys.executable, __file__, "--one", name, "--horizon", str(args.horizon)],
                                  check=True, capture_output=True, text=True).stdout
             runs[name].append(json.loads(out.strip().splitlines()[-1]))

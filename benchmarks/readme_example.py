@@ -2,6 +2,8 @@
 
 ``cost(horizon)`` is the README's ``cost``: noncontact tracking error plus
 peak contact force, in the amplitude and frequency of K_d(t) = a sin(ωt) + 20.
+tests/test_package.py checks that it traces to the same program as the
+README's own ``cost``.
 """
 
 from __future__ import annotations
