@@ -5,7 +5,10 @@ MuJoCo's C library is the oracle, as MJX's own tests use it: at random
 joint states, the site's position (``mj_forward``), its Jacobian
 (``mj_jacSite``), the inertia (``mj_fullM``), the bias less the passive
 forces, and the joint acceleration under an applied torque, on the shipped
-models and on a variant with joint damping and a payload body.
+models, on a variant with joint damping and a payload body, and on a
+branched tree that exercises what the panda does not (slides, hinges off
+the body's origin, two joints in one body, tilted axes, armature, springs),
+each through both backends ("tree" and "mjx").
 """
 
 import subprocess
@@ -33,6 +36,46 @@ DAMPED_PANDA_C = mujoco.MjModel.from_xml_string(_DAMPED.replace(
     '<site name="ee" pos="0 0 0.107"/>',
     '<site name="ee" pos="0 0 0.107"/>'
     f'<body pos="0 0 0.107"><inertial pos="0 0 0" mass="{PAYLOAD}" diaginertia="0 0 0"/></body>'))
+
+
+# A branched tree with what the panda lacks: a slide, a hinge whose anchor
+# is off its body's origin, two joints in one body, tilted axes, armature,
+# damping and springs away from q = 0; the site sits on one branch, and the
+# other branch's mass moves with the root joints only.
+BRANCHED_XML = """
+<mujoco model="branched">
+  <option gravity="0.3 -0.2 -9.81"/>
+  <worldbody>
+    <body name="base" pos="0.1 0 0.2" quat="0.9 0.1 0.3 0.2">
+      <joint name="slide" type="slide" axis="0.6 0 0.8" armature="0.05" damping="0.4"/>
+      <inertial mass="1.3" pos="0.02 0.01 -0.03" fullinertia="0.02 0.03 0.025 0.001 -0.002 0.0015"/>
+      <body name="upper" pos="0 0.05 0.3" quat="0.7 0 0.7 0.1">
+        <joint name="hip" type="hinge" axis="0 1 0" pos="0.03 0 -0.02" stiffness="2.0" springref="0.3"/>
+        <joint name="twist" type="hinge" axis="0.3 0.4 0.866" armature="0.01"/>
+        <inertial mass="0.8" pos="0.1 0 0.01" diaginertia="0.004 0.01 0.012"/>
+        <body name="lower" pos="0.25 0 0">
+          <joint name="knee" type="hinge" axis="0 0 1" damping="0.2"/>
+          <inertial mass="0.5" pos="0.12 0.01 0" quat="0.9 0.3 0.1 0.2" diaginertia="0.002 0.006 0.007"/>
+          <site name="ee" pos="0.24 0.01 -0.02"/>
+        </body>
+      </body>
+      <body name="side" pos="0 -0.1 0.1">
+        <joint name="side" type="hinge" axis="1 0 0"/>
+        <inertial mass="0.4" pos="0 -0.08 0" diaginertia="0.003 0.001 0.003"/>
+      </body>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+BRANCHED = u.plant.mjcf_arm(BRANCHED_XML, payload=PAYLOAD)
+BRANCHED_C = mujoco.MjModel.from_xml_string(BRANCHED_XML.replace(
+    '<site name="ee" pos="0.24 0.01 -0.02"/>',
+    '<site name="ee" pos="0.24 0.01 -0.02"/>'
+    f'<body pos="0.24 0.01 -0.02"><inertial pos="0 0 0" mass="{PAYLOAD}" diaginertia="0 0 0"/></body>'))
+
+ORACLE_CASES = [(TABLE1, TABLE1.model.mj), (PANDA, PANDA.model.mj), (DAMPED_PANDA, DAMPED_PANDA_C),
+                (BRANCHED, BRANCHED_C)]
+ORACLE_IDS = ["table1", "panda", "panda_damped_payload", "branched"]
 
 
 @jax.jit
@@ -68,10 +111,10 @@ def _states(n, count, seed):
     return [(rng.uniform(-2.5, 2.5, n), rng.normal(0.0, 1.5, n), rng.normal(0.0, 5.0, n)) for _ in range(count)]
 
 
-@pytest.mark.parametrize("arm, model", [(TABLE1, TABLE1.model.mj), (PANDA, PANDA.model.mj),
-                                        (DAMPED_PANDA, DAMPED_PANDA_C)],
-                         ids=["table1", "panda", "panda_damped_payload"])
-def test_plant_functions_match_mujoco_c_at_random_states(arm, model):
+@pytest.mark.parametrize("backend", ["tree", "mjx"])
+@pytest.mark.parametrize("arm, model", ORACLE_CASES, ids=ORACLE_IDS)
+def test_plant_functions_match_mujoco_c_at_random_states(arm, model, backend):
+    arm = arm.replace(backend=backend)
     for q, qdot, tau in _states(arm.n_joints, 5, seed=arm.n_joints):
         got = _quantities(arm, jnp.asarray(q), jnp.asarray(qdot), jnp.asarray(tau)) | _site(arm, jnp.asarray(q))
         want = _oracle(model, q, qdot, tau)
@@ -85,6 +128,23 @@ def test_plant_functions_match_mujoco_c_at_random_states(arm, model):
         # The interface's separate calls give what the shared pass gives.
         np.testing.assert_allclose(got["x_alone"], got["x"], rtol=0, atol=1e-15)
         np.testing.assert_allclose(got["J_alone"], got["J"], rtol=0, atol=1e-15)
+
+
+def test_the_branched_tree_exercises_its_features():
+    """The branched model's oracle case could pass with a feature's terms
+    wrong only if the feature did nothing there; each does something."""
+    mj = BRANCHED_C
+    assert {int(t) for t in mj.jnt_type} == {int(mujoco.mjtJoint.mjJNT_SLIDE), int(mujoco.mjtJoint.mjJNT_HINGE)}
+    assert np.abs(mj.jnt_pos).max() > 0 and mj.dof_armature.max() > 0 and mj.jnt_stiffness.max() > 0
+    assert max(int(n) for n in mj.body_jntnum) == 2
+    q, qdot, tau = (jnp.asarray(v) for v in _states(5, 1, seed=3)[0])
+    base = _quantities(BRANCHED, q, qdot, tau)
+    # The side branch's joint moves neither the site nor, at q̇ = 0 on it,
+    # anything on the other branch's Jacobian; its mass still enters M.
+    np.testing.assert_array_equal(np.asarray(base["J"])[:, 4], 0.0)
+    heavier = BRANCHED_XML.replace('mass="0.4"', 'mass="1.4"')
+    M_heavier = u.plant.mass_matrix(u.plant.mjcf_arm(heavier, payload=PAYLOAD), q)
+    assert np.abs(np.asarray(M_heavier) - np.asarray(base["M"])).max() > 1e-3
 
 
 def test_the_payload_is_felt_by_the_plant():
