@@ -81,7 +81,11 @@ def linearised_modes(s: Scenario, ts):
         def rhs(v):
             return jax.flatten_util.ravel_pytree(closed_loop(scn, blocks, t, unravel(v))[0])[0]
 
-        return jax.jacfwd(rhs)(flat)
+        # One column at a time (lax.map over jvps) rather than jacfwd's
+        # vmap over all of them: the same numbers, and for an MJCF arm's
+        # unrolled passes a program that compiles several times faster.
+        basis = jnp.eye(flat.shape[0], dtype=flat.dtype)
+        return jax.lax.map(lambda e: jax.jvp(rhs, (flat,), (e,))[1], basis).T
 
     walls = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), s.wall, engaged_at(s.wall, x0))
     return jax.vmap(lambda w: jax.vmap(lambda t: jac(w, t))(ts))(walls).reshape(
