@@ -23,8 +23,8 @@ class Sampling:
     ``delay`` are static (they set the loop's structure).
 
     noise_x [m], noise_xdot [m/s], noise_f [N]: scalar standard deviations
-    of the measurement noise on each axis. torque_limit: (2,) joint torque
-    saturation [N m]. key: (2,) uint32 PRNG key (``jax.random.PRNGKey``).
+    of the measurement noise on each axis. torque_limit: joint torque
+    saturation [N m], scalar (every joint) or (n,) per joint. key: (2,) uint32 PRNG key (``jax.random.PRNGKey``).
     period [s]: controller sample period. delay [s]: measurement delay.
     """
 
@@ -41,13 +41,13 @@ def sampled_control(period: float = 1e-3, delay: float = 0.0, noise_x=0.0, noise
             torque_limit=math.inf, key=0) -> Sampling:
     """A ``Sampling``: controller every ``period`` [s] (1 kHz by default),
     measurements ``delay`` [s] late, noise standard deviations, torque limit
-    (scalar or per joint (2,)) [N m], and ``key``: an int seed or a PRNG key."""
+    (scalar, or per joint (n,)) [N m], and ``key``: an int seed or a PRNG key."""
     if isinstance(key, (int, np.integer)):
         key = jax.random.PRNGKey(int(key))
     limit = as_float(torque_limit)
     return Sampling(
         noise_x=as_float(noise_x), noise_xdot=as_float(noise_xdot), noise_f=as_float(noise_f),
-        torque_limit=jnp.broadcast_to(limit, (2,)) if jnp.ndim(limit) == 0 else limit,
+        torque_limit=limit,
         key=jnp.asarray(key), period=float(period), delay=float(delay),
     )
 
@@ -73,9 +73,10 @@ def check_sampling_structure(s) -> None:
         if jnp.shape(getattr(smp, name)) != ():
             raise ValueError(f"Scenario.sampling.{name}: expected a scalar, got shape "
                              f"{jnp.shape(getattr(smp, name))}")
-    if jnp.shape(smp.torque_limit) != (2,):
-        raise ValueError(f"Scenario.sampling.torque_limit: expected shape (2,), got "
-                         f"{jnp.shape(smp.torque_limit)}")
+    n = s.arm.n_joints
+    if jnp.shape(smp.torque_limit) not in ((), (n,)):
+        raise ValueError(f"Scenario.sampling.torque_limit: expected a scalar or shape ({n},), one per "
+                         f"joint, got {jnp.shape(smp.torque_limit)}")
     if jnp.shape(smp.key) != (2,) or jnp.asarray(smp.key).dtype != jnp.uint32:
         raise ValueError("Scenario.sampling.key: expected a jax.random.PRNGKey, shape (2,) uint32")
     if not (isinstance(smp.period, float) and smp.period > 0):

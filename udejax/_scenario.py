@@ -344,11 +344,6 @@ def in_kernel(s: Scenario) -> bool:
 def _check_structure(s: Scenario) -> None:
     _check_plant(s)
     m = s.arm.task_dim
-    if s.sampling is not None and not in_kernel(s):
-        raise ValueError(
-            f"Scenario.sampling: the sampled-data rollout steps the plant in the fast path's kernel, "
-            f"written for Table I's Arm and the paper's Wall; a {type(s.arm).__name__} against a "
-            f"{type(s.wall).__name__} runs with sampling=None")
     if not isinstance(s.filter, Filter):
         raise ValueError(f"Scenario.filter: expected a Filter, got {type(s.filter).__name__}")
     for name in ("Md", "Cd", "Kd"):

@@ -107,6 +107,38 @@ def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     return State(y.qdot, qddot, zdot), dict(x=x, xdot=xdot, f=f, F=F, tau=tau)
 
 
+def plant_rate(s, y, tau):
+    """``ẏ: (2n,)`` of the plant alone, ``y = (q, q̇): (2n,)``, under the held
+    joint torque ``tau: (n,)`` [N m] and the surface's force as written: the
+    matrix form of ``kernel.plant_rhs``, for the sampled-data path."""
+    n = s.arm.n_joints
+    q, qdot = y[:n], y[n:]
+    _, _, J, f = measure(s, q, qdot)
+    return jnp.concatenate([qdot, s.arm.forward_dynamics(q, qdot, tau + J.T @ f)])
+
+
+# The classic RK4 tableau: stage times c_i, the weight a_{i+1} of stage i's
+# derivative in the next stage's state, and the final weights b_i.
+RK4_C = (0.0, 0.5, 0.5, 1.0)
+RK4_A = (0.5, 0.5, 1.0, 0.0)
+RK4_B = (1 / 6, 1 / 3, 1 / 3, 1 / 6)
+
+
+def rk4_step(rate, y, dt):
+    """One classic RK4 step of ẏ = ``rate(y)`` (autonomous), its four stages
+    one ``lax.scan`` so that the compiled step holds one copy of ``rate``."""
+    def stage(carry, coefficients):
+        v, total = carry
+        a, b = coefficients
+        k = rate(v)
+        return (y + a * dt * k, total + b * dt * k), None
+
+    dtype = jnp.result_type(dt)
+    coefficients = (jnp.asarray(RK4_A, dtype), jnp.asarray(RK4_B, dtype))
+    (_, total), _ = jax.lax.scan(stage, (y, jnp.zeros_like(y)), coefficients)
+    return y + total
+
+
 def initial_state(s, blocks: StateSpace) -> State:
     """State at t = 0: the scenario's q0, qdot0 and the controller's start."""
     n = blocks.A.shape[0]

@@ -18,12 +18,7 @@ from .._reference import reference_derivatives
 from .._scenario import Scenario
 from .._wall import contact_mode, penetration, surface
 from .events import dense_weights, resolve
-from .loop import State, Trajectory, closed_loop, controller_blocks, healthy, initial_state, measure
-
-# The classic RK4 tableau: stage times c_i, the weight a_{i+1} of stage i's
-# derivative in the next stage's state, and the final weights b_i (times dt / 6).
-_C = (0.0, 0.5, 0.5, 1.0)
-_A = (0.5, 0.5, 1.0, 0.0)
+from .loop import RK4_A, RK4_C, State, Trajectory, closed_loop, controller_blocks, healthy, initial_state, measure
 
 
 def _rk4(s, blocks, t, y, dt, mode):
@@ -54,7 +49,7 @@ def _rk4(s, blocks, t, y, dt, mode):
 
     dtype = jnp.result_type(dt)
     start = (y, jnp.zeros(jnp.shape(mode), bool), jnp.ones((), bool))
-    (_, held, _), (ks, probes) = jax.lax.scan(stage, start, (jnp.asarray(_C, dtype), jnp.asarray(_A, dtype)))
+    (_, held, _), (ks, probes) = jax.lax.scan(stage, start, (jnp.asarray(RK4_C, dtype), jnp.asarray(RK4_A, dtype)))
     k1, k2, k3, k4 = (jax.tree_util.tree_map(lambda a, i=i: a[i], ks) for i in range(4))
     y_end = jax.tree_util.tree_map(
         lambda a, b1, b2, b3, b4: a + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4), y, k1, k2, k3, k4)

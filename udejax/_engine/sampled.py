@@ -6,7 +6,9 @@ the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_samp
 - The controller samples the plant every ``period`` [s] (a whole number of
   plant steps dt) and holds its joint torque until the next sample
   (zero-order hold, ZOH). The plant and the wall are still integrated by RK4
-  at dt (``kernel.plant_rk4_step``), so the wall's force stays continuous.
+  at dt, so the wall's force stays continuous: in the fast path's kernel
+  (``kernel.plant_rk4_step``) for Table I's arm against the paper's wall,
+  and in matrix form (``loop.plant_rate``) for any other plant or surface.
 - The UDE filter states are discretised by exact ZOH: with the block
   ż = A z + B u, y = C z + D u of ``ude_blocks``,
 
@@ -26,7 +28,8 @@ the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_samp
   number of samples; before the first delayed sample arrives it sees the
   true initial measurement. (The baseline's joint measurements q, q̇ are
   delayed with the rest, noise-free.)
-- The commanded joint torque τ = Jᵀ(q_meas) F is clipped to
+- The commanded joint torque τ = Jᵀ(q_meas) F (plus a redundant arm's
+  posture torque, from the same measurements) is clipped to
   ±``torque_limit`` [N m] per joint (inf: no saturation).
 
 The recorded Trajectory keeps the continuous rollout's time grid (one sample
@@ -40,12 +43,23 @@ import jax
 import jax.numpy as jnp
 
 from .._baseline import computed_torque
-from .._controller import control
+from .._controller import control, null_space_torque
 from .._plant import jacobian
 from .._reference import reference_derivatives
 from .._sampling import check_sampling_structure, samples_per
+from .._scenario import in_kernel
 from . import kernel
-from .loop import axis_pair, controller_blocks, healthy, initial_state, measure, nominal_model, trajectory
+from .loop import (
+    axis_pair,
+    controller_blocks,
+    healthy,
+    initial_state,
+    measure,
+    nominal_model,
+    plant_rate,
+    rk4_step,
+    trajectory,
+)
 
 
 def zoh(blocks, period):
@@ -67,49 +81,62 @@ def rollout(s):
     """
     check_sampling_structure(s)  # static: runs at trace time, even unchecked
     smp = s.sampling
+    n, m = s.arm.n_joints, s.arm.task_dim
     blocks = controller_blocks(s)
-    n = blocks.A.shape[0]
     hold = samples_per(smp.period, s.dt)
     delay = samples_per(smp.delay, smp.period)
     per_record = samples_per(s.record_every * s.dt, smp.period)
     n_records = samples_per(s.t_final, smp.period) // per_record
-    k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     discrete = blocks
-    if n:  # the filter as the map z[k] -> z[k+1], which control() steps in place of ż
+    if blocks.A.shape[0]:  # the filter as the map z[k] -> z[k+1], which control() steps in place of ż
         phi, gamma = zoh(blocks, smp.period)
         discrete = blocks.replace(A=phi, B=gamma)
     dtype = jnp.result_type(s.q0)
     dt = jnp.asarray(s.dt, dtype)
     period = jnp.asarray(smp.period, dtype)
-    sigma = jnp.stack([smp.noise_x] * 2 + [smp.noise_xdot] * 2 + [smp.noise_f] * 2).astype(dtype)
+    # The measurement vector (q, q̇, x, ẋ, f): 2n + 3m entries; noise on x, ẋ, f.
+    sigma = jnp.concatenate([jnp.broadcast_to(v, (m,)) for v in (smp.noise_x, smp.noise_xdot, smp.noise_f)])
+    sigma = sigma.astype(dtype)
+    limit = jnp.broadcast_to(smp.torque_limit, (n,))
+    if in_kernel(s):
+        k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
+
+        def plant_rk4_step(y, tau):
+            return kernel.plant_rk4_step(k, y, dt, (tau[0], tau[1]))
+    else:
+        def plant_rk4_step(y, tau):
+            return rk4_step(lambda v: plant_rate(s, v, tau), y, dt)
 
     def measured(y):
-        """True (q, q̇, x, ẋ, f): (10,)."""
-        x, xdot, _, f = measure(s, y[0:2], y[2:4])
-        return jnp.concatenate([y[0:4], x, xdot, f])
+        """True (q, q̇, x, ẋ, f): (2n + 3m,)."""
+        x, xdot, _, f = measure(s, y[:n], y[n:])
+        return jnp.concatenate([y, x, xdot, f])
 
     def controller(i, y, z, buf):
         """The control at sample i: ``(F, τ, z_next, buf_next, true measurement)``."""
         t = i * period
         true = measured(y)
-        noise = sigma * jax.random.normal(jax.random.fold_in(smp.key, i), (6,), dtype)
-        buf = jnp.concatenate([buf[1:], (true.at[4:].add(noise))[None]])
-        m = buf[0]  # the measurement `delay` samples old
-        q, qdot, x, xdot, f = m[0:2], m[2:4], m[4:6], m[6:8], m[8:10]
+        noise = sigma * jax.random.normal(jax.random.fold_in(smp.key, i), (3 * m,), dtype)
+        buf = jnp.concatenate([buf[1:], (true.at[2 * n:].add(noise))[None]])
+        meas = buf[0]  # the measurement `delay` samples old
+        q, qdot = meas[:n], meas[n:2 * n]
+        x, xdot, f = (meas[2 * n + i * m:2 * n + (i + 1) * m] for i in range(3))
+        J = jacobian(s.arm, q)
+        tau_n = None if s.posture is None else null_space_torque(s.posture, J, q, qdot)
         if s.controller == "ude":
             F, z = control(s, discrete, t, z, x, xdot, f)  # (16)/(17); z by exact ZOH
         else:
-            F = computed_torque(s, t, q, qdot, x, xdot, f)
-        tau = jnp.clip(jacobian(s.arm, q).T @ F, -smp.torque_limit, smp.torque_limit)
-        return F, tau, z, buf, true
+            F = computed_torque(s, t, q, qdot, x, xdot, f, tau_n)
+        tau = J.T @ F if tau_n is None else J.T @ F + tau_n
+        return F, jnp.clip(tau, -limit, limit), z, buf, true
 
     def pack(y, z):
         return jnp.concatenate([y, z.reshape(-1)])
 
     def plant_step(carry, _):
         y, bad, tau, z = carry
-        y_new = kernel.plant_rk4_step(k, y, dt, (tau[0], tau[1]))
-        bad = bad | ~healthy(pack(y_new, z), s.dt)
+        y_new = plant_rk4_step(y, tau)
+        bad = bad | ~healthy(pack(y_new, z), s.dt, n)
         return (jnp.where(bad, y, y_new), bad, tau, z), None
 
     def sample_step(carry, i):
@@ -123,8 +150,8 @@ def rollout(s):
         F, tau, _, _, true = controller(i, y, z, buf)
         t = i * period
         xd, vd, _ = reference_derivatives(s.reference, t)
-        rec = dict(q=y[0:2], qdot=y[2:4], x=true[4:6], xdot=true[6:8], xd=xd, xd_dot=vd,
-                   e=true[4:6] - xd, f=true[8:10], F=F, tau=tau, z=z)
+        x, xdot, f = (true[2 * n + j * m:2 * n + (j + 1) * m] for j in range(3))
+        rec = dict(q=y[:n], qdot=y[n:], x=x, xdot=xdot, xd=xd, xd_dot=vd, e=x - xd, f=f, F=F, tau=tau, z=z)
         rec = {name: jnp.where(bad, jnp.nan, v) for name, v in rec.items()}
         rec["t"] = t
         return rec
@@ -138,8 +165,8 @@ def rollout(s):
 
     y0 = initial_state(s, blocks)
     y = jnp.concatenate([y0.q, y0.qdot])
-    buf0 = jnp.broadcast_to(measured(y), (delay + 1, 10))
-    start = (y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt))
+    buf0 = jnp.broadcast_to(measured(y), (delay + 1, 2 * n + 3 * m))
+    start = (y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt, n))
     (y, z, buf, bad), recs = jax.lax.scan(jax.checkpoint(block), start, jnp.arange(n_records))
     last = record(n_records * per_record, y, z, buf, bad)
     recs = {name: jnp.concatenate([v, last[name][None]]) for name, v in recs.items()}
