@@ -1,18 +1,20 @@
-"""The MJCF path's speed on the 7-DOF panda, beside what a user would
-otherwise write: a Python loop over ``mujoco.mj_step`` with the same UDE
-controller in NumPy.
+"""The MJCF path's speed on the 7-DOF panda, through both backends, beside
+what a user would otherwise write: a Python loop over ``mujoco.mj_step``
+with the same UDE controller in NumPy.
 
-    python benchmarks/mjx_arm.py [--horizon 0.05] [--batches 64 256] [--repeats 3] [--json PATH]
+    python benchmarks/mjx_arm.py [--horizon 0.05] [--batches 64 256] [--repeats 3] [--backends tree mjx] [--json PATH]
 
-The scenario is the panda's of ``tests/test_mjcf_7dof.py``: its ready pose, the
-paper's circle (radius 0.15 m) in the x-z plane, a half-space 5 cm ahead,
-the paper's schedules and first-order filter, a null-space posture. Rows,
+The scenario is ``udejax.models.scenario("panda")``: its ready pose, the
+paper's circle (radius 0.15 m) in the x-z plane, a half-space that the
+circle passes by 4 cm, the paper's schedules and first-order filter, a
+null-space posture. Rows,
 each timed after a first call that compiles (the compile is its own
 column), medians of ``--repeats``:
 
-- ``mjx single``: ``simulate`` of one scenario (the matrix-form path, MJX's
-  stages in every RK4 stage);
-- ``mjx batch B``: ``jax.vmap(simulate)`` over B stiffness offsets;
+- ``<backend> single``: ``simulate`` of one scenario (the matrix-form path,
+  the backend's passes in every RK4 stage), for ``mjcf_arm``'s backends
+  "tree" (udejax's scalar passes, the default) and "mjx" (MJX's stages);
+- ``<backend> batch B``: ``jax.vmap(simulate)`` over B stiffness offsets;
 - ``table1 fast path B``: the same batch of the paper scenario on Table I's
   analytic arm (the scalar kernel), for scale;
 - ``mj_step loop B``: B members one after another, each a Python loop of
@@ -44,19 +46,10 @@ import udejax as u
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_JSON = os.path.join(os.path.dirname(HERE), "out", "benchmarks", "mjx_arm.json")  # ignored by git
-HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
-RADIUS = 0.15
 
 
-def panda_scenario(horizon: float, offset: float = 20.0) -> u.Scenario:
-    arm = u.mjcf_arm(u.models.path("panda"))
-    x0 = arm.forward_kinematics(jnp.asarray(HOME))
-    return u.paper_scenario(
-        arm=arm, q0=jnp.asarray(HOME), qdot0=jnp.zeros(7), Mx0=0.15, t_final=horizon,
-        Kd=u.sinusoid(10.0, np.pi / 2, offset),
-        reference=u.schedules.circle_in_plane(x0 + jnp.array([RADIUS, 0.0, 0.0]), RADIUS),
-        wall=u.plant.half_space((1.0, 0.0, 0.0), float(x0[0]) + 0.05),
-        posture=u.controller.posture(jnp.asarray(HOME)))
+def panda_scenario(horizon: float, offset: float = 20.0, backend: str = "tree") -> u.Scenario:
+    return u.models.scenario("panda", backend=backend, t_final=horizon, Kd=u.sinusoid(10.0, np.pi / 2, offset))
 
 
 def _timed(fn, repeats: int) -> tuple[float, float]:
@@ -119,8 +112,10 @@ def mj_step_loop(s: u.Scenario, offsets) -> np.ndarray:
     return np.array(out)
 
 
-def main(horizon: float = 0.05, batches=(64, 256), repeats: int = 3, json_path: str = DEFAULT_JSON) -> dict:
-    s = panda_scenario(horizon)
+def main(horizon: float = 0.05, batches=(64, 256), repeats: int = 3, backends=("tree", "mjx"),
+         json_path: str = DEFAULT_JSON) -> dict:
+    scenarios = {b: panda_scenario(horizon, backend=b) for b in backends}
+    s = next(iter(scenarios.values()))
     steps = s.n_steps
     rows = []
 
@@ -129,26 +124,30 @@ def main(horizon: float = 0.05, batches=(64, 256), repeats: int = 3, json_path: 
                          env_steps_per_s=members * steps / median))
         print(f"{name:>24}: first call {first:7.2f} s, then {median:8.3f} s, "
               f"{members * steps / median:12.0f} env-steps/s", flush=True)
+        return rows[-1]
 
     def swept(scenario):
         """Final positions of ``scenario`` over stiffness offsets, as one jitted vmap."""
         return jax.jit(jax.vmap(lambda k: u.simulate(scenario.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)),
                                                      check=False).x[-1]))
 
-    single = jax.jit(lambda: u.simulate(s, check=False).x)
-    row("mjx single", 1, *_timed(single, repeats))
-    mjx_batch, fast_batch = swept(s), swept(u.paper_scenario(t_final=horizon))
+    for backend, sc in scenarios.items():
+        single = jax.jit(lambda sc=sc: u.simulate(sc, check=False).x)
+        row(f"{backend} single", 1, *_timed(single, repeats))
+    batched = {backend: swept(sc) for backend, sc in scenarios.items()}
+    fast_batch = swept(u.paper_scenario(t_final=horizon))
     for b in batches:
         offsets = jnp.linspace(15.0, 25.0, b)
-        row(f"mjx batch {b}", b, *_timed(lambda o=offsets: mjx_batch(o), repeats))
+        timed = {backend: row(f"{backend} batch {b}", b, *_timed(lambda o=offsets, f=f: f(o), repeats))
+                 for backend, f in batched.items()}
         row(f"table1 fast path {b}", b, *_timed(lambda o=offsets: fast_batch(o), repeats))
-        loop_members = np.asarray(offsets)
         t = time.perf_counter()
-        mj_step_loop(s, loop_members)
+        mj_step_loop(s, np.asarray(offsets))
         loop = time.perf_counter() - t
-        row(f"mj_step loop {b}", b, loop, loop)  # no compile: one timed pass
-        rows[-1]["mjx_batch_vs_loop"] = rows[-1]["seconds"] / rows[-3]["seconds"]
-        print(f"{'':>24}  MJX batch {b} is {rows[-1]['mjx_batch_vs_loop']:.2f}x the mj_step loop", flush=True)
+        loop_row = row(f"mj_step loop {b}", b, loop, loop)  # no compile: one timed pass
+        for backend, r in timed.items():
+            loop_row[f"{backend}_batch_vs_loop"] = loop / r["seconds"]
+            print(f"{'':>24}  {backend} batch {b} is {loop / r['seconds']:.2f}x the mj_step loop", flush=True)
     result = dict(horizon_s=horizon, dt=s.dt, repeats=repeats, jax=jax.__version__, mujoco=mujoco.__version__,
                   rows=rows)
     os.makedirs(os.path.dirname(json_path), exist_ok=True)
@@ -163,6 +162,7 @@ if __name__ == "__main__":
     parser.add_argument("--horizon", type=float, default=0.05, help="seconds simulated per member")
     parser.add_argument("--batches", type=int, nargs="+", default=[64, 256])
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--backends", nargs="+", default=["tree", "mjx"], choices=["tree", "mjx"])
     parser.add_argument("--json", default=DEFAULT_JSON)
     args = parser.parse_args()
-    main(args.horizon, tuple(args.batches), args.repeats, args.json)
+    main(args.horizon, tuple(args.batches), args.repeats, tuple(args.backends), args.json)

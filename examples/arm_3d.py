@@ -3,9 +3,10 @@
     python examples/arm_3d.py [--horizon 4.0] [--payload 1.0] [--out DIR] [--figures DIR]
                               [--refresh-committed]
 
-The panda (``udejax.models.path("panda")``, through MuJoCo MJX) starts at
-its ready pose and traces the paper's circle (radius 0.15 m, ω = π/2 rad/s)
-in the vertical x-z plane, against a compliant half-space x > x_w (k =
+The panda (``udejax.models.scenario("panda")``: the shipped MJCF model
+through udejax's own rigid-body passes) starts at its ready pose and
+traces the paper's circle (radius 0.15 m, ω = π/2 rad/s) in the vertical
+x-z plane, against a compliant half-space x > x_w (k =
 1000 N/m, b = 1 N s/m) that the circle passes by 4 cm, as the paper's
 circle passes its wall: x_w = x(0) + 2r - 0.04 m, reached at about 1.5 s.
 A null-space posture holds the arm's self-motion at the ready pose. Five
@@ -25,10 +26,9 @@ Writes into OUT (default: the repository's out/arm_3d) ``arm_3d.png`` (laid
 out as the paper's Fig. 3: the path, the tracking error, the contact force
 and K_d), ``metrics.md`` and ``summary.json``; ``--figures DIR`` puts the
 figure elsewhere, ``--refresh-committed`` into examples/figures (the
-committed one docs/arms.md shows). Each case is its own
-compiled rollout of the matrix-form path: about a minute to compile and a
-few minutes to run on a 2-core CPU. ``main(...)`` does the same from
-Python.
+committed one docs/arms.md shows). The UDE cases share one compiled
+rollout of the matrix-form path and the baseline has its own.
+``main(...)`` does the same from Python.
 """
 
 from __future__ import annotations
@@ -43,7 +43,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import jax.numpy as jnp  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -52,21 +51,13 @@ import udejax as u  # noqa: E402
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "arm_3d")  # ignored by git
 COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/arms.md shows
-HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])  # the ready pose
-RADIUS, PAST = 0.15, 0.04  # the circle's radius, and how far it passes the surface [m]
+HOME = np.asarray(u.models.PANDA_HOME)  # the ready pose
 W = np.pi / 2
 
 
 def scenario(horizon: float, **overrides) -> u.Scenario:
     """The panda scenario described above, with any field changed."""
-    arm = u.mjcf_arm(u.models.path("panda"))
-    x0 = arm.forward_kinematics(jnp.asarray(HOME))
-    values = dict(arm=arm, q0=jnp.asarray(HOME), qdot0=jnp.zeros(7), Mx0=0.15, t_final=horizon,
-                  reference=u.schedules.circle_in_plane(x0 + jnp.array([RADIUS, 0.0, 0.0]), RADIUS),
-                  wall=u.plant.half_space((1.0, 0.0, 0.0), float(x0[0]) + 2 * RADIUS - PAST),
-                  posture=u.controller.posture(jnp.asarray(HOME)))
-    values.update(overrides)
-    return u.paper_scenario(**values)
+    return u.models.scenario("panda", t_final=horizon, **overrides)
 
 
 def cases(horizon: float, payload: float) -> dict:
@@ -114,7 +105,7 @@ def figure(results: dict, path: str) -> None:
     b.set(xlabel="t [s]", ylabel="|e| [mm]", title="(b) tracking error")
     c.set(xlabel="t [s]", ylabel="f_n [N]", title="(c) contact force along the normal")
     d.set(xlabel="t [s]", ylabel="K_d [N/m]", title="(d) stiffness schedule")
-    fig.suptitle("The paper's controller on a 7-DOF arm (panda MJCF, MuJoCo MJX)")
+    fig.suptitle("The paper's controller on a 7-DOF arm (panda MJCF)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

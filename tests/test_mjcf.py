@@ -244,3 +244,20 @@ def test_table1_model_in_the_paper_scenario_rolls_out_as_the_analytic_arm():
     assert not bool(got.diverged) and float(jnp.abs(want.f).max()) > 0.5  # in contact
     np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-8)
     np.testing.assert_allclose(got.f, want.f, rtol=0, atol=1e-8)
+
+
+# About 15 s, compiling the sampled-data path with the plant in matrix form;
+# in the quick tier, as the mutation suite's check of that plant step.
+def test_table1_model_under_sampled_control_is_the_analytic_arm_in_the_kernel():
+    """The sampled-data path steps an MJCF arm's plant in matrix form
+    (RK4 on ``forward_dynamics`` under the held torque) and Table I's
+    analytic arm in the fast path's kernel: with delay, noise and a torque
+    limit that binds, through the first contact, the same rollout."""
+    smp = u.controller.sampled_control(period=1e-3, delay=2e-3, noise_x=1e-5, noise_f=0.05,
+                                       torque_limit=(40.0, 12.0), key=3)
+    s = u.paper_scenario(wall=u.paper_wall(position=0.85), t_final=0.6, sampling=smp)
+    want, got = u.simulate(s), u.simulate(s.replace(arm=TABLE1))
+    assert not bool(got.diverged) and float(jnp.abs(want.f).max()) > 0.5  # in contact
+    assert float(jnp.abs(want.tau[:, 1]).max()) == 12.0  # the limit binds
+    np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got.tau, want.tau, rtol=0, atol=1e-6)

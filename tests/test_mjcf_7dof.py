@@ -1,8 +1,8 @@
 """The 7-DOF panda MJCF arm in a 3-D task space: its closed loop's
 derivatives, a circle traced in a vertical plane against a half-space, and
 the computed-torque baseline with an exact model. All slow (each compiles
-MJX's stages into a closed loop or a rollout); a file of their own, so that
-the test workers run them beside the oracle tests of test_mjcf.py."""
+the arm's passes into a closed loop or a rollout); a file of their own, so
+that the test workers run them beside the oracle tests of test_mjcf.py."""
 
 import jax
 import jax.flatten_util
@@ -13,28 +13,23 @@ import pytest
 import udejax as u
 
 PANDA = u.plant.mjcf_arm(u.models.path("panda"))
-PANDA_HOME = jnp.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
-RADIUS = 0.15
+PANDA_HOME = jnp.asarray(u.models.PANDA_HOME)
 
 
 def panda_scenario(t_final, **overrides):
-    """The panda at its ready pose tracing the paper's circle (radius 0.15 m)
-    in the vertical x-z plane, from its start, against a half-space x > x0 +
-    5 cm, which the circle cuts at 0.54 s; the paper's schedules and filter,
-    M_x0 = 0.15 kg per axis, a posture at the ready pose."""
+    """``udejax.models.scenario("panda")`` with the half-space nearer, at
+    x > x0 + 5 cm, which the circle cuts at 0.54 s (so that short rollouts
+    reach it)."""
     x0 = PANDA.forward_kinematics(PANDA_HOME)
-    values = dict(arm=PANDA, q0=PANDA_HOME, qdot0=jnp.zeros(7), Mx0=0.15, t_final=t_final,
-                  reference=u.schedules.circle_in_plane(x0 + jnp.array([RADIUS, 0.0, 0.0]), RADIUS),
-                  wall=u.plant.half_space((1.0, 0.0, 0.0), float(x0[0]) + 0.05),
-                  posture=u.controller.posture(PANDA_HOME))
+    values = dict(t_final=t_final, wall=u.plant.half_space((1.0, 0.0, 0.0), float(x0[0]) + 0.05))
     values.update(overrides)
-    return u.paper_scenario(**values)
+    return u.models.scenario("panda", **values)
 
 
-# About 16 s, compiling MJX's stages forward-mode and plain.
+# About 40 s, compiling the closed loop forward-mode and plain.
 @pytest.mark.slow
 def test_the_7dof_closed_loop_differentiates_as_central_differences():
-    """d(ẏ)/dθ of the whole closed loop (MJX arm, half-space, UDE law,
+    """d(ẏ)/dθ of the whole closed loop (MJCF arm, half-space, UDE law,
     posture) for the stiffness offset and the payload, at a state pressed
     into the surface, against central differences."""
     s = panda_scenario(0.1)
@@ -56,8 +51,7 @@ def test_the_7dof_closed_loop_differentiates_as_central_differences():
         np.testing.assert_allclose(got, np.asarray(diff) / (2 * h), rtol=1e-6, atol=1e-8)
 
 
-# About 45 s: a 30 s compile of MJX's stages in the matrix-form step, and
-# 1.3 ms per step on this machine.
+# About 25 s: mostly compiling the matrix-form step and the step-size check.
 @pytest.mark.slow
 def test_the_7dof_arm_traces_a_circle_in_a_vertical_plane_and_presses_the_surface():
     s = panda_scenario(1.0)
@@ -99,3 +93,26 @@ def test_the_computed_torque_baseline_with_an_exact_mjcf_model_gives_the_target_
         np.testing.assert_allclose(mismatch(scn), 0.0, atol=1e-9)
     heavy = pressed.replace(arm=PANDA.replace(payload=1.0))
     assert float(jnp.abs(mismatch(heavy)).max()) > 0.1
+
+
+# About 40 s, compiling the sampled-data loop on the 7-DOF arm.
+@pytest.mark.slow
+def test_the_7dof_arm_under_sampled_control_with_delay_noise_and_saturation():
+    """1 kHz control, 2 ms late, noisy, with a joint torque limit that binds,
+    through the first contact: the arm still traces the circle and presses
+    the surface, and no joint torque passes its limit."""
+    limit = np.array([30.0, 30.0, 30.0, 30.0, 8.0, 8.0, 0.5])
+    smp = u.controller.sampled_control(period=1e-3, delay=2e-3, noise_x=1e-5, noise_xdot=1e-4, noise_f=0.05,
+                                       torque_limit=limit, key=1)
+    s = panda_scenario(0.8, sampling=smp)
+    tr = u.simulate(s)
+    assert not bool(tr.diverged)
+    assert tr.tau.shape == (s.n_records, 7) and tr.f.shape == (s.n_records, 3)
+    tau = np.abs(np.asarray(tr.tau))
+    assert np.all(tau <= limit) and np.any(tau == limit)
+    assert float(u.metrics.first_contact_time(tr)) == pytest.approx(0.535, abs=0.02)
+    assert float(u.peak_contact_force(tr, s.wall)) > 1.0
+    assert np.all(np.asarray(u.noncontact_rms_error(tr)) < 0.01)
+    # Noise and delay change the run; the same key gives the same run.
+    again = u.simulate(s)
+    np.testing.assert_array_equal(np.asarray(again.x), np.asarray(tr.x))

@@ -6,10 +6,12 @@
   kinematics and identified inertial parameters, site ``ee`` at the flange
   (each number's source is in the file).
 
-Primitive geoms only: nothing is loaded from elsewhere. The names here are
-re-exported from a private module; this module holds no logic.
+Primitive geoms only: nothing is loaded from elsewhere. ``scenario(name)``
+gives a ready scenario on each model: the paper's on ``table1``, a circle in
+a vertical plane against a compliant half-space on ``panda``. The names here
+are re-exported from a private module; this module holds no logic.
 """
 
-from .._models import NAMES as NAMES, path as path
+from .._models import NAMES as NAMES, PANDA_HOME as PANDA_HOME, path as path, scenario as scenario
 
-__all__ = ["path", "NAMES"]
+__all__ = ["path", "scenario", "NAMES", "PANDA_HOME"]
