@@ -14,6 +14,7 @@ import shutil
 
 from udejax.plotting import plot_before_after, plot_convergence
 from udejax.tune import (
+    ARMS,
     DEFAULT_TUNE,
     FORCE_METRICS,
     GRADIENT_MODES,
@@ -29,6 +30,9 @@ from udejax.tune import (
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Where a run writes without --out (ignored by git), per target.
 OUT = {"Kd": os.path.join(ROOT, "out", "tune_stiffness"), "Cd": os.path.join(ROOT, "out", "tune_damping")}
+# The horizon [s] a run takes unless --horizon says otherwise, per --arm: the
+# paper's 16 s, and one turn of the panda's circle.
+HORIZON = {"table1": 16.0, "panda": 4.0}
 # The committed figure docs/tuning.md shows, per target that has one.
 COMMITTED = {"Kd": os.path.join(ROOT, "examples", "figures", "tuning_before_after.png")}
 
@@ -75,8 +79,11 @@ def build_parser(target: str):
     p.add_argument("--resume", help="continue the run saved in this directory")
     p.add_argument("--steps", type=_positive_int, default=20, help="optimiser iterations")
     p.add_argument("--starts", type=_positive_int, default=4, help="starting points (vmapped)")
-    p.add_argument("--horizon", type=_positive_float, default=16.0,
-                   help="rollout horizon [s] (default: the paper's 16)")
+    p.add_argument("--arm", choices=ARMS, default="table1",
+                   help="table1: the paper's scenario (default); panda: the 7-DOF arm's circle in a "
+                        "vertical plane against a compliant half-space (udejax.models.scenario)")
+    p.add_argument("--horizon", type=_positive_float, default=None,
+                   help="rollout horizon [s] (default: the paper's 16 on table1, 4 on panda)")
     p.add_argument("--tune", type=_names, default=(),
                    help="extra parameters to tune besides amplitude,frequency: phase,offset")
     p.add_argument("--w-track", type=_weight, default=w.track,
@@ -109,9 +116,12 @@ def run_script(target: str, argv=None) -> TuningResult:
     args = parser.parse_args(argv)
     if args.grid and args.grid < 2:
         parser.error(f"argument --grid: must be >= 2 points per parameter, got {args.grid}")
-    return script_main(target, out=args.out or args.resume or OUT[target], resume=args.resume,
-                       steps=args.steps,
-                       starts=args.starts, horizon=args.horizon,
+    if getattr(args, "refresh_committed", False) and args.arm != "table1":
+        parser.error("argument --refresh-committed: the committed figure is the paper scenario's (--arm table1)")
+    default_out = OUT[target] + ("" if args.arm == "table1" else f"_{args.arm}")
+    return script_main(target, out=args.out or args.resume or default_out, resume=args.resume,
+                       steps=args.steps, arm=args.arm,
+                       starts=args.starts, horizon=args.horizon or HORIZON[args.arm],
                        tune=DEFAULT_TUNE + tuple(n for n in args.tune if n not in DEFAULT_TUNE),
                        w_track=args.w_track, w_force=args.w_force, w_stab=args.w_stab,
                        force_metric=args.force_metric, learning_rate=args.learning_rate,
@@ -120,7 +130,7 @@ def run_script(target: str, argv=None) -> TuningResult:
                        refresh_committed=getattr(args, "refresh_committed", False))
 
 
-def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=16.0,
+def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=16.0, arm="table1",
                 tune=DEFAULT_TUNE, w_track=Weights.track, w_force=Weights.force,
                 w_stab=Weights.stab, force_metric="force", learning_rate=0.15,
                 gradient_mode="forward", grid=0, measure_gradients=False,
@@ -134,7 +144,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
         raise ValueError(f"refresh_committed: needs out, and a target with a committed figure "
                          f"({sorted(COMMITTED)}), got out={out!r}, target={target!r}")
     problem = Problem(target=target, tune=tuple(tune), horizon=horizon,
-                      weights=Weights(w_track, w_force, w_stab), force_metric=force_metric)
+                      weights=Weights(w_track, w_force, w_stab), force_metric=force_metric, arm=arm)
     out = out if out is not None else resume
     timings = None
     if measure_gradients:
@@ -145,7 +155,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
     result = tune_schedule(problem, steps=steps, starts=starts, learning_rate=learning_rate,
                            gradient_mode=gradient_mode, out=out, resume=resume, progress=progress)
     drop = 100 * (1 - result.final_cost / result.initial_cost)
-    print(f"{target}: J {result.initial_cost:.5g} (paper) -> {result.final_cost:.5g} "
+    print(f"{target} on {arm}: J {result.initial_cost:.5g} (paper's schedule) -> {result.final_cost:.5g} "
           f"({drop:.1f} % lower) in {result.iterations} iterations, {result.rollouts} rollouts, "
           f"{result.seconds:.0f} s [{result.gradient_mode} mode]")
     print("  tuned: " + ", ".join(f"{k} = {v:.5g}" for k, v in result.params.items())

@@ -45,6 +45,7 @@ import optax
 
 from ._gradient import forward_gradient
 from ._metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
+from ._models import scenario
 from ._scenario import paper_scenario
 from ._schedules import Sinusoid, sinusoid
 from ._simulate import simulate
@@ -54,6 +55,9 @@ PARAMETERS = ("amplitude", "frequency", "offset", "phase")
 TARGETS = ("Kd", "Cd")
 FORCE_METRICS = ("force", "deformation")
 GRADIENT_MODES = ("forward", "grad")
+# The scenarios a problem can tune on: the paper's (Table I's analytic arm,
+# the fast path) and the 7-DOF panda's (``udejax.models.scenario``).
+ARMS = ("table1", "panda")
 DEFAULT_TUNE = ("amplitude", "frequency")
 # Index of each schedule parameter in θ; θ[4] is log α.
 _INDEX = {"amplitude": 0, "frequency": 1, "offset": 2, "phase": 3}
@@ -83,7 +87,11 @@ class TuningProblem:
     ``target``: "Kd" or "Cd"; ``tune``: names from PARAMETERS; ``horizon``
     [s]; ``weights``; ``force_metric``: "force" (peak |f1| [N]) or
     "deformation" (max wall penetration [m]); ``margin``: the penalty's
-    relative margin.
+    relative margin; ``arm``: "table1", the paper's scenario, or "panda",
+    the 7-DOF arm's (``udejax.models.scenario("panda")``: a circle in a
+    vertical plane against a compliant half-space, the peak force taken
+    along its normal). Theorem 1 is about the target impedance alone, so
+    the penalty and the certificate are the same for both.
     """
 
     target: str = "Kd"
@@ -92,10 +100,13 @@ class TuningProblem:
     weights: TuningWeights = TuningWeights()
     force_metric: str = "force"
     margin: float = 0.01
+    arm: str = "table1"
 
     def __post_init__(self):
         if self.target not in TARGETS:
             raise ValueError(f"target: must be one of {TARGETS}, got {self.target!r}")
+        if self.arm not in ARMS:
+            raise ValueError(f"arm: must be one of {ARMS}, got {self.arm!r}")
         tune = tuple(self.tune)
         if not tune:
             raise ValueError(f"tune: name at least one of {PARAMETERS}")
@@ -120,13 +131,21 @@ class TuningProblem:
             raise ValueError(f"margin: must be >= 0, got {self.margin!r}")
 
     def base(self):
-        """The paper's scenario on this horizon."""
-        return paper_scenario(t_final=self.horizon)
+        """The problem's scenario (the paper's, or the panda's) on this horizon."""
+        return _base(self.arm, self.horizon)
 
     @property
     def tuned_index(self) -> tuple:
         """Indices into θ of the tuned schedule parameters."""
         return tuple(_INDEX[n] for n in self.tune)
+
+
+@functools.lru_cache(maxsize=16)
+def _base(arm: str, horizon: float):
+    # Built once per problem: the panda's start needs its kinematics.
+    if arm == "panda":
+        return scenario("panda", t_final=horizon)
+    return paper_scenario(t_final=horizon)
 
 
 # ------------------------------------------------------- parameterisation
@@ -178,10 +197,11 @@ def _trajectory_terms(traj, problem: TuningProblem):
     deformation² [m²]); bad: the rollout diverged or is not finite.
     """
     track = jnp.sum(noncontact_rms_error(traj) ** 2)
+    wall = problem.base().wall
     if problem.force_metric == "force":
-        g = peak_contact_force(traj)
+        g = peak_contact_force(traj, wall)
     else:
-        g = max_wall_deformation(traj, problem.base().wall)
+        g = max_wall_deformation(traj, wall)
     force = g**2
     w = problem.weights
     j = w.track * track + w.force * force
@@ -329,7 +349,8 @@ class TuningResult:
     every start ``costs (iterations, starts)``, whether each iterate had a
     zero Theorem 1 penalty ``certified (iterations, starts)`` (only those can
     become the best once one has), and the ``best`` so far;
-    ``gradient_mode``; ``seconds``: wall time of the run (resumed runs add up).
+    ``gradient_mode``; ``seconds``: wall time of the run (resumed runs add
+    up); ``arm``: the problem's scenario ("table1" or "panda").
     """
 
     target: str
@@ -350,10 +371,15 @@ class TuningResult:
     gradient_mode: str
     seconds: float
     history: dict
+    arm: str = "table1"
 
     def schedule(self) -> Sinusoid:
         """The tuned schedule as a ``sinusoid``."""
         return sinusoid(**self.params)
+
+    def base(self):
+        """The scenario tuned on (``TuningProblem.base``), with its untuned schedules."""
+        return TuningProblem(target=self.target, horizon=self.horizon, arm=self.arm).base()
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -427,7 +453,7 @@ def _config(problem: TuningProblem, starts, learning_rate, mode) -> dict:
     return dict(target=problem.target, tune=list(problem.tune), horizon=problem.horizon,
                 weights=dataclasses.asdict(problem.weights), force_metric=problem.force_metric,
                 margin=problem.margin, starts=starts, learning_rate=learning_rate,
-                gradient_mode=mode)
+                gradient_mode=mode, arm=problem.arm)
 
 
 def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, starts: int = 4,
@@ -541,7 +567,7 @@ def _result(problem, st, theta0, mode, starts, certify: bool) -> TuningResult:
         final_cost=st["best_cost"], cost_terms=st["best_terms"], alpha=float(alpha),
         iterations=st["iteration"], rollouts=st["iteration"] * starts, starts=starts,
         stability=stability, gradient_mode=mode, seconds=float(st["seconds"]),
-        history=dict(costs=st["costs"], certified=st["certified"], best=st["best_so_far"]))
+        history=dict(costs=st["costs"], certified=st["certified"], best=st["best_so_far"]), arm=problem.arm)
 
 
 def _save_state(path, st, config):

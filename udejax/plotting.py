@@ -7,9 +7,9 @@ import numpy as np
 
 from ._filter_maps import AXES
 from ._metrics import in_contact
-from ._scenario import paper_scenario
 from ._simulate import simulate
 from ._tuning import PARAMETERS
+from ._wall import HalfSpace
 
 
 def plot_trajectory(traj, scenario, title: str | None = None):
@@ -127,31 +127,46 @@ def parameter_lines(result) -> list:
                     f"[{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}] 1/s)"]
 
 
+def _surface_frame(wall, m: int):
+    """``(n, offset)`` of the paper's wall or a half-space: its unit normal
+    ``(m,)`` into the solid and where it lies along it [m]."""
+    if isinstance(wall, HalfSpace):
+        return np.asarray(wall.normal), float(wall.offset)
+    return np.eye(m)[0], float(wall.position)
+
+
 def plot_before_after(result):
-    """The paper's schedule against the tuned one (one rollout each): x1 at
-    the wall, the noncontact errors, the normal force and the schedules."""
+    """The starting schedule against the tuned one (one rollout each) on
+    the scenario tuned: the position along the surface's normal, the
+    noncontact errors along and across it, the normal force and the
+    schedules. On the paper's wall these are x1, e1, e2 and f1."""
     import matplotlib.pyplot as plt
 
-
-    base = paper_scenario(t_final=result.horizon)
+    base = result.base()
     runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
+    n, offset = _surface_frame(base.wall, base.arm.task_dim)
     fig, ax = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
     for label, s in runs.items():
         tr = simulate(s)
         t, x, e, f = (np.asarray(v) for v in (tr.t, tr.x, tr.e, tr.f))
         free = ~np.asarray(in_contact(tr))
-        ax[0, 0].plot(t, x[:, 0], label=f"$x_1$ {label}")
-        for i in range(2):
-            ax[0, 1 + i].plot(t, np.where(free, e[:, i], np.nan) * 1e3, label=label)
-        ax[1, 0].plot(t, f[:, 0], label=label)
+        e_n = e @ n
+        e_t = e - e_n[:, None] * n
+        # Across the surface: the signed e2 on the paper's plane, else its size.
+        e_t = e_t[:, 1] if e.shape[1] == 2 else np.linalg.norm(e_t, axis=1)
+        ax[0, 0].plot(t, x @ n, label=f"$n\\cdot x$ {label}")
+        ax[0, 1].plot(t, np.where(free, e_n, np.nan) * 1e3, label=label)
+        ax[0, 2].plot(t, np.where(free, e_t, np.nan) * 1e3, label=label)
+        ax[1, 0].plot(t, f @ n, label=label)
         ax[1, 1].plot(t, np.asarray(jax.vmap(getattr(s, result.target))(tr.t)), label=label)
-    ax[0, 0].plot(t, np.asarray(tr.xd[:, 0]), "k--", lw=0.8, label="$x_{d1}$")
-    ax[0, 0].axhline(float(base.wall.position), color="tab:red", lw=1.5, label="wall")
-    ax[0, 0].set(ylim=(float(base.wall.position) - 0.03, float(base.wall.position) + 0.01),
-                 xlabel="t [s]", ylabel="$x_1$ [m]", title="(a) position at the wall")
-    ax[0, 1].set(xlabel="t [s]", ylabel="$e_1$ [mm]", title="(b) $e_1$, noncontact phase")
-    ax[0, 2].set(xlabel="t [s]", ylabel="$e_2$ [mm]", title="(c) $e_2$, noncontact phase")
-    ax[1, 0].set(xlabel="t [s]", ylabel="$f_1$ [N]", title="(d) normal contact force")
+    ax[0, 0].plot(t, np.asarray(tr.xd) @ n, "k--", lw=0.8, label="$n\\cdot x_d$")
+    ax[0, 0].axhline(offset, color="tab:red", lw=1.5, label="surface")
+    ax[0, 0].set(ylim=(offset - 0.03, offset + 0.01), xlabel="t [s]", ylabel="$n\\cdot x$ [m]",
+                 title="(a) position along the normal ($x_1$ at the paper's wall)")
+    ax[0, 1].set(xlabel="t [s]", ylabel="$n\\cdot e$ [mm]", title="(b) error along the normal, noncontact")
+    across = "$e_2$" if base.arm.task_dim == 2 else "$|e_t|$"
+    ax[0, 2].set(xlabel="t [s]", ylabel=f"{across} [mm]", title=f"(c) {across} across the normal, noncontact")
+    ax[1, 0].set(xlabel="t [s]", ylabel="$f\\cdot n$ [N]", title="(d) normal contact force")
     unit = _SCHEDULE_UNITS[result.target]
     ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
     a = ax[1, 2]

@@ -6,6 +6,7 @@ The names here are re-exported from private modules; this module holds no logic.
 """
 
 from ._tuning import (
+    ARMS as ARMS,
     DEFAULT_TUNE as DEFAULT_TUNE,
     FORCE_METRICS as FORCE_METRICS,
     GRADIENT_MODES as GRADIENT_MODES,
@@ -26,6 +27,7 @@ __all__ = [
     "TuningWeights",
     "TuningResult",
     "GridResult",
+    "ARMS",
     "DEFAULT_TUNE",
     "FORCE_METRICS",
     "GRADIENT_MODES",
