@@ -82,3 +82,22 @@ def test_dense_weights_are_rk4s_at_the_step_end_and_zero_at_its_start():
     # For y' = 1 (every stage 1) the extension is exact: Σ b_i(θ) = θ.
     for th in (0.1, 0.5, 0.9):
         assert sum(H.dense_weights(th)) == pytest.approx(th, rel=1e-14)
+
+
+@pytest.mark.parametrize("nesting", [1, 2, 3])
+def test_the_skip_predicate_stays_unbatched_under_nested_vmaps(nesting):
+    """``batch_any`` keeps a ``lax.cond`` a cond (its branch skipped for
+    every member at once) under any number of vmaps: a predicate batched
+    along any axis would turn it into a select that runs both branches."""
+    def f(x):
+        return jax.lax.cond(H.batch_any(x > 0), lambda: jnp.sin(x), lambda: x)
+
+    g = f
+    for _ in range(nesting):
+        g = jax.vmap(g)
+    x = jnp.full((2,) * nesting, -1.0).at[(0,) * nesting].set(0.5)
+    jaxpr = str(jax.make_jaxpr(g)(x))
+    assert " cond[" in jaxpr and "select_n" not in jaxpr
+    # Any member's flag takes the branch for all of them.
+    np.testing.assert_allclose(g(x), jnp.sin(x))
+    np.testing.assert_allclose(g(-jnp.abs(x)), -jnp.abs(x))

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 
 from ._engine import fast
-from ._engine.events import dense_weights as dense_weights, locate as locate, suspect as suspect
+from ._engine.events import batch_any as batch_any, dense_weights as dense_weights, locate as locate, suspect as suspect
 from ._engine.kernel import (
     MAX_STEP_ANGLE as MAX_STEP_ANGLE,
     constants,

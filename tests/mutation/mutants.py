@@ -276,6 +276,11 @@ MUTANTS = (
            "return jnp.concatenate([qdot, s.arm.forward_dynamics(q, qdot, tau)])",
            ("tests/test_mjcf.py::test_table1_model_under_sampled_control_is_the_analytic_arm_in_the_kernel",),
            "the sampled path's matrix-form plant deaf to the surface's force"),
+    Mutant("events_skip_batched_under_nested_vmaps", "udejax/_engine/events.py",
+           "    return batch_any(flags), False",
+           "    return jnp.any(flags), False",
+           ("tests/test_events.py::test_the_skip_predicate_stays_unbatched_under_nested_vmaps",),
+           "the event search's skip predicate left batched along an outer vmap's axis"),
     # ------------------------------------------------ computed-torque baseline
     Mutant("baseline_drops_measured_f", "udejax/_baseline.py",
            "return Lam @ (a - jacobian_dot(model, q, qdot) @ qdot + JMinv @ b) - f  # (1) solved for F",

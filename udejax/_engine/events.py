@@ -75,7 +75,11 @@ def batch_any(flags):
 @batch_any.def_vmap
 def _batch_any_vmap(axis_size, in_batched, flags):
     del axis_size, in_batched
-    return jnp.any(flags), False
+    # batch_any again, not jnp.any: under nested vmaps the flags are still
+    # batched along the outer axes here, and a plain any would leave the
+    # predicate batched there (a vmap over starts of a vmapped rollout ran
+    # every pass and search of every step, 8× slower on the 7-DOF arm).
+    return batch_any(flags), False
 
 
 def dense_weights(theta):
