@@ -46,8 +46,8 @@ def test_mutant_fits_the_current_source(mutant):
         file, _, name = test.partition("::")
         assert (ROOT / file).is_file(), test
         assert file.startswith("tests/test_"), test
-        if name:
-            assert f"def {name}(" in (ROOT / file).read_text(), test
+        if name:  # a test, or one case of it as ``name[id]``
+            assert f"def {name.split('[')[0]}(" in (ROOT / file).read_text(), test
 
 
 def test_apply_refuses_a_snippet_that_is_not_there_exactly_once():

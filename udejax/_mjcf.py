@@ -12,10 +12,10 @@ them, both JAX, so both stay inside jit, vmap and grad:
 - "mjx": MuJoCo MJX's pipeline stages.
 
 The tests hold both to MuJoCo's C library at random states. On the 7-DOF
-panda the "tree" backend compiled a batched rollout about 7× faster and ran
-it about 3× faster on a 2-core CPU (docs/performance.md); "mjx" is there for
-models or devices where MJX's generic stages serve better, and as a second
-implementation to check against.
+panda the "tree" backend compiled a batch of 256 rollouts 3.6× sooner and
+ran it 6.7× faster than "mjx" on a 2-core CPU (docs/performance.md); "mjx"
+is there for devices where MJX's generic stages may serve better (a GPU,
+untried here), and as a second implementation to check against.
 
 MuJoCo's contact solver, actuators and constraints are not used: the arm is
 driven by the joint torque the rollout gives it, and the wall stays the
@@ -261,9 +261,9 @@ def mjcf_arm(source, site: str = "ee", task_axes=(0, 1, 2), payload=0.0, backend
         that moves in the x-z plane, as the Table I model does.
       payload: a point mass [kg] at the site, beyond the model's own.
       backend: "tree" (the default), udejax's own rigid-body passes in
-        scalar form, which compile in seconds and run several times faster
-        under vmap on a CPU; or "mjx", MJX's pipeline stages. Both are held
-        to MuJoCo's C library by the tests.
+        scalar form, which compile several times sooner and run several
+        times faster under vmap on a CPU; or "mjx", MJX's pipeline stages.
+        Both are held to MuJoCo's C library by the tests.
     """
     if backend not in BACKENDS:
         raise ValueError(f"mjcf_arm: backend must be one of {BACKENDS}, got {backend!r}")

@@ -85,7 +85,8 @@ TASK_SPACE = ("tests/test_task_space.py",)
 MJCF = ("tests/test_mjcf.py",)
 # The "tree" backend against C MuJoCo on every model (the branched one has
 # slides, off-origin hinges, two joints in a body, armature and springs).
-TREE = ("tests/test_mjcf.py::test_plant_functions_match_mujoco_c_at_random_states",)
+TREE = ("tests/test_mjcf.py::test_plant_functions_match_mujoco_c_at_random_states[branched-tree]",
+        "tests/test_mjcf.py::test_plant_functions_match_mujoco_c_at_random_states[panda_damped_payload-tree]")
 
 
 MUTANTS = (
