@@ -8,6 +8,12 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from ._controller import posture
+from ._mjcf import mjcf_arm
+from ._reference import circle_in_plane
+from ._scenario import paper_scenario
+from ._wall import half_space
+
 # The package folder that holds the model files.
 _FOLDER = Path(__file__).resolve().parent / "models"
 NAMES = ("table1", "panda")
@@ -45,12 +51,6 @@ def scenario(name: str, backend: str = "tree", **overrides):
 
     ``backend``: ``mjcf_arm``'s ("tree" or "mjx").
     """
-    from ._controller import posture
-    from ._mjcf import mjcf_arm
-    from ._reference import circle_in_plane
-    from ._scenario import paper_scenario
-    from ._wall import half_space
-
     if name == "table1":
         return paper_scenario(**{"arm": mjcf_arm(path(name), task_axes=(0, 2), backend=backend), **overrides})
     if name != "panda":

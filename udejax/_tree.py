@@ -9,7 +9,9 @@ states the same quantities as straight-line arithmetic on scalars, unrolled
 over the model's bodies at trace time, with the model's constants folded in
 (a zero in a rotation drops its products). Under vmap every scalar is a
 (B,) array, so the whole pass is elementwise work that XLA fuses into a few
-loops, as the Table I kernel is.
+loops, as the Table I kernel is. Optimization barriers after sin and cos and
+between the passes (``_barrier``) keep XLA from recomputing upstream values
+inside every fused loop downstream.
 
 The passes, all in world coordinates about the world origin, for a tree of
 hinge and slide joints (several to a body allowed):
@@ -36,6 +38,8 @@ with MJX is tied by tests against MuJoCo's C library (``mj_fullM``,
 
 from __future__ import annotations
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 # Rotation entries this close to 0 or ±1 are snapped to it when the model is
@@ -131,9 +135,6 @@ def _barrier(nested):
     each loop what it reads upstream; an optimization barrier makes the
     values behind it buffers that the loops after it read instead.
     """
-    import jax
-    import jax.numpy as jnp
-
     leaves = []
 
     def walk(v):
@@ -269,7 +270,6 @@ class Frames:
 def kinematics(tree: Tree, q) -> Frames:
     """Every body's world frame and every joint's world axis and anchor at
     ``q: (n,)`` [rad or m]."""
-    import jax.numpy as jnp
 
     # sin and cos once, behind a barrier: XLA would otherwise recompute them
     # inside every loop it fuses downstream, and on a CPU they cost tens of
@@ -303,19 +303,15 @@ def kinematics(tree: Tree, q) -> Frames:
 def _point_column(frames: Frames, tree: Tree, j: int, point):
     """Column j of the translational Jacobian of a point moved by joint j."""
     a = frames.axis[j]
-    if _is_hinge(tree, j):
+    if tree.hinge_of[j]:
         return _cross(a, _vadd(point, _vscale(-1.0, frames.anchor[j])))
     return a
-
-
-def _is_hinge(tree: Tree, j: int) -> bool:
-    return tree.hinge_of[j]
 
 
 def _motion(frames: Frames, tree: Tree, j: int):
     """Joint j's spatial motion axis S_j = (ω, v) about the world origin."""
     a = frames.axis[j]
-    if _is_hinge(tree, j):
+    if tree.hinge_of[j]:
         return a, _cross(frames.anchor[j], a)
     return [0.0, 0.0, 0.0], a
 
@@ -444,8 +440,6 @@ def dynamics(tree: Tree, frames: Frames, q, qdot, payload):
 def as_array(values, dtype):
     """Nested lists of values as one array of ``dtype``: constants become
     filled entries."""
-    import jax.numpy as jnp
-
     if isinstance(values, (list, tuple)):
         return jnp.stack([as_array(v, dtype) for v in values])
     return jnp.asarray(values, dtype)
