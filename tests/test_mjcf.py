@@ -111,8 +111,15 @@ def _states(n, count, seed):
     return [(rng.uniform(-2.5, 2.5, n), rng.normal(0.0, 1.5, n), rng.normal(0.0, 5.0, n)) for _ in range(count)]
 
 
-@pytest.mark.parametrize("backend", ["tree", "mjx"])
-@pytest.mark.parametrize("arm, model", ORACLE_CASES, ids=ORACLE_IDS)
+# Every model through the default tree backend; MJX's stages, which take
+# about 10 s each to compile here, on the two models that hold the most.
+ORACLE_PARAMS = ([pytest.param(arm, model, "tree", id=f"{name}-tree") for (arm, model), name in
+                  zip(ORACLE_CASES, ORACLE_IDS)]
+                 + [pytest.param(arm, model, "mjx", id=f"{name}-mjx") for (arm, model), name in
+                    zip(ORACLE_CASES, ORACLE_IDS) if name in ("panda_damped_payload", "branched")])
+
+
+@pytest.mark.parametrize("arm, model, backend", ORACLE_PARAMS)
 def test_plant_functions_match_mujoco_c_at_random_states(arm, model, backend):
     arm = arm.replace(backend=backend)
     for q, qdot, tau in _states(arm.n_joints, 5, seed=arm.n_joints):

@@ -69,7 +69,8 @@ OLD_NAMESPACE = {
 # spelled: name -> private module.
 ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_models", "NAMES": "_models",
          "HalfSpace": "_wall", "half_space": "_wall", "Posture": "_controller", "posture": "_controller",
-         "null_space_torque": "_controller", "PlaneCircle": "_reference", "circle_in_plane": "_reference"}
+         "null_space_torque": "_controller", "PlaneCircle": "_reference", "circle_in_plane": "_reference",
+         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning"}
 
 
 def _old_names() -> dict:

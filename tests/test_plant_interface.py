@@ -176,8 +176,11 @@ def test_checks_that_need_the_table1_arm_say_so():
         u.paper_scenario(arm=three)
     with pytest.raises(ValueError, match=r"Scenario\.x0: .*inverse kinematics of Table I's Arm"):
         u.paper_scenario(arm=GENERIC, x0=(0.9, 0.6))
-    with pytest.raises(ValueError, match=r"Scenario\.sampling: the sampled-data rollout"):
-        u.paper_scenario(arm=GENERIC, sampling=u.controller.sampled_control(period=1e-3))
+    # Sampled-data control takes any plant (in matrix form); its torque
+    # limit is a scalar or one per joint.
+    u.paper_scenario(arm=GENERIC, sampling=u.controller.sampled_control(period=1e-3))
+    with pytest.raises(ValueError, match=r"Scenario\.sampling\.torque_limit: expected a scalar or shape \(2,\)"):
+        u.paper_scenario(arm=GENERIC, sampling=u.controller.sampled_control(period=1e-3, torque_limit=(1.0, 2.0, 3.0)))
     with pytest.raises(ValueError, match=r"Scenario\.xdot0: needs a square Jacobian"):
         u.paper_scenario(arm=three, q0=jnp.array([1.0, -0.5, -0.5]), qdot0=jnp.zeros(3), xdot0=(0.1, 0.0))
     with pytest.raises(ValueError, match=r"Scenario\.arm: the contact model .* got a LagrangianArm"):

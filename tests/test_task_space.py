@@ -120,5 +120,5 @@ def test_the_scenario_checks_keep_arm_surface_reference_and_posture_consistent()
     bad = s.replace(wall=s.wall.replace(normal=jnp.array([2.0, 0.0, 0.0])))
     with pytest.raises(ValueError, match=r"Scenario\.wall\.normal: must be a unit vector"):
         u.check_scenario(bad)
-    with pytest.raises(ValueError, match=r"Scenario\.sampling: the sampled-data rollout"):
-        u.paper_scenario(wall=u.plant.half_space((1.0, 0.0), 1.16), sampling=u.controller.sampled_control(1e-3))
+    # Sampled-data control takes any surface (the plant then steps in matrix form).
+    u.paper_scenario(wall=u.plant.half_space((1.0, 0.0), 1.16), sampling=u.controller.sampled_control(1e-3))
