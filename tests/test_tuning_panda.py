@@ -62,14 +62,14 @@ def test_the_7dof_rollout_gradient_matches_central_differences(run):
     # One start, as the run's: the same compiled program.
     j, g, terms = H.batched_cost_and_grad(theta[None], PROBLEM, "forward")
     assert float(terms["track"][0]) > 0 and not bool(terms["bad"][0])
-    # Along the tuned direction (1, 1) in (s, log ω): one central difference
-    # checks both entries' sum, at two rollouts instead of four.
+    # Each tuned entry on its own, so that a swapped or misplaced column fails.
     h = 1e-5
-    step = jnp.zeros(5).at[0].set(1.0).at[1].set(1.0)
-    jp, jm = (float(H.batched_cost_and_grad((theta + d * step)[None], PROBLEM, "forward")[0][0]) for d in (h, -h))
-    fd = (jp - jm) / (2 * h)
-    assert abs(fd) > 1e-6 and abs(float(g[0, 0])) > 1e-6 and abs(float(g[0, 1])) > 1e-6
-    assert abs(float(g[0, 0] + g[0, 1]) - fd) <= 1e-4 * abs(fd) + 1e-9, (g[0], fd)
+    for i in (0, 1):  # amplitude and log ω
+        jp, jm = (float(H.batched_cost_and_grad((theta.at[i].add(d))[None], PROBLEM, "forward")[0][0])
+                  for d in (h, -h))
+        fd = (jp - jm) / (2 * h)
+        assert abs(fd) > 1e-6
+        assert abs(float(g[0, i]) - fd) <= 1e-4 * abs(fd) + 1e-9, (i, float(g[0, i]), fd)
 
 
 @pytest.mark.slow
