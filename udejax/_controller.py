@@ -26,6 +26,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._plant import solve_spd
 from ._pytree import as_float, pytree_dataclass
 from ._reference import reference_derivatives
 
@@ -131,7 +132,6 @@ def null_space_torque(p: Posture, J, q, qdot):
     disturbance it cancels (the dynamically consistent projector would need
     M(q)). With J square and of full rank, N = 0.
     """
-    # (J Jᵀ)⁻¹ J by a solve rather than an inverse.
-    pinv_t = jnp.linalg.solve(J @ J.T, J)
-    null = jnp.eye(J.shape[1], dtype=J.dtype) - J.T @ pinv_t
-    return null @ (-p.stiffness * (q - p.rest) - p.damping * qdot)
+    # N w = w - Jᵀ (J Jᵀ)⁻¹ (J w): one m-vector solve, N never formed.
+    w = -p.stiffness * (q - p.rest) - p.damping * qdot
+    return w - J.T @ solve_spd(J @ J.T, J @ w)

@@ -38,6 +38,7 @@ import abc
 import jax
 import jax.numpy as jnp
 
+from . import _tree
 from ._pytree import as_float, pytree_dataclass
 
 
@@ -294,6 +295,19 @@ def solve2(A, b) -> jax.Array:
     """
     det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
     return jnp.stack([A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]]) / det
+
+
+def solve_spd(A, b) -> jax.Array:
+    """Solve A v = b for a small symmetric positive definite ``A: (k, k)``,
+    ``b: (k,)``, by an LDLᵀ factorisation unrolled at trace time.
+
+    Under vmap this is elementwise work on (B,) arrays. LU with pivoting
+    (``jnp.linalg.solve``) instead becomes a loop over the batch for its
+    row swaps, which cost more than a 7-DOF arm's whole dynamics.
+    """
+    k = A.shape[0]
+    v = _tree.solve_spd([[A[i, j] for j in range(k)] for i in range(k)], [b[i] for i in range(k)])
+    return jnp.stack(v)
 
 
 def kinetic_energy(arm: Plant, q, qdot) -> jax.Array:

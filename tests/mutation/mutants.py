@@ -241,8 +241,8 @@ MUTANTS = (
            TASK_SPACE, "a half-space's damper fed the x1 velocity, not the one along its normal"),
     # ------------------------------------------------ redundant arms and MJCF arms
     Mutant("null_space_projector_sign", "udejax/_controller.py",
-           "null = jnp.eye(J.shape[1], dtype=J.dtype) - J.T @ pinv_t",
-           "null = jnp.eye(J.shape[1], dtype=J.dtype) + J.T @ pinv_t",
+           "return w - J.T @ solve_spd(J @ J.T, J @ w)",
+           "return w + J.T @ solve_spd(J @ J.T, J @ w)",
            TASK_SPACE, "the posture torque projected onto the task space's complement with the wrong sign"),
     Mutant("mjcf_payload_off_the_site", "udejax/_mjcf.py",
            "body.ipos, body.mass, body.inertia, body.explicitinertial = [0.0, 0.0, 0.0], 0.0,",
