@@ -106,3 +106,36 @@ def _as_float(value):
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         arr = arr.astype(jnp.result_type(float))
     return arr
+
+
+def vary_with(tree, ref):
+    """``tree`` with its values unchanged, traced as depending on ``ref``:
+    under vmap each leaf is batched wherever a leaf of ``ref`` is, and under
+    jvp each inexact leaf has a (zero) tangent wherever one of ``ref`` has.
+
+    For the starting carry of a loop. ``lax.scan`` and ``lax.while_loop``
+    find which parts of their carry are batched, and which have tangents,
+    by a fixed point: a carry that starts unbatched and comes out of the
+    body batched makes them trace the body again, and nested loops
+    multiply that (2^depth traces of the innermost body). For a 7-DOF
+    arm's forward-mode rollout that was most of a minute of tracing. A
+    carry that starts as it will end needs one trace.
+
+    The dependence is an exact zero, 0 · (each inexact leaf of ``ref``,
+    non-finite entries replaced by 0), added to float leaves, to integer
+    ones as an integer and or-ed into boolean ones.
+    """
+    leaves = [v for v in jax.tree_util.tree_leaves(ref) if jnp.issubdtype(jnp.result_type(v), jnp.inexact)]
+    if not leaves:
+        return tree
+    zero = sum(jnp.sum(0.0 * jnp.where(jnp.isfinite(v), v, 0.0)) for v in leaves)
+
+    def seed(a):
+        a = jnp.asarray(a)
+        if a.dtype == bool:
+            return a | (zero != 0)
+        if jnp.issubdtype(a.dtype, jnp.integer):
+            return a + zero.astype(a.dtype)
+        return a + zero.astype(a.dtype)
+
+    return jax.tree_util.tree_map(seed, tree)

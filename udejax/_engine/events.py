@@ -49,6 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.custom_batching import custom_vmap
 
+from .._pytree import vary_with
 from .._wall import in_contact, switching_value
 
 # Points at which g is probed along a suspect step, as fractions of it.
@@ -186,8 +187,8 @@ def _bracket_and_refine(probe, mode, g0):
                 found | take, th, g,
                 jnp.where(to_a, 1.0, jnp.where(to_b, -1.0, last)))
 
-    zero, one = jnp.zeros_like(g0), jnp.ones_like(g0)
-    start = (zero, g0, one, g0, jnp.zeros(jnp.shape(g0), bool), zero, g0, zero)
+    zero, one = vary_with((jnp.zeros_like(g0), jnp.ones_like(g0)), g0)
+    start = (zero, g0, one, g0, vary_with(jnp.zeros(jnp.shape(g0), bool), g0), zero, g0, zero)
     theta_a, g_a, theta_b, g_b, found, *_ = jax.lax.fori_loop(0, PROBES + REFINE, body, start)
     return jnp.where(found, _secant(theta_a, g_a, theta_b, g_b), 1.0), found
 
@@ -266,7 +267,9 @@ def resolve(rk4, probe, context, y, t, h):
     batch = jnp.shape(leaf)[1:]
     h = jnp.broadcast_to(jnp.asarray(h, leaf.dtype), batch)
     count = jnp.zeros(batch, jnp.int32)
-    start = (y, jnp.broadcast_to(jnp.asarray(t, leaf.dtype), batch), h, jnp.zeros_like(h),
-             count - 1, jnp.ones(batch, bool), count + MAX_SWITCHES)
+    # Every part of the carry starts as the passes make it: batched, and
+    # with tangents, wherever the state is.
+    start = (y, *vary_with((jnp.broadcast_to(jnp.asarray(t, leaf.dtype), batch), h, jnp.zeros_like(h),
+                            count - 1, jnp.ones(batch, bool), count + MAX_SWITCHES), y))
     y, *_ = jax.lax.fori_loop(0, 2 * MAX_SWITCHES + 1, stage, start)
     return y

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 from .._baseline import computed_torque
 from .._controller import control, control_inputs, null_space_torque
 from .._filters import StateSpace, ude_blocks
-from .._pytree import pytree_dataclass
+from .._pytree import pytree_dataclass, vary_with
 from .._wall import contact_force
 from . import kernel
 
@@ -135,7 +135,7 @@ def rk4_step(rate, y, dt):
 
     dtype = jnp.result_type(dt)
     coefficients = (jnp.asarray(RK4_A, dtype), jnp.asarray(RK4_B, dtype))
-    (_, total), _ = jax.lax.scan(stage, (y, jnp.zeros_like(y)), coefficients)
+    (_, total), _ = jax.lax.scan(stage, (y, vary_with(jnp.zeros_like(y), y)), coefficients)
     return y + total
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from .._pytree import vary_with
 from .._reference import reference_derivatives
 from .._scenario import Scenario
 from .._wall import contact_mode, penetration, surface
@@ -48,7 +49,7 @@ def _rk4(s, blocks, t, y, dt, mode):
         return (add(y, a * dt, k), held, jnp.zeros_like(first)), (k, probe)
 
     dtype = jnp.result_type(dt)
-    start = (y, jnp.zeros(jnp.shape(mode), bool), jnp.ones((), bool))
+    start = (y, vary_with(jnp.zeros(jnp.shape(mode), bool), y), jnp.ones((), bool))
     (_, held, _), (ks, probes) = jax.lax.scan(stage, start, (jnp.asarray(RK4_C, dtype), jnp.asarray(RK4_A, dtype)))
     k1, k2, k3, k4 = (jax.tree_util.tree_map(lambda a, i=i: a[i], ks) for i in range(4))
     y_end = jax.tree_util.tree_map(
@@ -100,7 +101,8 @@ def reference_rollout(s: Scenario) -> Trajectory:
         carry, _ = jax.lax.scan(step, carry, None, length=stride)
         return carry, rec
 
-    start = (jnp.zeros((), jnp.int32), y0, ~state_healthy(y0))
+    # y0 and bad start as batched (and as perturbed) as the steps make them.
+    start = (jnp.zeros((), jnp.int32), *vary_with((y0, ~state_healthy(y0)), s))
     (i, y, bad), recs = jax.lax.scan(block, start, None, length=n_blocks)
     last = sample(i * dt, y, bad)
     recs = {k: jnp.concatenate([v, last[k][None]]) for k, v in recs.items()}

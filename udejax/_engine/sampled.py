@@ -45,6 +45,7 @@ import jax.numpy as jnp
 from .._baseline import computed_torque
 from .._controller import control, null_space_torque
 from .._plant import jacobian
+from .._pytree import vary_with
 from .._reference import reference_derivatives
 from .._sampling import check_sampling_structure, samples_per
 from .._scenario import in_kernel
@@ -166,7 +167,8 @@ def rollout(s):
     y0 = initial_state(s, blocks)
     y = jnp.concatenate([y0.q, y0.qdot])
     buf0 = jnp.broadcast_to(measured(y), (delay + 1, 2 * n + 3 * m))
-    start = (y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt, n))
+    # The carry starts as batched (and as perturbed) as the samples make it.
+    start = vary_with((y, y0.z, buf0, ~healthy(pack(y, y0.z), s.dt, n)), s)
     (y, z, buf, bad), recs = jax.lax.scan(jax.checkpoint(block), start, jnp.arange(n_records))
     last = record(n_records * per_record, y, z, buf, bad)
     recs = {name: jnp.concatenate([v, last[name][None]]) for name, v in recs.items()}
