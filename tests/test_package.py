@@ -70,7 +70,11 @@ OLD_NAMESPACE = {
 ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_models", "NAMES": "_models",
          "HalfSpace": "_wall", "half_space": "_wall", "Posture": "_controller", "posture": "_controller",
          "null_space_torque": "_controller", "PlaneCircle": "_reference", "circle_in_plane": "_reference",
-         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning"}
+         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning",
+         "check_floquet": "_certificates", "check_kronander_billard": "_certificates",
+         "FloquetReport": "_certificates", "KronanderBillardReport": "_certificates",
+         "common_period": "_certificates", "monodromy": "_certificates",
+         "CertificateMap": "_certificates", "certificate_map": "_certificates"}
 
 
 def _old_names() -> dict:

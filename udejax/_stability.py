@@ -72,7 +72,7 @@ class _Coef(NamedTuple):
 # ---------------------------------------------------------------------------
 
 
-def _layout(Md, Cd, Kd) -> tuple[int, bool]:
+def layout(Md, Cd, Kd) -> tuple[int, bool]:
     """``(n, matrix)``: the number of axes and whether any schedule is a full matrix."""
     n, matrix = None, False
     for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
@@ -95,7 +95,7 @@ def _layout(Md, Cd, Kd) -> tuple[int, bool]:
     return (1 if n is None else n), matrix
 
 
-def _canonical(value, n: int, matrix: bool):
+def canonical(value, n: int, matrix: bool):
     """A schedule value as ``(n,)`` (diagonal) or ``(n, n)`` (full matrix)."""
     if not matrix:
         return jnp.broadcast_to(value, (n,))
@@ -108,19 +108,31 @@ def _canonical(value, n: int, matrix: bool):
 
 def _coefficients(Md, Cd, Kd, ts) -> _Coef:
     """M_d, Ṁ_d, M̈_d, C_d, Ċ_d, K_d, K̇_d at ``ts: (N,)`` [s], by forward-mode AD."""
-    n, matrix = _layout(Md, Cd, Kd)
+    n, matrix = layout(Md, Cd, Kd)
 
     def at(t):
         m = derivatives(Md, t, 2)
         c = derivatives(Cd, t, 1)
         k = derivatives(Kd, t, 1)
-        return _Coef(*(_canonical(v, n, matrix) for v in (*m, *c, *k)))
+        return _Coef(*(canonical(v, n, matrix) for v in (*m, *c, *k)))
 
     return jax.vmap(at)(as_float(ts))
 
 
 _coefficients_jit = jax.jit(_coefficients)
-_CHUNK = 1024  # times per call of _coefficients_jit in check_stability
+_CHUNK = 1024  # times per call of _coefficients_jit in coefficients_at
+
+
+def coefficients_at(Md, Cd, Kd, ts: np.ndarray) -> _Coef:
+    """``_coefficients`` at concrete ``ts: (N,)`` [s], as float64 numpy arrays.
+
+    Fixed-size chunks: one compilation per set of schedules, whatever N.
+    """
+    n_ts = len(ts)
+    padded = np.pad(ts, (0, -n_ts % _CHUNK), mode="edge").reshape(-1, _CHUNK)
+    parts = [_coefficients_jit(Md, Cd, Kd, jnp.asarray(chunk)) for chunk in padded]
+    return _Coef(*(np.concatenate([np.asarray(p[i], dtype=np.float64) for p in parts])[:n_ts]
+                   for i in range(len(_Coef._fields))))
 
 
 def _polynomials(c: _Coef):
@@ -191,7 +203,7 @@ def alpha_interval(Md, Cd, Kd, ts):
     ``alpha_min ≥ alpha_max``). Pure JAX: works under ``jit`` and ``vmap``.
     It only samples ``ts``; ``check_stability`` also refines between samples.
     """
-    _, matrix = _layout(Md, Cd, Kd)
+    _, matrix = layout(Md, Cd, Kd)
     if matrix:
         raise ValueError("alpha_interval: Md, Cd, Kd must be scalar or diagonal; "
                          "use check_stability for full matrices")
@@ -224,7 +236,7 @@ def stability_penalty(Md, Cd, Kd, alpha, ts, *, margin: float = 0.01):
     ``jit``, ``vmap`` and ``grad``. For matrices it sums over all
     eigenvalues, a spectral function that stays smooth where eigenvalues cross.
     """
-    _, matrix = _layout(Md, Cd, Kd)
+    _, matrix = layout(Md, Cd, Kd)
     _check_times(ts)
     if jnp.shape(alpha) != ():
         raise ValueError(f"alpha must be a scalar, got shape {jnp.shape(alpha)}")
@@ -265,7 +277,7 @@ def stability_times(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     ``min_points`` points on [0, t_final]. Returns ``(N,)`` [s], both ends
     included. Raises ValueError if that would exceed ``max_points``.
     """
-    t_final = _check_t_final(t_final)
+    t_final = check_t_final(t_final)
     if not points_per_period >= 4:
         raise ValueError(f"points_per_period must be >= 4, got {points_per_period}")
     periods = [getattr(s, "fastest_period", lambda: math.inf)() for s in (Md, Cd, Kd)]
@@ -281,7 +293,7 @@ def stability_times(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     return np.linspace(0.0, t_final, intervals + 1)
 
 
-def _check_t_final(t_final) -> float:
+def check_t_final(t_final) -> float:
     try:
         t_final = float(t_final)
     except (TypeError, ValueError) as err:
@@ -420,35 +432,28 @@ def check_stability(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     schedule that is not symmetric positive definite on the grid, or
     non-concrete (traced) schedules.
     """
-    t_final = _check_t_final(t_final)
-    n, matrix = _layout(Md, Cd, Kd)
+    t_final = check_t_final(t_final)
+    n, matrix = layout(Md, Cd, Kd)
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_stability needs concrete schedules; under jit, vmap or grad "
                          "use stability_penalty or alpha_interval")
     grid = stability_times(Md, Cd, Kd, t_final, points_per_period=points_per_period,
                            min_points=min_points)
 
-    def coef_at(ts):
-        # Fixed-size chunks: one compilation per set of schedules, whatever the size.
-        n_ts = len(ts)
-        padded = np.pad(ts, (0, -n_ts % _CHUNK), mode="edge").reshape(-1, _CHUNK)
-        parts = [_coefficients_jit(Md, Cd, Kd, jnp.asarray(chunk)) for chunk in padded]
-        return _Coef(*(np.concatenate([np.asarray(p[i], dtype=np.float64) for p in parts])[:n_ts]
-                       for i in range(len(_Coef._fields))))
-
+    coef_at = functools.partial(coefficients_at, Md, Cd, Kd)
     c = coef_at(grid)
     _validate(c, grid, matrix)
     study = _Study(matrix, coef_at)
 
     # Pass 1 on the grid, then refine every quantity between grid points.
     best = study.best_alpha(c)
-    extra = [study.refine(grid, f) for f in study.margin_functions(c, best)]
+    extra = [refine_minimum(grid, f) for f in study.margin_functions(c, best)]
     if matrix:
         for end in study.matrix_interval(c, best)[:2]:
             if math.isfinite(end) and end > 0:
-                extra += [study.refine(grid, f) for f in study.margin_functions(c, end)]
+                extra += [refine_minimum(grid, f) for f in study.margin_functions(c, end)]
     else:
-        extra += [study.refine(grid, f) for f in study.bound_functions(c)]
+        extra += [refine_minimum(grid, f) for f in study.bound_functions(c)]
     t_extra = np.unique(np.concatenate(extra))
     if t_extra.size:
         c = _Coef(*(np.concatenate([a, b]) for a, b in zip(c, coef_at(t_extra))))
@@ -566,36 +571,6 @@ class _Study:
 
         return [(h(c), lambda ts, h=h: h(self.coef_at(ts))) for h in (neg_lower, upper)]
 
-    def refine(self, grid: np.ndarray, item, k: int = 4, levels: int = 8,
-               m: int = 33) -> np.ndarray:
-        """Times between grid points where a function dips below its grid minima.
-
-        Around the ``k`` lowest grid local minima of ``item = (values, fun)``,
-        samples the two adjacent grid intervals at ``m`` points, then zooms on
-        the best one, ``levels`` times: each level shrinks the bracket by
-        (m − 1)/2 = 16, so 8 levels locate a minimum to 1e-9 of the spacing.
-        """
-        values, fun = item
-        v = np.where(np.isfinite(values), values, np.inf)
-        pad = np.concatenate([[np.inf], v, [np.inf]])
-        local = np.flatnonzero((v <= pad[:-2]) & (v <= pad[2:]) & np.isfinite(v))
-        idx = local[np.argsort(v[local], kind="stable")][:k]
-        if idx.size == 0:
-            return np.zeros(0)
-        a, b = grid[np.maximum(idx - 1, 0)], grid[np.minimum(idx + 1, grid.size - 1)]
-        best_t, best_v = grid[idx], v[idx]
-        rows = np.arange(idx.size)
-        for _ in range(levels):
-            ts = np.linspace(a, b, m, axis=1)
-            vals = np.nan_to_num(fun(ts.reshape(-1)).reshape(ts.shape), nan=np.inf)
-            j = np.argmin(vals, axis=1)
-            better = vals[rows, j] < best_v
-            best_t = np.where(better, ts[rows, j], best_t)
-            best_v = np.where(better, vals[rows, j], best_v)
-            step = (b - a) / (m - 1)
-            a, b = np.maximum(best_t - step, a), np.minimum(best_t + step, b)
-        return best_t[best_v < v[idx]]
-
     def diag_interval(self, c: _Coef, ts: np.ndarray):
         """Closed-form α interval from the per (t, axis) scalar inequalities."""
         lower, upper = _diag_bounds(c, np)
@@ -645,6 +620,36 @@ class _Study:
             axis = None if (self.matrix or n == 1) else int(k)
             out.append(WorstPoint(name, float(ts[j]), value, float(rel[i][j, k]), axis))
         return out
+
+
+def refine_minimum(grid: np.ndarray, item, k: int = 4, levels: int = 8, m: int = 33) -> np.ndarray:
+    """Times between grid points where a function dips below its grid minima.
+
+    Around the ``k`` lowest grid local minima of ``item = (values, fun)``,
+    samples the two adjacent grid intervals at ``m`` points, then zooms on
+    the best one, ``levels`` times: each level shrinks the bracket by
+    (m − 1)/2 = 16, so 8 levels locate a minimum to 1e-9 of the spacing.
+    """
+    values, fun = item
+    v = np.where(np.isfinite(values), values, np.inf)
+    pad = np.concatenate([[np.inf], v, [np.inf]])
+    local = np.flatnonzero((v <= pad[:-2]) & (v <= pad[2:]) & np.isfinite(v))
+    idx = local[np.argsort(v[local], kind="stable")][:k]
+    if idx.size == 0:
+        return np.zeros(0)
+    a, b = grid[np.maximum(idx - 1, 0)], grid[np.minimum(idx + 1, grid.size - 1)]
+    best_t, best_v = grid[idx], v[idx]
+    rows = np.arange(idx.size)
+    for _ in range(levels):
+        ts = np.linspace(a, b, m, axis=1)
+        vals = np.nan_to_num(fun(ts.reshape(-1)).reshape(ts.shape), nan=np.inf)
+        j = np.argmin(vals, axis=1)
+        better = vals[rows, j] < best_v
+        best_t = np.where(better, ts[rows, j], best_t)
+        best_v = np.where(better, vals[rows, j], best_v)
+        step = (b - a) / (m - 1)
+        a, b = np.maximum(best_t - step, a), np.minimum(best_t + step, b)
+    return best_t[best_v < v[idx]]
 
 
 def _smallest_eigenvalue(p: np.ndarray) -> np.ndarray:

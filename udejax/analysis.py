@@ -1,11 +1,23 @@
 """Analysis beside a rollout: the closed loop in contact, linearised (its modes
 and largest stable RK4 step), stability and chatter maps over two parameters
-(``filter_map``, with ``AXES`` the parameters it can vary), and Theorem 1 as
-an offline certificate and a penalty.
+(``filter_map``, with ``AXES`` the parameters it can vary), Theorem 1 as
+an offline certificate and a penalty, and two more tests of the target
+impedance beside it (Kronander–Billard for a constant inertia, and the
+exact Floquet test for periodic schedules).
 
 The names here are re-exported from private modules; this module holds no logic.
 """
 
+from ._certificates import (
+    CertificateMap as CertificateMap,
+    FloquetReport as FloquetReport,
+    KronanderBillardReport as KronanderBillardReport,
+    certificate_map as certificate_map,
+    check_floquet as check_floquet,
+    check_kronander_billard as check_kronander_billard,
+    common_period as common_period,
+    monodromy as monodromy,
+)
 from ._contact_model import (
     ContactStability as ContactStability,
     contact_matrix as contact_matrix,
@@ -52,4 +64,12 @@ __all__ = [
     "WorstPoint",
     "alpha_interval",
     "stability_times",
+    "check_floquet",
+    "check_kronander_billard",
+    "FloquetReport",
+    "KronanderBillardReport",
+    "common_period",
+    "monodromy",
+    "CertificateMap",
+    "certificate_map",
 ]
