@@ -16,7 +16,8 @@ Every ω is a multiple n π/2 of the paper's frequency, so that each cell's
 schedules share a period. With M_d constant the Kronander–Billard
 conditions are Theorem 1's, so the first two maps show theirs too.
 
-    python examples/certificate_map.py [--maps kd cd paper] [--quick] [--out DIR] [--refresh-committed]
+    python examples/certificate_map.py [--maps kd cd paper] [--quick] [--out DIR] [--figures DIR]
+        [--refresh-committed]
 
 Writes ``certificate_map_<map>.npz`` (reload with
 ``CertificateMap.load``), ``certificate_map.png`` and ``certificate_map.json``
@@ -126,12 +127,19 @@ def main(names=("kd", "cd", "paper"), quick=False, out=OUT, figure_dir=None) -> 
     return report
 
 
-if __name__ == "__main__":
+def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--maps", nargs="+", default=["kd", "cd", "paper"], choices=["kd", "cd", "paper"])
-    p.add_argument("--quick", action="store_true", help="a coarse grid (for the tests)")
-    p.add_argument("--out", default=OUT)
-    p.add_argument("--refresh-committed", action="store_true",
-                   help="write the figure into examples/figures (what docs/stability.md shows)")
-    a = p.parse_args()
-    main(tuple(a.maps), a.quick, a.out, COMMITTED if a.refresh_committed else None)
+    p.add_argument("--maps", nargs="+", default=["kd", "cd", "paper"], choices=["kd", "cd", "paper"],
+                   help="which maps to compute (default: all three)")
+    p.add_argument("--quick", action="store_true", help="a coarse grid (a quick look)")
+    p.add_argument("--out", default=OUT, help="folder for the maps, the JSON summary and (by default) the "
+                                              "figure (default: the repository's out/certificate_map)")
+    p.add_argument("--figures", default=None, help="folder for the figure (default: --out)")
+    p.add_argument("--refresh-committed", dest="figures", action="store_const", const=COMMITTED,
+                   help="write the figure into examples/figures (committed, shown in docs/stability.md)")
+    return p
+
+
+if __name__ == "__main__":
+    a = build_parser().parse_args()
+    main(tuple(a.maps), a.quick, a.out, a.figures)

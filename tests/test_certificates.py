@@ -91,6 +91,18 @@ def test_mathieu_first_tongue_edges_match_the_perturbation_series():
     assert high == pytest.approx((1 + 2 * eps - eps**2 / 2) / 4, abs=1e-4)
 
 
+def test_the_magnus_steps_converge_at_fourth_order():
+    """Halving the step of a damped Mathieu equation's monodromy shrinks the
+    change in ln |μ| 16-fold (measured: order 3.997 and 3.999)."""
+    def log_mu(steps):
+        return check_floquet(u.constant(1.0), u.constant(0.05), u.sinusoid(0.3, 1.0, 0.25, np.pi / 2),
+                             steps=steps).log_max_multiplier
+
+    change = np.abs(np.diff([log_mu(n) for n in (16, 32, 64, 128)]))
+    order = np.log2(change[:-1] / change[1:])
+    assert np.all((order > 3.8) & (order < 4.2)), order
+
+
 def test_damping_scales_every_mathieu_multiplier_by_exp_minus_c_pi():
     """x = e^{-ct/2} y turns ẍ + c ẋ + (δ + ε cos t) x = 0 into
     ÿ + (δ − c²/4 + ε cos t) y = 0, so over T = 2π the damped multipliers
@@ -199,3 +211,37 @@ def test_floquet_finds_stable_schedules_that_both_sufficient_conditions_reject()
     assert not check_kronander_billard(md, cd, kd, 16.0).feasible
     r = check_floquet(md, cd, kd)
     assert r.feasible and r.decay_rate == pytest.approx(20.7125, rel=1e-2)
+
+
+# -- the map ---------------------------------------------------------------
+
+
+def test_the_map_never_certifies_an_unstable_cell_and_reloads(tmp_path):
+    """Theorem 1 is sufficient: no cell it certifies may be unstable by
+    Floquet. Each cell is the single-schedule tests' answer, and the map
+    reloads as saved."""
+    from udejax.analysis import CertificateMap, certificate_map
+
+    md, cd = u.constant(0.001), u.constant(0.5)
+    amps, freqs = np.array([0.0, 2.0, 9.0, 15.0]), np.array([W / 4, 64 * W])
+    m = certificate_map(md, cd, u.sinusoid(2.0, W, 10.0), "Kd", amps, freqs)
+    assert m.theorem1.shape == m.log_multiplier.shape == (4, 2)
+    np.testing.assert_allclose(m.periods, 2 * np.pi / freqs, rtol=1e-12)  # a = 0 sets no period
+    assert not np.any(m.theorem1 & ~m.floquet)
+    # K_d = 15 sin + 10 dips below 0: never certified, yet stable (the gap).
+    assert not m.theorem1[3].any() and m.gap[3].all()
+    for i, a in enumerate(amps):
+        for j, w in enumerate(freqs):
+            kd = u.sinusoid(a, w, 10.0)
+            assert m.decay_rate[i, j] == pytest.approx(check_floquet(md, cd, kd).decay_rate, rel=1e-6)
+            if a < 10:
+                assert m.theorem1[i, j] == check_stability(md, cd, kd, 16 * m.periods[j]).feasible
+    path = str(tmp_path / "map.npz")
+    m.save(path)
+    again = CertificateMap.load(path)
+    assert again.target == "Kd" and np.array_equal(again.log_multiplier, m.log_multiplier)
+    assert np.array_equal(again.theorem1, m.theorem1) and again.offset == 10.0
+    with pytest.raises(ValueError, match="target: must be one of"):
+        certificate_map(md, cd, u.sinusoid(2.0, W, 10.0), "Md", amps, freqs)
+    with pytest.raises(ValueError, match="Cd: the mapped schedule must be a sinusoid"):
+        certificate_map(md, cd, u.sinusoid(2.0, W, 10.0), "Cd", amps, freqs)

@@ -475,7 +475,9 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
 
     for j, w in enumerate(frequencies):
         cells = [member(a, w) for a in amplitudes]
-        period = common_period(**cells[0])
+        # The period of a cell whose sinusoid varies (a zero amplitude is a
+        # constant, which repeats over any period, so it serves them all).
+        period = common_period(**cells[int(np.argmax(np.abs(amplitudes)))])
         steps = max(floquet_steps(**c, period=period, n=1, matrix=False) for c in cells)
 
         def one(a, w=w, period=period, steps=steps):
@@ -486,7 +488,10 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
         periods[j] = period
         for i, c in enumerate(cells):
             try:
-                t1[i, j] = check_stability(c["Md"], c["Cd"], c["Kd"], period).feasible
+                # A schedule that touches 0 makes the relative margins divide
+                # by 0 on the way to the verdict (infeasible); say nothing.
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t1[i, j] = check_stability(c["Md"], c["Cd"], c["Kd"], period).feasible
             except ValueError:  # not positive definite somewhere: Theorem 1 does not apply
                 t1[i, j] = False
         if progress:
