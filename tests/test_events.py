@@ -107,20 +107,18 @@ def test_vary_with_changes_no_value_and_batches_the_carry():
     """A loop's starting carry seeded by ``vary_with`` keeps its values to
     the bit (an inf in the reference adds no NaN), is batched under vmap
     wherever the reference is, and has tangents under jvp."""
-    from udejax._pytree import vary_with
-
     carry = (jnp.array([1.5, -0.0]), jnp.array([3, 4], jnp.int32), jnp.array([True, False]))
     ref = {"a": jnp.array([jnp.inf, 2.0]), "n": jnp.int32(7)}
-    out = vary_with(carry, ref)
+    out = H.vary_with(carry, ref)
     for got, want in zip(out, carry):
         assert got.dtype == want.dtype and np.array_equal(np.asarray(got), np.asarray(want))
     # Unseeded, a constant carry is unbatched (out_axes=None accepts it); seeded it is batched.
     jax.vmap(lambda r: carry[0], out_axes=None)(jnp.ones(4))
     for i in range(3):
         with pytest.raises(ValueError):
-            jax.vmap(lambda r, i=i: vary_with(carry, r)[i], out_axes=None)(jnp.ones(4))
+            jax.vmap(lambda r, i=i: H.vary_with(carry, r)[i], out_axes=None)(jnp.ones(4))
     # Under jvp the seeded carry's tangent is computed from the reference's
     # (0 times it: a NaN tangent shows it), not a symbolic zero.
     nan = jnp.float64(np.nan)
     assert np.all(np.asarray(jax.jvp(lambda v: carry[0] + 0.0, (1.0,), (nan,))[1]) == 0)
-    assert np.all(np.isnan(np.asarray(jax.jvp(lambda v: vary_with(carry[0], v), (1.0,), (nan,))[1])))
+    assert np.all(np.isnan(np.asarray(jax.jvp(lambda v: H.vary_with(carry[0], v), (1.0,), (nan,))[1])))

@@ -74,7 +74,7 @@ ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_m
          "check_floquet": "_certificates", "check_kronander_billard": "_certificates",
          "FloquetReport": "_certificates", "KronanderBillardReport": "_certificates",
          "common_period": "_certificates", "monodromy": "_certificates",
-         "CertificateMap": "_certificates", "certificate_map": "_certificates"}
+         "CertificateMap": "_certificates", "certificate_map": "_certificates", "JOINT": "_tuning"}
 
 
 def _old_names() -> dict:

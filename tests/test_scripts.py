@@ -31,6 +31,7 @@ SCRIPTS = {
     "examples/filter_maps.py": ("figures", FIGURES, "out"),
     "examples/robustness.py": ("figures", FIGURES, "out"),
     "examples/arm_3d.py": ("figures", FIGURES, "out"),
+    "examples/certificate_map.py": ("figures", FIGURES, "out"),
     "examples/reproduce_section_iv.py": ("out", None, "out"),
     "benchmarks/run.py": ("json", RESULTS / "run.json", None),
     "benchmarks/first_call.py": ("json", RESULTS / "first_call.json", None),
@@ -91,12 +92,12 @@ def test_default_outputs_go_under_out_and_refresh_committed_is_explicit(relpath,
         assert Path(getattr(refreshed, attr)).resolve() == committed.resolve()
 
 
-def test_tuning_defaults_to_out_and_refreshes_only_the_stiffness_figure(monkeypatch):
+def test_tuning_defaults_to_out_and_refreshes_only_the_committed_figures(monkeypatch):
     cli = _load("tuning/_cli.py", monkeypatch)
-    for target in ("Kd", "Cd"):
+    for target in ("Kd", "Cd", "Kd+Cd"):
         assert _under(cli.OUT[target], OUT)
         assert _has_flag(cli.build_parser(target), "--refresh-committed") == (target in cli.COMMITTED)
-    assert _under(cli.COMMITTED["Kd"], FIGURES)
+    assert _under(cli.COMMITTED["Kd"], FIGURES) and _under(cli.COMMITTED["Kd+Cd"], FIGURES)
     assert cli.build_parser("Kd").parse_args([]).out is None  # resolved to --resume's, else OUT
     with pytest.raises(ValueError, match="refresh_committed"):
         cli.script_main("Cd", out=str(OUT / "x"), refresh_committed=True)

@@ -1,4 +1,5 @@
-"""The command line shared by optimize_stiffness.py and optimize_damping.py.
+"""The command line shared by optimize_stiffness.py, optimize_damping.py and
+optimize_impedance.py (K_d and C_d together).
 
 Every flag maps onto ``udejax.tune.tune_schedule`` and ``udejax.tune.grid_search``;
 this module only parses, prints and writes files.
@@ -29,12 +30,14 @@ from udejax.tune import (
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 # Where a run writes without --out (ignored by git), per target.
-OUT = {"Kd": os.path.join(ROOT, "out", "tune_stiffness"), "Cd": os.path.join(ROOT, "out", "tune_damping")}
+OUT = {"Kd": os.path.join(ROOT, "out", "tune_stiffness"), "Cd": os.path.join(ROOT, "out", "tune_damping"),
+       "Kd+Cd": os.path.join(ROOT, "out", "tune_impedance")}
 # The horizon [s] a run takes unless --horizon says otherwise, per --arm: the
 # paper's 16 s, and one turn of the panda's circle.
 HORIZON = {"table1": 16.0, "panda": 4.0}
 # The committed figure docs/tuning.md shows, per target that has one.
-COMMITTED = {"Kd": os.path.join(ROOT, "examples", "figures", "tuning_before_after.png")}
+COMMITTED = {"Kd": os.path.join(ROOT, "examples", "figures", "tuning_before_after.png"),
+             "Kd+Cd": os.path.join(ROOT, "examples", "figures", "tuning_impedance_before_after.png")}
 
 
 def _number(cast, low: float, strict: bool):
@@ -68,8 +71,9 @@ def _names(text):
 
 
 def build_parser(target: str):
-    """The command line shared by tuning/optimize_stiffness.py and optimize_damping.py."""
-    what = {"Kd": "stiffness K_d(t)", "Cd": "damping C_d(t)"}[target]
+    """The command line shared by the three tuning scripts; ``target``: "Kd", "Cd" or "Kd+Cd"."""
+    what = {"Kd": "stiffness K_d(t)", "Cd": "damping C_d(t)",
+            "Kd+Cd": "stiffness K_d(t) and the damping C_d(t), each"}[target]
     p = argparse.ArgumentParser(
         description=f"Tune the {what} = a sin(wt + phi) + b of the paper's scenario with optax.")
     w = Weights()
@@ -108,6 +112,14 @@ def build_parser(target: str):
                        help=f"also copy before_after.png to {os.path.relpath(COMMITTED[target], ROOT)} "
                             "(committed, shown in docs/tuning.md)")
     return p
+
+
+def _flat(params: dict) -> dict:
+    """A result's parameters, one level: {"Kd": {"amplitude": ...}} as {"Kd.amplitude": ...}."""
+    out = {}
+    for k, v in params.items():
+        out.update({f"{k}.{n}": x for n, x in v.items()} if isinstance(v, dict) else {k: v})
+    return out
 
 
 def run_script(target: str, argv=None) -> TuningResult:
@@ -158,7 +170,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
     print(f"{target} on {arm}: J {result.initial_cost:.5g} (paper's schedule) -> {result.final_cost:.5g} "
           f"({drop:.1f} % lower) in {result.iterations} iterations, {result.rollouts} rollouts, "
           f"{result.seconds:.0f} s [{result.gradient_mode} mode]")
-    print("  tuned: " + ", ".join(f"{k} = {v:.5g}" for k, v in result.params.items())
+    print("  tuned: " + ", ".join(f"{k} = {v:.5g}" for k, v in _flat(result.params).items())
           + f", alpha = {result.alpha:.4g} 1/s")
     st = result.stability
     print(f"  Theorem 1: {'feasible' if st['feasible'] else 'NOT feasible'}, alpha in "
@@ -168,7 +180,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
         grid_res = grid_search(problem, grid, progress=progress)
         print(f"  grid search: best J {grid_res.cost:.5g} with {grid_res.rollouts} rollouts "
               f"({grid_res.seconds:.0f} s) at " + ", ".join(
-                  f"{k} = {grid_res.params[k]:.4g}" for k in problem.tune)
+                  f"{k} = {_flat(grid_res.params)[k]:.4g}" for k in problem.labels())
               + f"; optimiser {result.final_cost:.5g} with {result.rollouts} rollouts")
     if out is not None:
         import matplotlib

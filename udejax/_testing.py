@@ -43,7 +43,7 @@ from ._engine.step_size import (
 from ._filter_maps import step_for as step_for
 from ._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz
 from ._gradient import compiled_forward_gradient as compiled_forward_gradient
-from ._pytree import pytree_dataclass as pytree_dataclass
+from ._pytree import pytree_dataclass as pytree_dataclass, vary_with as vary_with
 from ._simulate import compiled_rollout as compiled_rollout
 from ._sweep import check_members as check_members, share_with_kinds as share_with_kinds
 from ._tuning import (
@@ -51,9 +51,11 @@ from ._tuning import (
     batched_cost_and_grad as batched_cost_and_grad,
     cost as cost,
     decode as decode,
+    decode_schedules as decode_schedules,
     encode as encode,
     frequency_step_scale as frequency_step_scale,
     initial_theta as initial_theta,
+    penalty_term as penalty_term,
 )
 
 compiled_reference_rollout = jax.jit(reference_rollout)

@@ -1,17 +1,20 @@
-"""Gradient-based tuning of one sinusoidal impedance schedule, with optax.
+"""Gradient-based tuning of sinusoidal impedance schedules, with optax.
 
-One schedule of the target model (4), ``K_d(t)`` or ``C_d(t)``, is written
-``a · sin(ω t + φ) + b`` (``sinusoid``) and tuned against
+One schedule of the target model (4), ``K_d(t)`` or ``C_d(t)``, or both at
+once (``target="Kd+Cd"``), is written ``a · sin(ω t + φ) + b``
+(``sinusoid``) and tuned against
 
     J = w_track · ‖e_rms‖² + w_force · g² + w_stab · stability_penalty
 
 where ``e_rms (2,)`` [m] is the noncontact RMS tracking error, ``g`` is the
 peak contact force [N] (or the wall deformation [m]), and the penalty is
 Theorem 1's conditions (P1, P2, β) as a smooth function, 0 where they hold
-with a margin. The other two schedules stay at the paper's (29)–(31).
+with a margin, on all three schedules. The untuned ones stay at the paper's
+(29)–(31).
 
 Validity by construction (no clipping): the optimiser moves an
-unconstrained vector ``θ = (s, log ω, log b, φ, log α)`` and
+unconstrained vector θ of four entries ``(s, log ω, log b, φ)`` per tuned
+schedule (K_d's first when both are), then ``log α``, and
 
     b = exp(log b),  a = b · sigmoid(s),  ω = exp(log ω),  α = exp(log α)
 
@@ -53,15 +56,17 @@ from ._stability import check_stability, stability_penalty
 
 PARAMETERS = ("amplitude", "frequency", "offset", "phase")
 TARGETS = ("Kd", "Cd")
+# Both schedules tuned at once, K_d's entries first in θ.
+JOINT = "Kd+Cd"
 FORCE_METRICS = ("force", "deformation")
 GRADIENT_MODES = ("forward", "grad")
 # The scenarios a problem can tune on: the paper's (Table I's analytic arm,
 # the fast path) and the 7-DOF panda's (``udejax.models.scenario``).
 ARMS = ("table1", "panda")
 DEFAULT_TUNE = ("amplitude", "frequency")
-# Index of each schedule parameter in θ; θ[4] is log α.
+# Index of each schedule parameter within its schedule's block of θ.
 _INDEX = {"amplitude": 0, "frequency": 1, "offset": 2, "phase": 3}
-_ALPHA = 4
+_BLOCK = len(_INDEX)
 # Samples of the penalty's time grid: 32 per period for ω ≤ 2π · 4000 / (32 T).
 _PENALTY_POINTS = 4001
 
@@ -84,7 +89,8 @@ class TuningWeights:
 class TuningProblem:
     """Static description of one tuning problem (hashable: a jit static arg).
 
-    ``target``: "Kd" or "Cd"; ``tune``: names from PARAMETERS; ``horizon``
+    ``target``: "Kd", "Cd" or "Kd+Cd" (both, ``JOINT``); ``tune``: names
+    from PARAMETERS, tuned on each target schedule; ``horizon``
     [s]; ``weights``; ``force_metric``: "force" (peak |f1| [N]) or
     "deformation" (max wall penetration [m]); ``margin``: the penalty's
     relative margin; ``arm``: "table1", the paper's scenario, or "panda",
@@ -103,8 +109,8 @@ class TuningProblem:
     arm: str = "table1"
 
     def __post_init__(self):
-        if self.target not in TARGETS:
-            raise ValueError(f"target: must be one of {TARGETS}, got {self.target!r}")
+        if self.target not in TARGETS + (JOINT,):
+            raise ValueError(f"target: must be one of {TARGETS + (JOINT,)}, got {self.target!r}")
         if self.arm not in ARMS:
             raise ValueError(f"arm: must be one of {ARMS}, got {self.arm!r}")
         tune = tuple(self.tune)
@@ -135,9 +141,26 @@ class TuningProblem:
         return _base(self.arm, self.horizon)
 
     @property
+    def schedules(self) -> tuple:
+        """The tuned schedules' names, in θ's order: ("Kd",), ("Cd",) or ("Kd", "Cd")."""
+        return TARGETS if self.target == JOINT else (self.target,)
+
+    @property
+    def alpha_index(self) -> int:
+        """Index of log α in θ, its last entry."""
+        return _BLOCK * len(self.schedules)
+
+    @property
     def tuned_index(self) -> tuple:
         """Indices into θ of the tuned schedule parameters."""
-        return tuple(_INDEX[n] for n in self.tune)
+        return tuple(_BLOCK * i + _INDEX[n] for i in range(len(self.schedules)) for n in self.tune)
+
+    def labels(self) -> tuple:
+        """A name per tuned entry of θ (``tuned_index``): the parameter's, or
+        "Kd.amplitude" and so on when both schedules are tuned."""
+        if self.target != JOINT:
+            return self.tune
+        return tuple(f"{t}.{n}" for t in self.schedules for n in self.tune)
 
 
 @functools.lru_cache(maxsize=16)
@@ -171,9 +194,27 @@ def encode(schedule: Sinusoid, alpha) -> jax.Array:
 
 def decode(theta) -> tuple[Sinusoid, jax.Array]:
     """``(schedule, alpha)`` of θ ``(5,)``: b > a > 0, ω > 0, α > 0 by construction."""
-    b = jnp.exp(theta[2])
-    return sinusoid(b * jax.nn.sigmoid(theta[0]), jnp.exp(theta[1]), b, theta[3]), \
-        jnp.exp(theta[_ALPHA])
+    if jnp.shape(theta) != (_BLOCK + 1,):
+        raise ValueError(f"decode: θ of one schedule has {_BLOCK + 1} entries, got shape {jnp.shape(theta)}")
+    (schedule,), alpha = decode_schedules(theta)
+    return schedule, alpha
+
+
+def _block(theta, i: int) -> Sinusoid:
+    o = _BLOCK * i
+    b = jnp.exp(theta[o + 2])
+    return sinusoid(b * jax.nn.sigmoid(theta[o]), jnp.exp(theta[o + 1]), b, theta[o + 3])
+
+
+def encode_schedules(schedules, alpha) -> jax.Array:
+    """θ ``(4 k + 1,)`` of k scalar sinusoids (each as ``encode`` takes it) and α [1/s]."""
+    return jnp.concatenate([encode(s, alpha)[:_BLOCK] for s in schedules] + [jnp.log(jnp.asarray([alpha]))])
+
+
+def decode_schedules(theta) -> tuple[tuple, jax.Array]:
+    """``(schedules, alpha)`` of θ ``(4 k + 1,)``: k sinusoids and α [1/s]."""
+    k = (jnp.shape(theta)[0] - 1) // _BLOCK
+    return tuple(_block(theta, i) for i in range(k)), jnp.exp(theta[-1])
 
 
 def schedule_params(schedule: Sinusoid) -> dict:
@@ -185,9 +226,9 @@ def schedule_params(schedule: Sinusoid) -> dict:
 
 
 def _scenario_of(theta, problem: TuningProblem):
-    """The paper's scenario with the schedule that θ ``(5,)`` encodes."""
-    schedule, _ = decode(theta)
-    return problem.base().replace(**{problem.target: schedule})
+    """The problem's scenario with the schedules that θ encodes."""
+    schedules, _ = decode_schedules(theta)
+    return problem.base().replace(**dict(zip(problem.schedules, schedules)))
 
 
 def _trajectory_terms(traj, problem: TuningProblem):
@@ -210,23 +251,23 @@ def _trajectory_terms(traj, problem: TuningProblem):
 
 
 def _rollout_terms(theta, problem: TuningProblem):
-    """``_trajectory_terms`` of the rollout at θ ``(5,)``."""
+    """``_trajectory_terms`` of the rollout at θ."""
     return _trajectory_terms(simulate(_scenario_of(theta, problem)), problem)
 
 
-def _penalty_term(theta, problem: TuningProblem):
-    """Theorem 1 penalty at θ: the tuned schedule with the paper's other two, α = exp θ[4]."""
+def penalty_term(theta, problem: TuningProblem):
+    """Theorem 1 penalty at θ: the tuned schedules with the paper's others, α from θ's last entry."""
     base = problem.base()
-    schedule, alpha = decode(theta)
-    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
+    schedules, alpha = decode_schedules(theta)
+    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, **dict(zip(problem.schedules, schedules))}
     ts = jnp.linspace(0.0, problem.horizon, _PENALTY_POINTS)
     return stability_penalty(s["Md"], s["Cd"], s["Kd"], alpha, ts, margin=problem.margin)
 
 
 def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
-    """J and ∂J/∂θ at θ ``(5,)`` for one start.
+    """J and ∂J/∂θ at θ ``(4 k + 1,)`` for one start.
 
-    Returns ``(J, grad (5,), terms)`` with ``terms = dict(track, force, stab,
+    Returns ``(J, grad (4 k + 1,), terms)`` with ``terms = dict(track, force, stab,
     bad)``; the gradient is zero for entries that are not tuned. ``mode``:
     "forward" (``forward_gradient`` over the tuned entries) or "grad"
     (``jax.value_and_grad`` through ``simulate``, whose jvp rule also builds
@@ -250,11 +291,11 @@ def cost_and_grad(theta, problem: TuningProblem, mode: str = "forward"):
     else:
         raise ValueError(f"gradient mode: must be one of {GRADIENT_MODES}, got {mode!r}")
     track, force, bad = aux
-    stab, g_stab = jax.value_and_grad(_penalty_term)(theta, problem)
+    stab, g_stab = jax.value_and_grad(penalty_term)(theta, problem)
     w = problem.weights.stab
     j = j_sim + w * stab
     grad = (w * g_stab).at[idx].add(jac)
-    keep = jnp.zeros(5, bool).at[idx].set(True).at[_ALPHA].set(True)
+    keep = jnp.zeros(jnp.shape(theta), bool).at[idx].set(True).at[problem.alpha_index].set(True)
     grad = jnp.where(keep & ~bad & jnp.all(jnp.isfinite(grad)), grad, 0.0)
     j = jnp.where(bad, jnp.inf, j)
     return j, grad, dict(track=track, force=force, stab=stab, bad=bad)
@@ -269,7 +310,7 @@ def batched_cost_and_grad(thetas, problem, mode):
 def _batched_cost(thetas, problem):
     def one(theta):
         j_sim, (track, force, bad) = _rollout_terms(theta, problem)
-        stab = _penalty_term(theta, problem)
+        stab = penalty_term(theta, problem)
         j = jnp.where(bad, jnp.inf, j_sim + problem.weights.stab * stab)
         return j, dict(track=track, force=force, stab=stab, bad=bad)
 
@@ -277,14 +318,14 @@ def _batched_cost(thetas, problem):
 
 
 def cost(theta, problem: TuningProblem) -> float:
-    """J at one θ ``(5,)`` (no gradient), as a float."""
+    """J at one θ (no gradient), as a float."""
     return float(_batched_cost(jnp.asarray(theta)[None], problem)[0][0])
 
 
 # ------------------------------------------------------------- optimiser
 
 
-def _optimizer(learning_rate: float, steps: int, horizon: float):
+def _optimizer(learning_rate: float, steps: int, problem: TuningProblem):
     """Adam with a cosine decay to 10 % of the initial rate over the run.
 
     The step in log ω is shrunk by ``frequency_step_scale(horizon)``: a change
@@ -292,7 +333,9 @@ def _optimizer(learning_rate: float, steps: int, horizon: float):
     same δ moves a long rollout's cost much more than a short one's.
     """
     sched = optax.cosine_decay_schedule(learning_rate, max(steps, 1), alpha=0.1)
-    scale = jnp.ones(5).at[_INDEX["frequency"]].set(frequency_step_scale(horizon))
+    frequencies = [_BLOCK * i + _INDEX["frequency"] for i in range(len(problem.schedules))]
+    scale = jnp.ones(problem.alpha_index + 1).at[jnp.asarray(frequencies)].set(
+        frequency_step_scale(problem.horizon))
     return optax.chain(
         optax.adam(sched), optax.stateless(lambda updates, params=None: updates * scale)
     )
@@ -306,30 +349,37 @@ def frequency_step_scale(horizon: float) -> float:
 
 
 def initial_theta(problem: TuningProblem) -> jax.Array:
-    """θ of the paper's schedule, α at its certificate's alpha_best (≈ 500 1/s)."""
+    """θ of the paper's schedules, α at their certificate's alpha_best (≈ 500 1/s)."""
     base = problem.base()
     report = check_stability(base.Md, base.Cd, base.Kd, problem.horizon)
-    return encode(getattr(base, problem.target), report.alpha_best)
+    return encode_schedules([getattr(base, n) for n in problem.schedules], report.alpha_best)
 
 
 def start_points(problem: TuningProblem, starts: int) -> jax.Array:
-    """``(starts, 5)``: start 0 is the paper's schedule; the others spread ω
-    over factors 2, 1/2, 3, 1/3, ... of the paper's and the other tuned
-    parameters over fixed offsets in θ (deterministic)."""
+    """``(starts, 4 k + 1)``: start 0 is the paper's schedules. For one
+    tuned schedule the others spread ω over factors 2, 1/2, 3, 1/3, ... of
+    the paper's, and the other tuned parameters over fixed offsets in θ
+    (deterministic). For two, the starts take turns: start 1 moves K_d as a
+    single-schedule run's start 1 does and leaves C_d at the paper's, start
+    2 moves C_d so, start 3 is K_d's second, and so on. So the joint run
+    starts from every point that each single-schedule run starts from."""
     theta0 = initial_theta(problem)
     out = [theta0]
+    n_blocks = len(problem.schedules)
     for k in range(1, starts):
         t = theta0
-        m = (k + 1) // 2
-        sign = 1.0 if k % 2 else -1.0
+        o = _BLOCK * ((k - 1) % n_blocks)
+        j = (k - 1) // n_blocks + 1  # the single-schedule pattern's index
+        m = (j + 1) // 2
+        sign = 1.0 if j % 2 else -1.0
         if "frequency" in problem.tune:
-            t = t.at[1].add(sign * np.log(1.0 + m))
+            t = t.at[o + 1].add(sign * np.log(1.0 + m))
         if "amplitude" in problem.tune:
-            t = t.at[0].add(0.5 * sign * m)
+            t = t.at[o].add(0.5 * sign * m)
         if "phase" in problem.tune:
-            t = t.at[3].add(np.pi * k / starts)
+            t = t.at[o + 3].add(np.pi * k / starts)
         if "offset" in problem.tune:
-            t = t.at[2].add(-0.2 * sign * m)
+            t = t.at[o + 2].add(-0.2 * sign * m)
         out.append(t)
     return jnp.stack(out)
 
@@ -339,7 +389,8 @@ class TuningResult:
     """The outcome of ``tune_schedule``; reload with ``TuningResult.load(path)``.
 
     ``initial_params``/``params``: the paper's and the tuned schedule
-    (``amplitude``, ``frequency`` [rad/s], ``offset``, ``phase`` [rad]);
+    (``amplitude``, ``frequency`` [rad/s], ``offset``, ``phase`` [rad]); for
+    ``target="Kd+Cd"`` one such dict per schedule, ``{"Kd": {...}, "Cd": {...}}``;
     ``initial_cost``, ``final_cost``: J; ``initial_terms``, ``cost_terms``:
     dict(track [m²], force [N² or m²], stab, J) unweighted terms and J;
     ``alpha`` [1/s]: the tuned α of the penalty; ``iterations``: optimiser
@@ -374,8 +425,16 @@ class TuningResult:
     arm: str = "table1"
 
     def schedule(self) -> Sinusoid:
-        """The tuned schedule as a ``sinusoid``."""
+        """The tuned schedule as a ``sinusoid`` (a result of one target; see ``schedules``)."""
+        if self.target == JOINT:
+            raise ValueError("schedule: this result tunes K_d and C_d together; use schedules()")
         return sinusoid(**self.params)
+
+    def schedules(self) -> dict:
+        """Every tuned schedule as a ``sinusoid``, by name ("Kd", "Cd")."""
+        if self.target == JOINT:
+            return {n: sinusoid(**self.params[n]) for n in TARGETS}
+        return {self.target: sinusoid(**self.params)}
 
     def base(self):
         """The scenario tuned on (``TuningProblem.base``), with its untuned schedules."""
@@ -413,10 +472,10 @@ def _jsonable(v):
     raise TypeError(type(v).__name__)
 
 
-def certificate(problem: TuningProblem, schedule: Sinusoid) -> dict:
-    """``check_stability`` of the tuned schedule with the paper's other two."""
+def certificate(problem: TuningProblem, schedules: dict) -> dict:
+    """``check_stability`` of the tuned ``schedules`` (name -> schedule) with the paper's others."""
     base = problem.base()
-    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, problem.target: schedule}
+    s = {"Md": base.Md, "Cd": base.Cd, "Kd": base.Kd, **schedules}
     r = check_stability(s["Md"], s["Cd"], s["Kd"], problem.horizon)
     return dict(feasible=bool(r.feasible), alpha_min=float(r.alpha_min),
                 alpha_max=float(r.alpha_max), alpha_best=float(r.alpha_best),
@@ -486,7 +545,7 @@ def tune_schedule(problem: TuningProblem = TuningProblem(), *, steps: int = 20, 
     if resume is not None and out is None:
         out = resume
     config = dict(_config(problem, starts, learning_rate, gradient_mode), steps=steps)
-    opt = _optimizer(learning_rate, steps, problem.horizon)
+    opt = _optimizer(learning_rate, steps, problem)
     theta0 = initial_theta(problem)
 
     if resume is not None:
@@ -554,16 +613,24 @@ def _terms_at(terms, j, k) -> dict:
                 stab=float(terms["stab"][k]), J=float(j[k]))
 
 
+def _params(problem: TuningProblem, schedules) -> dict:
+    """``schedule_params`` of each of ``schedules`` (in ``problem.schedules``'
+    order): one dict for one target, one per name for both."""
+    if problem.target != JOINT:
+        return schedule_params(schedules[0])
+    return {n: schedule_params(v) for n, v in zip(problem.schedules, schedules)}
+
+
 def _result(problem, st, theta0, mode, starts, certify: bool) -> TuningResult:
-    schedule, alpha = decode(jnp.asarray(st["best_theta"]))
-    initial = getattr(problem.base(), problem.target)  # exact, not through θ
-    stability = certificate(problem, schedule) if certify else dict(
+    schedules, alpha = decode_schedules(jnp.asarray(st["best_theta"]))
+    initial = [getattr(problem.base(), n) for n in problem.schedules]  # exact, not through θ
+    stability = certificate(problem, dict(zip(problem.schedules, schedules))) if certify else dict(
         feasible=None, alpha_min=None, alpha_max=None, alpha_best=None, margin=None)
     return TuningResult(
         target=problem.target, tune=problem.tune, horizon=problem.horizon,
         weights=dict(dataclasses.asdict(problem.weights), force_metric=problem.force_metric),
-        initial_params=schedule_params(initial), initial_cost=st["initial_cost"],
-        initial_terms=st["initial_terms"], params=schedule_params(schedule),
+        initial_params=_params(problem, initial), initial_cost=st["initial_cost"],
+        initial_terms=st["initial_terms"], params=_params(problem, schedules),
         final_cost=st["best_cost"], cost_terms=st["best_terms"], alpha=float(alpha),
         iterations=st["iteration"], rollouts=st["iteration"] * starts, starts=starts,
         stability=stability, gradient_mode=mode, seconds=float(st["seconds"]),
@@ -622,23 +689,25 @@ class GridResult:
 
 
 def grid_axes(problem: TuningProblem, n: int) -> dict:
-    """The grid's values per tuned parameter, in θ's coordinates.
+    """The grid's values per tuned entry of θ, keyed by ``problem.labels()``,
+    in θ's coordinates.
 
     amplitude: a/b in (0, 1) evenly (n interior points); frequency: ω0 · [1/4, 8]
     log-spaced; offset: b0 · [1/2, 2] log-spaced; phase: [0, 2π) evenly.
     """
     theta0 = np.asarray(initial_theta(problem))
     axes = {}
-    for name in problem.tune:
+    for label, index in zip(problem.labels(), problem.tuned_index):
+        name = label.split(".")[-1]
         if name == "amplitude":
             r = (np.arange(n) + 0.5) / n
-            axes[name] = np.log(r / (1 - r))
+            axes[label] = np.log(r / (1 - r))
         elif name == "frequency":
-            axes[name] = theta0[1] + np.linspace(np.log(0.25), np.log(8.0), n)
+            axes[label] = theta0[index] + np.linspace(np.log(0.25), np.log(8.0), n)
         elif name == "offset":
-            axes[name] = theta0[2] + np.linspace(np.log(0.5), np.log(2.0), n)
+            axes[label] = theta0[index] + np.linspace(np.log(0.5), np.log(2.0), n)
         else:
-            axes[name] = 2 * np.pi * np.arange(n) / n
+            axes[label] = 2 * np.pi * np.arange(n) / n
     return axes
 
 
@@ -654,8 +723,8 @@ def grid_search(problem: TuningProblem, n: int, *, batch: int = 8, progress: boo
     axes = grid_axes(problem, n)
     mesh = np.meshgrid(*axes.values(), indexing="ij")
     pts = np.tile(theta0, (mesh[0].size, 1))
-    for name, m in zip(axes, mesh):
-        pts[:, _INDEX[name]] = m.reshape(-1)
+    for index, m in zip(problem.tuned_index, mesh):
+        pts[:, index] = m.reshape(-1)
     alphas = np.log(np.logspace(0, 5, 25))
     t0 = time.perf_counter()
     best_j, best_k = math.inf, 0
@@ -670,15 +739,15 @@ def grid_search(problem: TuningProblem, n: int, *, batch: int = 8, progress: boo
         # The grid's cost comes without its terms: show none rather than NaN.
         bar.update(min(s + batch, len(pts)), float(j[k]), None, best_j)
     bar.close()
-    schedule, _ = decode(jnp.asarray(pts[best_k]))
-    return GridResult(schedule_params(schedule), best_j, len(pts), time.perf_counter() - t0)
+    schedules, _ = decode_schedules(jnp.asarray(pts[best_k]))
+    return GridResult(_params(problem, schedules), best_j, len(pts), time.perf_counter() - t0)
 
 
 @functools.partial(jax.jit, static_argnums=2)
 def _grid_cost(thetas, log_alphas, problem):
     def one(theta):
         j_sim, (_, _, bad) = _rollout_terms(theta, problem)
-        stab = jnp.min(jax.vmap(lambda la: _penalty_term(theta.at[_ALPHA].set(la), problem))(
+        stab = jnp.min(jax.vmap(lambda la: penalty_term(theta.at[problem.alpha_index].set(la), problem))(
             log_alphas))
         return jnp.where(bad, jnp.inf, j_sim + problem.weights.stab * stab)
 

@@ -118,10 +118,14 @@ _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
 def parameter_lines(result) -> list:
     """The before/after box: each schedule parameter and α with its unit, and J."""
 
-    unit = _SCHEDULE_UNITS[result.target]
-    units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
-    lines = [f"{k} [{units[k]}]: paper {result.initial_params[k]:.4g} -> tuned {result.params[k]:.4g}"
-             for k in PARAMETERS]
+    lines = []
+    for name in result.schedules():
+        unit = _SCHEDULE_UNITS[name]
+        units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
+        before, after = ((p[name] if name in p else p) for p in (result.initial_params, result.params))
+        prefix = f"{name} " if len(result.schedules()) > 1 else ""
+        lines += [f"{prefix}{k} [{units[k]}]: paper {before[k]:.4g} -> tuned {after[k]:.4g}"
+                  for k in PARAMETERS]
     return lines + [f"J [-]: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
                     f"certified: {result.stability['feasible']} (alpha in "
                     f"[{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}] 1/s)"]
@@ -143,7 +147,9 @@ def plot_before_after(result):
     import matplotlib.pyplot as plt
 
     base = result.base()
-    runs = {"paper": base, "tuned": base.replace(**{result.target: result.schedule()})}
+    runs = {"paper": base, "tuned": base.replace(**result.schedules())}
+    names = list(result.schedules())
+    right = ax_twin = None
     n, offset = _surface_frame(base.wall, base.arm.task_dim)
     fig, ax = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
     for label, s in runs.items():
@@ -158,7 +164,11 @@ def plot_before_after(result):
         ax[0, 1].plot(t, np.where(free, e_n, np.nan) * 1e3, label=label)
         ax[0, 2].plot(t, np.where(free, e_t, np.nan) * 1e3, label=label)
         ax[1, 0].plot(t, f @ n, label=label)
-        ax[1, 1].plot(t, np.asarray(jax.vmap(getattr(s, result.target))(tr.t)), label=label)
+        ax[1, 1].plot(t, np.asarray(jax.vmap(getattr(s, names[0]))(tr.t)), label=f"{names[0]} {label}")
+        if len(names) > 1:  # C_d on its own axis: another unit
+            ax_twin = ax[1, 1].twinx() if ax_twin is None else ax_twin
+            right = ax_twin.plot(t, np.asarray(jax.vmap(getattr(s, names[1]))(tr.t)), "--",
+                                 label=f"{names[1]} {label}")
     ax[0, 0].plot(t, np.asarray(tr.xd) @ n, "k--", lw=0.8, label="$n\\cdot x_d$")
     ax[0, 0].axhline(offset, color="tab:red", lw=1.5, label="surface")
     ax[0, 0].set(ylim=(offset - 0.03, offset + 0.01), xlabel="t [s]", ylabel="$n\\cdot x$ [m]",
@@ -167,8 +177,11 @@ def plot_before_after(result):
     across = "$e_2$" if base.arm.task_dim == 2 else "$|e_t|$"
     ax[0, 2].set(xlabel="t [s]", ylabel=f"{across} [mm]", title=f"(c) {across} across the normal, noncontact")
     ax[1, 0].set(xlabel="t [s]", ylabel="$f\\cdot n$ [N]", title="(d) normal contact force")
-    unit = _SCHEDULE_UNITS[result.target]
-    ax[1, 1].set(xlabel="t [s]", ylabel=f"{result.target} [{unit}]", title=f"(e) {result.target}(t)")
+    ax[1, 1].set(xlabel="t [s]", ylabel=f"{names[0]} [{_SCHEDULE_UNITS[names[0]]}]",
+                 title="(e) " + " and ".join(f"{n}(t)" for n in names))
+    if right is not None:
+        ax_twin.set(ylabel=f"{names[1]} [{_SCHEDULE_UNITS[names[1]]}] (dashed)")
+        ax_twin.legend(fontsize=8, loc="lower right")
     a = ax[1, 2]
     a.axis("off")
     a.text(0.0, 0.9, "\n".join(parameter_lines(result)), va="top", family="monospace", fontsize=9)

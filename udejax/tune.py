@@ -1,5 +1,5 @@
-"""Gradient-based tuning of one sinusoidal impedance schedule (optax, several
-starts), a grid search over the same problem, and the problem, weights and
+"""Gradient-based tuning of sinusoidal impedance schedules, K_d, C_d or both
+(optax, several starts), a grid search over the same problem, and the problem, weights and
 results they take and give.
 
 The names here are re-exported from private modules; this module holds no logic.
@@ -10,6 +10,7 @@ from ._tuning import (
     DEFAULT_TUNE as DEFAULT_TUNE,
     FORCE_METRICS as FORCE_METRICS,
     GRADIENT_MODES as GRADIENT_MODES,
+    JOINT as JOINT,
     PARAMETERS as PARAMETERS,
     GridResult as GridResult,
     TuningProblem as TuningProblem,
@@ -31,6 +32,7 @@ __all__ = [
     "DEFAULT_TUNE",
     "FORCE_METRICS",
     "GRADIENT_MODES",
+    "JOINT",
     "PARAMETERS",
     "measure_gradient_modes",
 ]
