@@ -110,6 +110,13 @@ def test_before_after_box_gives_every_number_a_unit():
     assert lines[:4] == ["amplitude [N s/m]: paper 10 -> tuned 10", "frequency [rad/s]: paper 1.571 -> tuned 1.571",
                          "offset [N s/m]: paper 20 -> tuned 20", "phase [rad]: paper 0 -> tuned 0"]
     assert lines[4].startswith("J [-]") and lines[5].endswith("1/s)")
+    # Both schedules tuned: each line names its schedule, in its own unit.
+    both = dict(Kd=params, Cd=params)
+    joint = SimpleNamespace(**dict(vars(result), target="Kd+Cd", initial_params=both, params=both))
+    lines = parameter_lines(joint)
+    assert lines[0] == "Kd amplitude [N/m]: paper 10 -> tuned 10"
+    assert lines[4] == "Cd amplitude [N s/m]: paper 10 -> tuned 10"
+    assert len(lines) == 10 and lines[8].startswith("J [-]")
 
 
 def test_filter_map_marks_give_the_time_constant_in_seconds():

@@ -9,8 +9,12 @@ its own, so that the test workers run it beside test_tuning.py.
 
 import json
 import os
+import signal
+import subprocess
 import sys
+import time
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -18,7 +22,8 @@ import pytest
 import udejax as u
 from udejax import _testing as H
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), os.pardir, "tuning"))
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), os.pardir))
+sys.path.insert(0, os.path.join(ROOT, "tuning"))
 import _cli  # noqa: E402  (the scripts' shared command line)
 
 PROBLEM = u.tune.TuningProblem(target="Kd+Cd", horizon=1.8)
@@ -112,3 +117,38 @@ def test_the_impedance_script_takes_every_flag_of_the_others(monkeypatch):
     assert seen["tune"] == ("amplitude", "frequency", "phase") and seen["out"].endswith("tune_impedance")
     assert _cli._flat({"Kd": {"amplitude": 1.0}, "Cd": {"amplitude": 2.0}}) == \
         {"Kd.amplitude": 1.0, "Cd.amplitude": 2.0}
+
+
+@pytest.mark.slow
+def test_a_joint_run_killed_mid_run_resumes_to_the_same_result(tmp_path):
+    """The script, SIGKILLed once its state holds an iteration, then resumed:
+    the same result as a run straight through (the state is written
+    atomically, so a kill loses at most the iteration under way)."""
+    out = tmp_path / "killed"
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [ROOT, os.environ.get("PYTHONPATH")])))
+    cache = jax.config.jax_compilation_cache_dir
+    if cache:  # the subprocess reads the suite's compiled programs
+        env["JAX_COMPILATION_CACHE_DIR"] = str(cache)
+    proc = subprocess.Popen(
+        [sys.executable, os.path.join(ROOT, "tuning", "optimize_impedance.py"), "--out", str(out), "--steps", "8",
+         "--starts", str(STARTS), "--horizon", str(PROBLEM.horizon), "--no-progress"],
+        cwd=str(tmp_path), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    done, deadline = 0, time.monotonic() + 600
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if (out / "state.npz").exists():
+                with np.load(out / "state.npz") as z:
+                    done = json.loads(str(z["meta"]))["iteration"]
+                if done >= 1:
+                    break
+            time.sleep(0.05)
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert 1 <= done < 8, done  # killed mid-run, after an iteration was saved
+    resumed = u.tune.tune_schedule(PROBLEM, steps=8, starts=STARTS, resume=str(out), progress=False)
+    straight = u.tune.tune_schedule(PROBLEM, steps=8, starts=STARTS, progress=False)
+    assert resumed.iterations == 8 and resumed.final_cost == pytest.approx(straight.final_cost, rel=1e-12)
+    for name in ("Kd", "Cd"):
+        for k, v in straight.params[name].items():
+            assert resumed.params[name][k] == pytest.approx(v, rel=1e-12, abs=1e-15)

@@ -118,12 +118,13 @@ _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
 def parameter_lines(result) -> list:
     """The before/after box: each schedule parameter and α with its unit, and J."""
 
+    joint = result.target not in _SCHEDULE_UNITS  # "Kd+Cd": a dict of parameters per schedule
     lines = []
-    for name in result.schedules():
+    for name in (tuple(_SCHEDULE_UNITS) if joint else (result.target,)):
         unit = _SCHEDULE_UNITS[name]
         units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
-        before, after = ((p[name] if name in p else p) for p in (result.initial_params, result.params))
-        prefix = f"{name} " if len(result.schedules()) > 1 else ""
+        before, after = ((p[name] if joint else p) for p in (result.initial_params, result.params))
+        prefix = f"{name} " if joint else ""
         lines += [f"{prefix}{k} [{units[k]}]: paper {before[k]:.4g} -> tuned {after[k]:.4g}"
                   for k in PARAMETERS]
     return lines + [f"J [-]: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
