@@ -15,8 +15,9 @@ scalar and per-axis schedules and as one 2n-state system for full matrices.
       D(t) − α M ≻ 0    and    K̇(t) + α Ḋ(t) − 2α K(t) ≺ 0
 
   (D is C_d here). They follow from V = ½ (ė + αe)ᵀ M (ė + αe)
-  + ½ eᵀ (K + αD − α²M) e, whose derivative along the system is
-  −(ė+αe)ᵀ(D − αM)(ė+αe) + ½ eᵀ(K̇ + αḊ − 2αK)e. For constant M_d they
+  + ½ eᵀ (K + αD − α²M) e, positive definite when K ≻ 0 and D − αM ≻ 0,
+  whose derivative along the system is
+  −ėᵀ(D − αM)ė + ½ eᵀ(K̇ + αḊ − 2αK)e. For constant M_d they
   are Theorem 1's P1 and P2 with Ṁ_d = M̈_d = 0, and Theorem 1's β is
   then implied (β = K_d + α(C_d − αM_d) ≻ 0): Theorem 1 extends them to a
   time-varying M_d. ``check_kronander_billard`` refuses a varying M_d.
