@@ -100,11 +100,7 @@ def payload_sweep(payloads, t_final=1.5, progress=_silent):
 
 def monte_carlo(n, seed=0, t_final=3.0, progress=_silent):
     """Samples and per-controller metrics of ``n`` random plants and walls."""
-    rng = np.random.default_rng(seed)
-    draws = dict(
-        m1_scale=rng.uniform(0.8, 1.2, n), m2_scale=rng.uniform(0.8, 1.2, n),
-        payload=rng.uniform(0.0, 1.0, n), stiffness=10 ** rng.uniform(np.log10(300), np.log10(3000), n),
-    )
+    draws = u.plant.draw_plants(n, seed)  # the draw robust tuning trains and tests on
     base = u.paper_scenario(t_final=t_final)
     rows = [dict((k, float(v[i])) for k, v in draws.items()) for i in range(n)]
     for c in CONTROLLERS:

@@ -1,8 +1,9 @@
 """The arm and the wall: the ``Plant`` interface a rollout's arm implements,
 Table I's 2-link planar arm (kinematics, joint-space dynamics (1), Cartesian
 dynamics (2), energies) and the compliant, push-only Kelvin–Voigt wall with
-its contact force. ``mjcf_arm`` builds an arm from an MJCF model, through
-MuJoCo MJX (the optional extra ``udejax[mjx]``).
+its contact force; random plants around Table I (``draw_plants``).
+``mjcf_arm`` builds an arm from an MJCF model, through MuJoCo MJX (the
+optional extra ``udejax[mjx]``).
 
 The names here are re-exported from private modules; this module holds no logic.
 """
@@ -27,6 +28,7 @@ from ._plant import (
     reach as reach,
     table1_arm as table1_arm,
 )
+from ._uncertainty import PLANT_RANGES as PLANT_RANGES, draw_plants as draw_plants, plant_batch as plant_batch
 from ._wall import (
     HalfSpace as HalfSpace,
     Wall as Wall,
@@ -37,6 +39,9 @@ from ._wall import (
 )
 
 __all__ = [
+    "draw_plants",
+    "plant_batch",
+    "PLANT_RANGES",
     "Plant",
     "Arm",
     "table1_arm",
