@@ -59,8 +59,8 @@ OLD_NAMESPACE = {
     "_stability": "StabilityReport WorstPoint alpha_interval check_stability stability_penalty "
                   "stability_times",
     "_sweep": "simulate_batch stack_scenarios unstack BATCH_AXIS default_mesh run_batch share_scenarios",
-    "_tuning": "DEFAULT_TUNE FORCE_METRICS GRADIENT_MODES PARAMETERS GridResult TuningResult TuningProblem "
-               "TuningWeights grid_search tune_schedule measure_gradient_modes",
+    "_tuning": "GridResult TuningResult grid_search tune_schedule measure_gradient_modes",
+    "_tuning_problem": "DEFAULT_TUNE FORCE_METRICS GRADIENT_MODES PARAMETERS TuningProblem TuningWeights",
     "_wall": "Wall contact_force normal_force paper_wall",
 }
 
@@ -70,11 +70,15 @@ OLD_NAMESPACE = {
 ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_models", "NAMES": "_models",
          "HalfSpace": "_wall", "half_space": "_wall", "Posture": "_controller", "posture": "_controller",
          "null_space_torque": "_controller", "PlaneCircle": "_reference", "circle_in_plane": "_reference",
-         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning",
+         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning_problem",
          "check_floquet": "_certificates", "check_kronander_billard": "_certificates",
          "FloquetReport": "_certificates", "KronanderBillardReport": "_certificates",
          "common_period": "_certificates", "monodromy": "_certificates",
-         "CertificateMap": "_certificates", "certificate_map": "_certificates", "JOINT": "_tuning"}
+         "CertificateMap": "_certificates", "certificate_map": "_certificates", "JOINT": "_tuning_problem",
+         "CERTIFICATES": "_tuning_problem", "spline_knots": "_tuning_problem",
+         "contact_damping": "_tuning_cost", "evaluate_held_out": "_tuning_cost", "held_out_seed": "_tuning_cost",
+         "horizon_log_multiplier": "_tuning_cost", "risk_weights": "_tuning_cost", "rollout_cost": "_tuning_cost",
+         "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty"}
 
 
 def _old_names() -> dict:

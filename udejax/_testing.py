@@ -48,14 +48,28 @@ from ._simulate import compiled_rollout as compiled_rollout
 from ._sweep import check_members as check_members, share_with_kinds as share_with_kinds
 from ._tuning import (
     Progress as Progress,
+    frequency_step_scale as frequency_step_scale,
+    grid_axes as grid_axes,
+    initial_theta as initial_theta,
+    start_points as start_points,
+    theta_of as theta_of,
+)
+from ._tuning_cost import (
     batched_cost_and_grad as batched_cost_and_grad,
+    certificate as certificate,
     cost as cost,
+    penalty_term as penalty_term,
+)
+from ._tuning_problem import (
     decode as decode,
     decode_schedules as decode_schedules,
+    decode_theta as decode_theta,
     encode as encode,
-    frequency_step_scale as frequency_step_scale,
-    initial_theta as initial_theta,
-    penalty_term as penalty_term,
+    encode_schedules as encode_schedules,
+    encode_theta as encode_theta,
+    scenario_of as scenario_of,
+    schedule_of as schedule_of,
+    schedule_params as schedule_params,
 )
 
 compiled_reference_rollout = jax.jit(reference_rollout)

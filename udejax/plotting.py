@@ -8,7 +8,7 @@ import numpy as np
 from ._filter_maps import AXES
 from ._metrics import in_contact
 from ._simulate import simulate
-from ._tuning import PARAMETERS
+from ._tuning_problem import PARAMETERS
 from ._wall import HalfSpace
 
 
@@ -125,8 +125,14 @@ def parameter_lines(result) -> list:
         units = dict(amplitude=unit, frequency="rad/s", offset=unit, phase="rad")
         before, after = ((p[name] if joint else p) for p in (result.initial_params, result.params))
         prefix = f"{name} " if joint else ""
+        if "values" in after:  # a spline: its knots' range, not one number per parameter
+            v = np.asarray(after["values"])
+            lines.append(f"{name} [{unit}]: spline, {v.size} knots in [{v.min():.4g}, {v.max():.4g}]")
+            continue
         lines += [f"{prefix}{k} [{units[k]}]: paper {before[k]:.4g} -> tuned {after[k]:.4g}"
                   for k in PARAMETERS]
+    if getattr(result, "filter_T", None) is not None:
+        lines.append(f"filter T [s]: paper {result.initial_filter_T:.4g} -> tuned {result.filter_T:.4g}")
     return lines + [f"J [-]: {result.initial_cost:.4g} -> {result.final_cost:.4g}",
                     f"certified: {result.stability['feasible']} (alpha in "
                     f"[{result.stability['alpha_min']:.3g}, {result.stability['alpha_max']:.3g}] 1/s)"]
@@ -148,7 +154,7 @@ def plot_before_after(result):
     import matplotlib.pyplot as plt
 
     base = result.base()
-    runs = {"paper": base, "tuned": base.replace(**result.schedules())}
+    runs = {"paper": base, "tuned": base.replace(**result.replacements())}
     names = list(result.schedules())
     right = ax_twin = None
     n, offset = _surface_frame(base.wall, base.arm.task_dim)
