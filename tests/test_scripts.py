@@ -33,6 +33,7 @@ SCRIPTS = {
     "examples/arm_3d.py": ("figures", FIGURES, "out"),
     "examples/certificate_map.py": ("figures", FIGURES, "out"),
     "examples/reproduce_section_iv.py": ("out", None, "out"),
+    "tuning/compare.py": ("out", None, "out"),
     "benchmarks/run.py": ("json", RESULTS / "run.json", None),
     "benchmarks/first_call.py": ("json", RESULTS / "first_call.json", None),
     "benchmarks/reproduce_section_iv.py": ("json", RESULTS / "reproduce_section_iv.json", None),
@@ -56,7 +57,7 @@ def _under(path, folder) -> bool:
 
 
 def _parser(module, relpath):
-    return module.build_parser("Kd") if relpath.startswith("tuning/") else module.build_parser()
+    return module.build_parser("Kd") if relpath == "tuning/_cli.py" else module.build_parser()
 
 
 def _has_flag(parser, flag) -> bool:
