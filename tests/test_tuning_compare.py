@@ -75,7 +75,9 @@ def test_a_tuned_row_and_the_missing_ones_are_in_the_table(compared):
     # in general: the Floquet column then says over what it was taken.
     assert kd["certificates"]["floquet_over"] in ("period", "horizon")
     md = (tmp / "out" / "table.md").read_text()
-    assert md.count("\n| ") == 1 + 1 + 1 + 6  # separator, two evaluated rows, six not run
+    lines = md.strip().split("\n")
+    assert len(lines) == 2 + 2 + 6  # header and separator, two evaluated rows, six not run
+    assert lines[2].startswith(f"| {cmp.PAPER} | 1.944 |") and lines[3].startswith("| K_d alone | ")
     for label, _, command in cmp.ROWS[1:]:
         assert f"| {label} | not run: `{command}`" in md
     saved = json.loads((tmp / "out" / "summary.json").read_text())
