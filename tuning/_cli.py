@@ -299,7 +299,8 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
     drop = 100 * (1 - result.final_cost / result.initial_cost)
     start_label = "paper's schedule" if schedule == "sinusoid" else "paper's, sampled at the knots"
     print(f"{target} on {arm}: J {result.initial_cost:.5g} ({start_label}) -> {result.final_cost:.5g} "
-          f"({drop:.1f} % lower) in {result.iterations} iterations, {result.rollouts} rollouts, "
+          f"({abs(drop):.1f} % {'lower' if drop >= 0 else 'higher'}) in {result.iterations} iterations, "
+          f"{result.rollouts} rollouts, "
           f"{result.seconds:.0f} s [{result.gradient_mode} mode]")
     print("  tuned: " + ", ".join(_shown(k, v) for k, v in _flat(result.params).items()
                                   if not k.endswith("times")) + f", alpha = {result.alpha:.4g} 1/s")
