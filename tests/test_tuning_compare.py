@@ -7,6 +7,7 @@ period of (29)-(31), Theorem 1's verdict, the held-out costs of
 command that makes them.
 """
 
+import dataclasses
 import importlib.util
 import json
 import math
@@ -15,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from udejax.tune import TuningProblem, evaluate_held_out, rollout_cost, tune_schedule
+from udejax.tune import TuningProblem, TuningResult, evaluate_held_out, rollout_cost, tune_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,6 +84,14 @@ def test_a_tuned_row_and_the_missing_ones_are_in_the_table(compared):
     saved = json.loads((tmp / "out" / "summary.json").read_text())
     assert saved["held_out_plants"] == 2 and [r["label"] for r in saved["rows"]] == labels
     assert (tmp / "out" / "compare.png").stat().st_size > 10_000
+
+
+@pytest.mark.slow
+def test_a_run_on_another_arm_is_refused(compared):
+    cmp, _, tmp = compared
+    kd = dataclasses.replace(TuningResult.load(str(tmp / "kd" / "result.json")), arm="panda")
+    with pytest.raises(ValueError, match="^K_d alone: a run on arm 'panda'"):
+        cmp.evaluate([(cmp.PAPER, None, None, None), ("K_d alone", kd, str(tmp / "kd"), "")], 2)
 
 
 def test_the_command_line_refuses_an_unknown_row(monkeypatch, capsys):

@@ -95,9 +95,8 @@ def load_rows(runs: dict) -> list:
     """``[(label, result or None, folder, command)]`` with the paper's first (result None)."""
     rows = [(PAPER, None, None, None)]
     for label, folder, command in ROWS:
-        folder = runs.get(label, folder)
-        path = os.path.join(ROOT, folder, "result.json") if not os.path.isabs(folder) else \
-            os.path.join(folder, "result.json")
+        folder = os.path.join(ROOT, runs.get(label, folder))  # an absolute folder stays as it is
+        path = os.path.join(folder, "result.json")
         rows.append((label, TuningResult.load(path) if os.path.exists(path) else None, folder, command))
     return rows
 
@@ -106,9 +105,13 @@ def evaluate(rows, held_out: int, progress=print) -> list:
     """One dict per row that has a result: its numbers for the table."""
     problem = TuningProblem(target="Kd+Cd")  # the default weights and horizon; the cost is the same for every target
     found = [(label, r) for label, r, _, _ in rows if label == PAPER or r is not None]
+    for label, r in found:
+        if r is not None and r.arm != "table1":  # every row is scored on the paper's scenario
+            raise ValueError(f"{label}: a run on arm {r.arm!r}; the comparison is of the paper's scenario")
     repl = {label: ({} if r is None else r.replacements()) for label, r in found}
     progress(f"held out: {len(found)} schedules on {held_out} fresh plants")
     held = evaluate_held_out(problem, repl, held_out)
+    folders = {label: folder for label, _, folder, _ in rows}
     out = []
     for label, r in found:
         s = problem.base().replace(**repl[label])
@@ -123,18 +126,11 @@ def evaluate(rows, held_out: int, progress=print) -> list:
             row.update(seconds=r.seconds, final_cost=r.final_cost, params=r.params, target=r.target,
                        plants=r.plants, schedule_form=r.schedule_form)
             if r.plants:  # its nominal run came first
-                nominal = os.path.join(os.path.dirname(_path_of(rows, label)), "nominal", "result.json")
+                nominal = os.path.join(folders[label], "nominal", "result.json")
                 if os.path.exists(nominal):
                     row["nominal_run_seconds"] = TuningResult.load(nominal).seconds
         out.append(row)
     return out
-
-
-def _path_of(rows, label):
-    for lab, _, folder, _ in rows:
-        if lab == label:
-            return os.path.join(folder if os.path.isabs(folder) else os.path.join(ROOT, folder), "result.json")
-    raise KeyError(label)
 
 
 def _verdict(c) -> str:
