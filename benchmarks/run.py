@@ -12,10 +12,14 @@ warm-up; compile time is reported apart):
   batch path they all reach), on one device; ``run_batch`` over every local
   device too (one per CPU core: this script sets
   ``--xla_force_host_platform_device_count`` unless XLA_FLAGS is given);
-  and the NumPy baseline (``baselines.rk4_batch``, vectorised over the batch)
-  at the same batch sizes;
+  the NumPy baseline (``baselines.rk4_batch``, vectorised over the batch)
+  at the same batch sizes; and the native C baseline
+  (``native_baseline.rk4_batch``: the same algorithm in plain C, one thread,
+  vectorised over members), the limit every path's rate is divided by;
 - **one rollout** of the paper's 16 s: ``simulate`` with checks and
-  without, float64 and float32, and ``solve_ivp``;
+  without, float64 and float32, and ``solve_ivp``; beside them, in float64,
+  ``run_batch`` of 12 members and the native baseline for 1 and for 12
+  members over the same horizon;
 - **throughput** of ``run_batch`` at B = 16 to 4096, on one device and on
   all, in env-steps per second (one RK4 step, dt = 1e-4 s, of one rollout),
   the paper scenario swept over its stiffness offset;
@@ -29,7 +33,10 @@ warm-up; compile time is reported apart):
 - float32 against float64: speed, and the error on the trajectory.
 
 Before timing, the baselines and the fast path are checked against udejax's
-reference path on a horizon with wall contact. Prints tables and writes
+reference path on a horizon with wall contact, and the native baseline
+against the reference and fast paths before the first contact (to 1e-12 m:
+it does not locate contact switches, so it differs after). The ratios to the
+native baseline depend on the CPU and the compiler, which the report names. Prints tables and writes
 ``out/benchmarks/run.json`` (``--refresh-committed``: the committed
 ``benchmarks/results/run.json`` that docs/performance.md quotes). The default takes
 about 10 minutes on a 2-core CPU (559 s and 641 s in the last two runs), ``--quick`` about 3; ``--full`` adds
@@ -64,11 +71,20 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 import baselines  # noqa: E402
+import native_baseline  # noqa: E402
 import readme_example  # noqa: E402
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
 COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what docs/performance.md quotes
 OFFSET_SPAN = 5.0  # members' stiffness offsets dK span [0, OFFSET_SPAN] N/m
+# The native baseline does not locate contact switches inside a step, so it
+# matches udejax only before the first contact (t ≈ 1.59 s): it is compared
+# on the samples before BEFORE_CONTACT_S [s], to NATIVE_TOL [m].
+BEFORE_CONTACT_S = 1.5
+NATIVE_TOL = 1e-12
+# Members of the small batch timed beside one rollout (time_single).
+SMALL_BATCH = 12
+NATIVE = "native C"  # the native baseline's name in the tables and the JSON
 
 # Horizons [s], so that one timed run takes about 0.3-3 s.
 MODES = {
@@ -144,16 +160,26 @@ def _interleaved(fns, repeats):
     return {name: (statistics.median(times[name]), times[name], first[name]) for name in fns}
 
 
+def _over_native(row, native_row):
+    """``row`` with ``over_native``: its rate over the native baseline's
+    (below 1: slower than the C limit), and the native row's batch size."""
+    return dict(row, over_native=row["steps_per_s"] / native_row["steps_per_s"],
+                native_batch=native_row["batch"])
+
+
 def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
     """Every way to roll out ``batch`` members, as a user writes it, and the
-    NumPy baseline, timed in the same rounds: ``(rows, numpy_row)``.
+    baselines, timed in the same rounds: ``(rows, numpy_row)``.
 
     ``jax.vmap(simulate)`` under jit, ``simulate_batch`` with and without its
     checks, and ``run_batch`` (the batch path they reach), each on one
     device and returning the whole Trajectory, so that each does the same
-    work; ``run_batch`` over ``mesh_all``; and ``baselines.rk4_batch`` over
-    the shorter ``numpy_horizon`` (its rate per env-step does not depend on
-    the horizon, and a long one would take minutes).
+    work; ``run_batch`` over ``mesh_all``; the native C baseline over the
+    same horizon, recording the same trajectory (its row is the last of
+    ``rows``, and every row, ``numpy_row`` included, carries its rate over
+    the native one as ``over_native``); and ``baselines.rk4_batch`` over the
+    shorter ``numpy_horizon`` (its rate per env-step does not depend on the
+    horizon, and a long one would take minutes).
     """
     jax.clear_caches()
     one = _one_device_mesh()
@@ -175,23 +201,46 @@ def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
     if mesh_all.size > 1:
         paths[("run_batch", mesh_all.size, None)] = lambda: u.batch.run_batch(batch_s, batched, mesh_all)
     fns = {key: (lambda fn=fn: jax.block_until_ready(fn())) for key, fn in paths.items()}
+    fns[NATIVE] = lambda: native_baseline.rk4_batch(_offsets(batch), horizon)
     fns["numpy"] = lambda: baselines.rk4_batch(_offsets(batch), numpy_horizon)
     timed = _interleaved(fns, repeats)
     median, times, _ = timed["numpy"]
-    return ([_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
-                     **({} if checks is None else dict(checks=checks)))
-             for impl, devices, checks in paths],
-            _record("numpy", batch, numpy_horizon, median, times, median))
+    native = _record(NATIVE, batch, horizon, *timed[NATIVE])
+    rows = [_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
+                    **({} if checks is None else dict(checks=checks)))
+            for impl, devices, checks in paths]
+    return ([_over_native(r, native) for r in rows + [native]],
+            _over_native(_record("numpy", batch, numpy_horizon, median, times, median), native))
 
 
 def time_single(horizon, dtype, repeats):
-    """One rollout as a user calls it: ``udejax.simulate``, checks on and off."""
+    """One rollout as a user calls it: ``udejax.simulate``, checks on and off.
+
+    In float64, timed in the same rounds: ``run_batch`` of SMALL_BATCH members
+    (``_members``) on one device, and the native C baseline for one member
+    and for SMALL_BATCH, all over ``horizon`` [s]. ``simulate``'s rows carry
+    their rate over the one-member native run, ``run_batch``'s over the
+    SMALL_BATCH one (``over_native``).
+    """
     jax.clear_caches()
     s = u.paper_scenario(t_final=horizon).astype(dtype)
-    timed = _interleaved({check: (lambda c=check: u.simulate(s, check=c).x.block_until_ready())
-                          for check in (True, False)}, repeats)
-    return [_record("simulate", 1, horizon, *timed[check], dtype=jnp.dtype(dtype).name,
+    fns = {check: (lambda c=check: u.simulate(s, check=c).x.block_until_ready()) for check in (True, False)}
+    with_baselines = jnp.dtype(dtype) == jnp.float64
+    if with_baselines:
+        batch_s, batched = u.batch.share_scenarios(_members(SMALL_BATCH, horizon))
+        one = _one_device_mesh()
+        fns["run_batch"] = lambda: jax.block_until_ready(u.batch.run_batch(batch_s, batched, one))
+        for b in (1, SMALL_BATCH):
+            fns[(NATIVE, b)] = lambda b=b: native_baseline.rk4_batch(_offsets(b), horizon)
+    timed = _interleaved(fns, repeats)
+    rows = [_record("simulate", 1, horizon, *timed[check], dtype=jnp.dtype(dtype).name,
                     checks=check) for check in (True, False)]
+    if not with_baselines:
+        return rows
+    native = {b: _record(NATIVE, b, horizon, *timed[(NATIVE, b)]) for b in (1, SMALL_BATCH)}
+    small = _record("run_batch", SMALL_BATCH, horizon, *timed["run_batch"])
+    return ([_over_native(r, native[1]) for r in rows] + [_over_native(small, native[SMALL_BATCH])]
+            + list(native.values()))
 
 
 def time_batch(batch, horizon, dtype, repeats, mesh):
@@ -215,13 +264,46 @@ def time_solve_ivp(horizon, repeats, method="RK45"):
 # --------------------------------------------------------------- agreement
 
 
+def check_native(t, records, ref_x, fast):
+    """The native baseline against udejax before the first contact.
+
+    ``t: (N,)`` [s] and ``records: (B, N, 20)`` from ``native_baseline.rk4_batch``;
+    ``ref_x: (B, N, 2)`` [m] the reference path's end-effector; ``fast`` the
+    fast batch path's Trajectory of the same members. On the samples with
+    t < BEFORE_CONTACT_S (where no member has touched the wall), returns the
+    max |Δx| [m] from the reference path and, per recorded quantity, the max
+    difference from the fast path (in its unit); raises if x differs from
+    either by more than NATIVE_TOL.
+    """
+    before = t < BEFORE_CONTACT_S
+    if np.any(ref_x[:, before, 0] > baselines.WALL_X):
+        raise AssertionError(f"a member touches the wall before {BEFORE_CONTACT_S} s")
+    out = dict(horizon_s=float(t[before][-1]), batch=int(records.shape[0]),
+               x_from_reference_m=float(np.abs(native_baseline.field(records, "x")[:, before]
+                                               - ref_x[:, before]).max()))
+    fields = {}
+    for name in native_baseline.FIELDS:
+        theirs = np.asarray(getattr(fast, name))
+        if name == "z":  # (B, N, 2, n) with n = 1 for the first-order filter
+            theirs = theirs[..., 0]
+        fields[name] = float(np.abs(native_baseline.field(records, name)[:, before] - theirs[:, before]).max())
+    out["from_fast_path"] = fields
+    worst = max(out["x_from_reference_m"], fields["x"])
+    if not worst <= NATIVE_TOL:
+        raise AssertionError(f"native baseline: max |Δx| {worst:.3e} m before contact, over {NATIVE_TOL:g} m")
+    return out
+
+
 def check_agreement(horizon, batch):
-    """Max end-effector differences [m] from udejax's reference path (float64)."""
+    """Max end-effector differences [m] from udejax's reference path (float64),
+    and the native baseline's before contact (``check_native``, as ``native``)."""
     members = _members(batch, horizon)
     ref = np.stack([np.asarray(H.compiled_reference_rollout(s).x) for s in members])
-    fast = np.asarray(u.simulate_batch(members, check=False, mesh=_one_device_mesh()).x)
+    fast_traj = u.simulate_batch(members, check=False, mesh=_one_device_mesh())
+    fast = np.asarray(fast_traj.x)
     single = np.asarray(u.simulate(members[0], check=False).x)
     t, x_np, _ = baselines.rk4_batch(_offsets(batch), horizon)
+    t_native, native = native_baseline.rk4_batch(_offsets(batch), horizon)
     x_ivp, _ = baselines.solve_ivp_single(0.0, t)
     x32 = np.asarray(u.simulate(members[0].astype(jnp.float32), check=False).x, dtype=float)
     return dict(
@@ -229,8 +311,12 @@ def check_agreement(horizon, batch):
         fast_batch_max_abs_m=float(np.abs(fast - ref).max()),
         fast_single_max_abs_m=float(np.abs(single - ref[0]).max()),
         numpy_rk4_max_abs_m=float(np.abs(x_np - ref).max()),
+        # Over the whole horizon, contact included: it differs where udejax
+        # locates the switches (and agrees with NumPy's RK4 to rounding).
+        native_rk4_max_abs_m=float(np.abs(native_baseline.field(native, "x") - ref).max()),
         solve_ivp_max_abs_m=float(np.abs(x_ivp - ref[0]).max()),
         float32_max_abs_m=float(np.abs(x32 - ref[0]).max()),
+        native=check_native(t_native, native, ref, fast_traj),
     )
 
 
@@ -366,6 +452,9 @@ def _ratios(results, paths):
             simulate_batch_unchecked_over_run_batch=rate[("simulate_batch", 1, False)] / batch,
             run_batch_over_numpy=batch / numpy,
             run_batch_all_devices_over_numpy=rate.get(("run_batch", n_dev, None), batch) / numpy,
+            # Each path's rate over the native C baseline's, at the same B.
+            over_native={_label(r): r["over_native"] for r in rows if r["impl"] != NATIVE},
+            numpy_over_native=numpy / rate[(NATIVE, 1, None)],
         )
     for (impl, dev, dtype, b), r in by.items():
         if impl == "run_batch" and dtype == "float64" and dev == n_dev and n_dev > 1:
@@ -379,18 +468,44 @@ def _ratios(results, paths):
                   and not r["checks"])
     ivp = next(r for r in results if r["impl"].startswith("solve_ivp"))
     out["simulate_over_solve_ivp"] = single["steps_per_s"] / ivp["steps_per_s"]
+    # One rollout over the one-member native run, run_batch of SMALL_BATCH
+    # over the SMALL_BATCH-member one (time_single).
+    out["single_over_native"] = {_label(r): r["over_native"] for r in results
+                                 if "over_native" in r and r["impl"] != "numpy"}
     return out
 
 
-def _print_report(results, paths, ratios, agreement, grads):
+def _label(r):
+    """A row's name in the ratios: path, devices, checks, B (and dtype if not float64)."""
+    checks = {True: ", checks on", False: ", checks off"}.get(r.get("checks"), "")
+    dtype = "" if r["dtype"] == "float64" else f", {r['dtype']}"
+    return f"{r['impl']} (devices={r['devices']}{checks}, B={r['batch']}{dtype})"
+
+
+def _machine_lines(cpu, cc):
+    """What the ratios to the native baseline depend on, one line each."""
+    return [f"cpu: {cpu['model_name']} (family {cpu['family']}, model {cpu['model']}), "
+            f"{os.cpu_count()} logical cores",
+            f"native baseline: {cc['version']}; {cc['flags']}; -march=native resolves to {cc['march_native']}; "
+            f"{cc['chunk']} members per chunk, one thread"]
+
+
+def _print_report(results, paths, ratios, agreement, grads, machine_lines=()):
+    for line in machine_lines:
+        print(line)
+    # "x native": the row's rate over the native C baseline's (at its own B,
+    # or B = native_batch where the row says so), blank where not measured.
     head = (f"{'path':<22}{'devices':>8}{'dtype':>9}{'checks':>7}{'B':>6}{'horizon s':>10}"
-            f"{'compile s':>10}{'run s':>9}{'M env-steps/s':>15}")
+            f"{'compile s':>10}{'run s':>9}{'M env-steps/s':>15}{'x native':>10}")
 
     def row(r):
         checks = {True: "on", False: "off", None: ""}[r.get("checks")]
+        native = "" if "over_native" not in r or r["impl"] == NATIVE else f"{r['over_native']:.3f}"
+        if native and r.get("native_batch") != r["batch"]:
+            native += f" (B={r['native_batch']})"
         print(f"{r['impl']:<22}{r['devices']:>8}{r['dtype']:>9}{checks:>7}{r['batch']:>6}"
               f"{r['horizon_s']:>10.3g}{r['compile_s']:>10.2f}{r['run_s']:>9.3f}"
-              f"{r['steps_per_s'] / 1e6:>15.3f}")
+              f"{r['steps_per_s'] / 1e6:>15.3f}{native:>10}")
 
     print("\nthe paths a user takes, side by side:\n" + head)
     for rows in paths.values():
@@ -401,7 +516,8 @@ def _print_report(results, paths, ratios, agreement, grads):
               f"{q['vmap_over_numpy']:.1f}x, simulate_batch (checks on) / run_batch "
               f"{q['simulate_batch_checked_over_run_batch']:.2f}x (off: "
               f"{q['simulate_batch_unchecked_over_run_batch']:.2f}x), run_batch / NumPy "
-              f"{q['run_batch_over_numpy']:.1f}x (all devices {q['run_batch_all_devices_over_numpy']:.1f}x)")
+              f"{q['run_batch_over_numpy']:.1f}x (all devices {q['run_batch_all_devices_over_numpy']:.1f}x), "
+              f"NumPy / native C {q['numpy_over_native']:.4f}x")
     print("\none rollout, throughput and baselines:\n" + head)
     for r in results:
         row(r)
@@ -416,6 +532,10 @@ def _print_report(results, paths, ratios, agreement, grads):
     for k, v in agreement.items():
         if k.endswith("_max_abs_m"):
             print(f"  {k[: -len('_max_abs_m')]:<22}{v:.3e}")
+    nat = agreement["native"]
+    print(f"native C before contact (t <= {nat['horizon_s']:.3g} s, B={nat['batch']}): max |Δx| from the "
+          f"reference path {nat['x_from_reference_m']:.3e} m; max difference from the fast path per field:")
+    print("  " + ", ".join(f"{k} {v:.2e}" for k, v in nat["from_fast_path"].items()))
     for horizon, g in grads.items():
         print(f"\ngradient of the README's cost (2 parameters), {horizon} s horizon:")
         print(f"  {'mode':<24}{'run s':>9}{'x forward':>11}{'compile s':>11}{'peak RSS MiB':>14}")
@@ -450,6 +570,12 @@ def main(argv=None):
     load_before = list(os.getloadavg())
 
     print(f"devices: {jax.local_devices()}", flush=True)
+    # Builds the native baseline (once per source and compiler), so that its
+    # compile is not in a timing.
+    cpu, cc = native_baseline.cpu_model(), native_baseline.compiler_info()
+    machine_lines = _machine_lines(cpu, cc)
+    for line in machine_lines:
+        print(line, flush=True)
     n_stages = (1 + len(cfg["path_batches"]) + 2 + len(cfg["batches"])
                 + len(cfg["f32_batches"]) + 1 + len(cfg["grad_horizons"]))
     done = iter(range(1, n_stages + 1))
@@ -459,17 +585,18 @@ def main(argv=None):
         print(f"[{next(done)}/{n_stages}] {what} ... ({time.perf_counter() - started:.0f} s elapsed)",
               flush=True)
 
-    stage(f"agreement check ({cfg['check_horizon']} s)")
+    stage(f"agreement check ({cfg['check_horizon']} s; native C before contact)")
     agreement = check_agreement(cfg["check_horizon"], cfg["check_batch"])
 
     results, paths = [], {}
     for b in cfg["path_batches"]:
-        stage(f"the paths and NumPy, B={b}, {cfg['path_horizon']} s")
+        stage(f"the paths, native C and NumPy, B={b}, {cfg['path_horizon']} s")
         paths[b], numpy_row = time_paths(b, cfg["path_horizon"], cfg["path_repeats"], all_devices,
                                          cfg["numpy_horizon"][b])
         results.append(numpy_row)
     for dtype in (jnp.float64, jnp.float32):
-        stage(f"one rollout, {cfg['single_horizon']} s, {jnp.dtype(dtype).name}")
+        stage(f"one rollout, {cfg['single_horizon']} s, {jnp.dtype(dtype).name}"
+              + (f" (and run_batch B={SMALL_BATCH}, native C B=1 and {SMALL_BATCH})" if dtype == jnp.float64 else ""))
         results.extend(time_single(cfg["single_horizon"], dtype, cfg["repeats"]))
     for b in cfg["batches"]:
         stage(f"run_batch B={b}")
@@ -491,7 +618,7 @@ def main(argv=None):
         grads[horizon] = time_gradients(horizon, cfg["grad_repeats"])
 
     ratios = _ratios(results, paths)
-    _print_report(results, paths, ratios, agreement, grads)
+    _print_report(results, paths, ratios, agreement, grads, machine_lines)
     total = time.perf_counter() - started
     print(f"\ntotal wall time {total:.1f} s")
 
@@ -499,7 +626,7 @@ def main(argv=None):
         benchmark="run", mode=mode,
         date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         git_commit=_git_commit(),
-        machine=dict(cpu_count=os.cpu_count(), platform=platform.platform(),
+        machine=dict(cpu_count=os.cpu_count(), cpu=cpu, native_compiler=cc, platform=platform.platform(),
                      processor=platform.processor(), python=platform.python_version(),
                      jax=jax.__version__, devices=[str(d) for d in jax.local_devices()],
                      numpy=np.__version__, scipy=scipy.__version__,

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, PartitionSpec
 
-from ._engine import Trajectory, first_step_size_failure, rollout_batch
+from ._engine import Trajectory, first_step_size_failure, rollout_members
 from ._scenario import Scenario, check_scenario, first_failing_member
 
 # The name of the mesh axis that a sweep's batch is split over.
@@ -121,7 +121,7 @@ def default_mesh() -> Mesh:
 
 @functools.partial(jax.jit, static_argnums=1)
 def _run_batch(batch, batched):
-    return rollout_batch(batch, batched)
+    return rollout_members(batch, batched)
 
 
 @functools.lru_cache(maxsize=None)
@@ -130,7 +130,7 @@ def _sharded_runner(batched, mesh: Mesh):
     sharing pattern and mesh)."""
     specs = jax.tree_util.tree_map(lambda b: PartitionSpec(BATCH_AXIS) if b else PartitionSpec(), batched)
     run = jax.shard_map(
-        lambda s: rollout_batch(s, batched), mesh=mesh, in_specs=(specs,),
+        lambda s: rollout_members(s, batched), mesh=mesh, in_specs=(specs,),
         out_specs=PartitionSpec(BATCH_AXIS),
         # No collectives: each device rolls out its own members. Without the
         # check, a carry that starts shared (the initial state when q0 is)

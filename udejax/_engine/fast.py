@@ -24,17 +24,11 @@ import jax
 import jax.numpy as jnp
 
 from .._scenario import Scenario, in_kernel
-from . import kernel
+from . import kernel, native as native_kernel
 from .events import batch_any
-from .loop import Trajectory, axis_pair, controller_blocks, healthy, initial_state, nominal_model, trajectory
+from .loop import Trajectory, axis_pair, controller_blocks, healthy, nominal_model, packed_initial_state, trajectory
 from .reference import reference_rollout
 from .sampled import rollout as sampled_rollout
-
-
-def _packed_initial_state(s: Scenario):
-    """Initial state of one scenario, packed: ``(d,) = (q, q̇, z_axis1, z_axis2)``."""
-    y0 = initial_state(s, controller_blocks(s))
-    return jnp.concatenate([y0.q, y0.qdot, y0.z.reshape(-1)])
 
 
 def integrate(
@@ -194,14 +188,19 @@ def rows(layout, shared, per_member):
     return tuple(src[which][row] for which, row in layout)
 
 
-def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True) -> Trajectory:
-    """One rollout of ``s`` through ``kernel`` (the fast path); traceable.
+def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True, native: bool = True) -> Trajectory:
+    """One rollout of ``s`` through the fast path; traceable.
 
-    A sampled-data scenario (``s.sampling`` set) goes to ``sampled.rollout``;
-    one the kernel does not model (another arm or surface, ``in_kernel``) to
-    ``reference.reference_rollout``
+    Where the native kernel models ``s`` (``native.supports``) it runs
+    there, unless ``native`` is False or ``checkpoint`` or ``events`` is
+    turned off (switches that only the JAX path has); else through
+    ``kernel`` in ``lax.scan``. A sampled-data scenario (``s.sampling`` set)
+    goes to ``sampled.rollout``; one the kernel does not model (another arm
+    or surface, ``in_kernel``) to ``reference.reference_rollout``
     (``checkpoint`` and ``events`` are then unused).
     """
+    if native and checkpoint and events and native_kernel.supports(s):
+        return native_kernel.rollout(s, None, _jax_rollout)
     if s.sampling is not None:
         return sampled_rollout(s)
     if not in_kernel(s):
@@ -209,7 +208,7 @@ def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True) ->
     blocks = controller_blocks(s)
     k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
     recs, bad = integrate(
-        k, _packed_initial_state(s), time_terms_fn(s), s.dt, s.n_steps // s.record_every,
+        k, packed_initial_state(s), time_terms_fn(s), s.dt, s.n_steps // s.record_every,
         s.record_every, checkpoint=checkpoint, events=events,
     )
     return trajectory(recs, bad)
@@ -224,7 +223,17 @@ def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True) ->
 BATCH_CHUNK = 256
 
 
-def rollout_batch(s: Scenario, batched) -> Trajectory:
+def _jax_rollout(flags, s: Scenario) -> Trajectory:
+    """The JAX path's rollout of ``s`` (``flags``: None for one scenario, else
+    which leaves are batched, one bool per leaf): what the native kernel
+    hands its second derivatives to."""
+    if flags is None:
+        return rollout_single(s, native=False)
+    batched = jax.tree_util.tree_structure(s).unflatten(list(flags))
+    return _rollout_members(s, batched)
+
+
+def rollout_batch(s: Scenario, batched, native: bool = True) -> Trajectory:
     """Rollouts of a batched Scenario; fields come back ``(B, N, ...)``.
 
     ``batched`` is a Scenario-shaped pytree of bools: True leaves carry a
@@ -233,9 +242,16 @@ def rollout_batch(s: Scenario, batched) -> Trajectory:
     realization, time terms) is computed once, not per member.
 
     More than BATCH_CHUNK members run as equal chunks, one after another
-    (the last member is repeated to fill the last chunk, then dropped).
+    (the last member is repeated to fill the last chunk, then dropped), on
+    the JAX path; the native kernel takes any batch in one call.
+    ``native``: as in ``rollout_single``. The native kernel differentiates
+    in forward mode only; ``rules.rollout_members`` is this batch with the
+    derivatives of every mode.
     """
     flags, treedef = jax.tree_util.tree_flatten(batched)
+    member_flags = tuple(bool(f) for f in flags)
+    if native and native_kernel.supports(s, member_flags):
+        return native_kernel.rollout(s, member_flags, _jax_rollout)
     leaves = treedef.flatten_up_to(s)
     size = next((jnp.shape(v)[0] for v, b in zip(leaves, flags) if b), 1)
     n_chunks = -(-size // BATCH_CHUNK)
@@ -257,7 +273,7 @@ def rollout_batch(s: Scenario, batched) -> Trajectory:
 
 
 def _rollout_members(s: Scenario, batched) -> Trajectory:
-    """``rollout_batch`` in one pass of the kernel, whatever the batch size."""
+    """``rollout_batch`` on the JAX path in one pass of the kernel, whatever the batch size."""
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
     if s.sampling is not None:
         return jax.vmap(sampled_rollout, in_axes=(axes,))(s)
@@ -275,7 +291,7 @@ def _rollout_members(s: Scenario, batched) -> Trajectory:
         blocks = controller_blocks(s)
     k = kernel.constants(last.arm, last.wall, axis_pair(s.Mx0, batched.Mx0), blocks,
                           nominal_model(s, last.model))
-    y0 = jax.vmap(_packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
+    y0 = jax.vmap(packed_initial_state, in_axes=(axes,), out_axes=-1)(s)
     recs, bad = integrate(
         k, y0, time_terms_fn(s, batched), s.dt, s.n_steps // s.record_every, s.record_every,
         # Measured faster from B = 2 (the jvp rule's two columns) to 4096.

@@ -152,6 +152,12 @@ def initial_state(s, blocks: StateSpace) -> State:
     return State(s.q0, s.qdot0, z0)
 
 
+def packed_initial_state(s):
+    """Initial state of one scenario, packed: ``(d,) = (q, q̇, z_axis1, z_axis2)``."""
+    y0 = initial_state(s, controller_blocks(s))
+    return jnp.concatenate([y0.q, y0.qdot, y0.z.reshape(-1)])
+
+
 def healthy(y, dt, n_joints: int = 2):
     """Per member: the state is finite and every joint rate is below the
     divergence limit; ``y: (d, ...)`` packed as (q, q̇, z) with q and q̇

@@ -7,6 +7,8 @@ Jacobian columns as batch members), as described below.
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -118,7 +120,8 @@ def _rollout_jvp(primals, tangents):
     if k > FORWARD_COLUMNS:
         dense = treedef.unflatten([_zero_tangent(v) if is_zero(t) else t
                                    for v, t in zip(leaves, t_leaves)])
-        return jax.jvp(rollout_single, (s,), (dense,))
+        # Reverse mode transposes this, so it stays on the JAX path.
+        return jax.jvp(functools.partial(rollout_single, native=False), (s,), (dense,))
     traj, columns = _tangent_columns(s, perturbed)
     direction = jnp.concatenate([jnp.ravel(t) for t, p in zip(t_leaves, perturbed) if p])
 
@@ -131,5 +134,14 @@ def _rollout_jvp(primals, tangents):
 
 
 rollout.defjvp(_rollout_jvp, symbolic_zeros=True)
+
+
+def rollout_members(s: Scenario, batched) -> Trajectory:
+    """``rollout_batch(s, batched)`` with ``rollout``'s derivatives: the
+    members as ``jax.vmap`` of ``rollout`` over the batched leaves (True in
+    ``batched``), which its vmap rule hands to the batch path, and which
+    differentiates in forward and reverse mode alike."""
+    axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
+    return jax.vmap(rollout, in_axes=(axes,))(s)
 rollout.__doc__ = """One rollout of ``s``, as ``rollout_single``, that vmaps through the batch
 path and differentiates in forward mode for few parameters (see above)."""

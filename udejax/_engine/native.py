@@ -1,0 +1,285 @@
+"""The native rollout: the fast path's closed loop in C++, called through XLA's FFI.
+
+``native/rollout.cc`` steps the same closed loop as ``kernel`` and
+``events`` (RK4 with the sin/cos shift, contact switches located and the
+step split there, the health test, the records), one member at a time in
+vectors of four. ``pip install -e .`` builds it (``setup.py``); where no
+compiler was found, or ``UDEJAX_NATIVE=0`` is set, every rollout takes the
+JAX path instead, after one warning.
+
+What it covers: Table I's ``Arm`` against the paper's ``Wall``, the
+circle (28) as reference, constant, sinusoidal and spline schedules, any
+filter up to ``NMAX`` states per axis, both feedback laws and the
+computed-torque baseline, float64, on a CPU. Everything else (sampled-data
+control, MJCF arms, ``from_function`` schedules, float32, accelerators)
+keeps the JAX path; ``supports`` says which.
+
+Under transformations:
+
+- ``jax.vmap``: the call's leading axes are members (``broadcast_all``).
+- ``jax.jvp``: ``udejax_rollout_jvp``, the same source with dual numbers,
+  one tangent direction per member (the jvp rule in ``rules`` and
+  ``forward_gradient`` seed one direction per member). The switching time
+  is differentiated implicitly, as ``events.locate`` does.
+- a second derivative (the jvp of that tangent): the JAX path's
+  ``jvp(jvp(...))``, which differentiates as any JAX code.
+- reverse mode: not here. The kernel's tangent cannot be transposed, so
+  ``simulate`` and ``run_batch`` reach it through ``rules``, whose jvp
+  rule transposes a contraction with forward columns, or takes the JAX
+  path when there are too many of them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import glob
+import os
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._reference import Circle
+from .._scenario import Scenario, in_kernel
+from .._schedules import Constant, Sampled, Sinusoid
+from .kernel import arm_constants
+from .loop import Trajectory, controller_blocks, nominal_model, packed_initial_state
+
+# Largest controller order per axis that the C++ source is instantiated for.
+NMAX = 6
+# The layout of a member's row, as rollout.cc's udejax_native_version gives it.
+_VERSION = 1
+_KINDS = {Constant: 0, Sinusoid: 1, Sampled: 2}
+_HERE = os.path.dirname(os.path.abspath(__file__))
+
+
+@functools.lru_cache(maxsize=None)
+def _library():
+    """The built library, registered with XLA, or None (with why, once)."""
+    if os.environ.get("UDEJAX_NATIVE", "1") == "0":
+        return None
+    found = sorted(glob.glob(os.path.join(_HERE, "_native_rollout*.so")))
+    if not found:
+        warnings.warn(
+            "udejax: the native rollout was not built (no C++ compiler at install time?); rollouts take "
+            "the JAX path, several times slower on a CPU. Reinstall with g++ on the PATH "
+            "(pip install -e .) to build it.", RuntimeWarning, stacklevel=3)
+        return None
+    lib = ctypes.cdll.LoadLibrary(found[0])
+    if lib.udejax_native_version() != _VERSION:
+        warnings.warn(f"udejax: the native rollout in {found[0]} is of another version; rebuild it "
+                      "(pip install -e .). Rollouts take the JAX path.", RuntimeWarning, stacklevel=3)
+        return None
+    for name in ("udejax_rollout", "udejax_rollout_jvp"):
+        jax.ffi.register_ffi_target(name, jax.ffi.pycapsule(getattr(lib, name)), platform="cpu")
+    return lib
+
+
+def available() -> bool:
+    """Whether the native rollout is built and enabled (``UDEJAX_NATIVE``)."""
+    return _library() is not None
+
+
+def supports(s: Scenario, flags=None) -> bool:
+    """Whether the native rollout models ``s`` (see the module's docstring);
+    False also where it is not built or the default device is not a CPU.
+    ``flags``: as in ``rollout``."""
+    if s.sampling is not None or not in_kernel(s) or type(s.reference) is not Circle:
+        return False
+    if any(type(getattr(s, name)) not in _KINDS for name in ("Md", "Cd", "Kd")):
+        return False
+    if any(jnp.result_type(v) != jnp.float64 for v in jax.tree_util.tree_leaves(s)
+           if jnp.issubdtype(jnp.result_type(v), jnp.inexact)):
+        return False
+    n = 0 if s.controller == "computed_torque" else _order(_member(s, flags))
+    if n > NMAX or (n == 0 and s.controller != "computed_torque"):
+        return False
+    return jax.default_backend() == "cpu" and available()
+
+
+def _order(s):
+    return jax.eval_shape(controller_blocks, s).A.shape[0]
+
+
+def _member(s: Scenario, flags) -> Scenario:
+    """One member of ``s`` in shape only (its batched leaves as
+    ShapeDtypeStructs without the batch axis): what the static layout reads."""
+    if flags is None:
+        return s
+    leaves, treedef = jax.tree_util.tree_flatten(s)
+    return treedef.unflatten([jax.ShapeDtypeStruct(jnp.shape(v)[1:], jnp.result_type(v)) if f else v
+                              for v, f in zip(leaves, flags)])
+
+
+# ------------------------------------------------------------------ packing
+
+
+def _axes(v):
+    """A per-axis pair of a schedule parameter: (2,) from () or (2,)."""
+    return jnp.broadcast_to(v, (2,))
+
+
+def _schedule_row(sched):
+    if isinstance(sched, Constant):
+        return [_axes(sched.value)]
+    if isinstance(sched, Sinusoid):
+        return [_axes(sched.amplitude), _axes(sched.frequency), _axes(sched.offset), _axes(sched.phase)]
+    k = sched.times.shape[0]
+    per_axis = lambda v: jnp.broadcast_to(v.reshape(k, -1), (k, 2)).T.reshape(-1)  # noqa: E731
+    return [sched.times, per_axis(sched.values), per_axis(sched.curvature)]
+
+
+def pack(s: Scenario):
+    """One member's inputs as one row ``(p,)`` in rollout.cc's layout."""
+    blocks = controller_blocks(s)
+    arm_parts = _arm_row(s.arm)
+    wall = s.wall
+    parts = [arm_parts, jnp.stack([wall.position, wall.stiffness, wall.damping, wall.friction,
+                                   1 / wall.slip_velocity]),
+             _axes(s.Mx0), blocks.A.reshape(-1), blocks.B.reshape(-1), blocks.C, blocks.D]
+    model = nominal_model(s, s.model)
+    if model is not None:
+        parts.append(_arm_row(model))
+    parts.append(packed_initial_state(s))
+    ref = s.reference
+    parts.append(jnp.concatenate([ref.center, jnp.stack([ref.radius, ref.frequency])]))
+    for name in ("Md", "Cd", "Kd"):
+        parts.extend(_schedule_row(getattr(s, name)))
+    return jnp.concatenate([jnp.ravel(jnp.asarray(p, jnp.float64)) for p in parts])
+
+
+def _arm_row(arm):
+    k = arm_constants(arm)
+    return jnp.stack([k.l1, k.l2, k.m11_0, k.m22, k.h0, k.g1, k.g2, k.b[0], k.b[1]])
+
+
+def _layout(s: Scenario, p: int):
+    """The static integers rollout.cc reads: n, m, controller, each
+    schedule's kind and knots, blocks, stride, the row's length."""
+    blocks = jax.eval_shape(controller_blocks, s)
+    n, m = blocks.B.shape
+    out = [n, m, int(s.controller == "computed_torque")]
+    for name in ("Md", "Cd", "Kd"):
+        sched = getattr(s, name)
+        out += [_KINDS[type(sched)], sched.times.shape[0] if isinstance(sched, Sampled) else 0]
+    out += [s.n_steps // s.record_every, s.record_every, p]
+    return np.asarray(out, np.int64)
+
+
+def _rows(s: Scenario, flags):
+    """``(B, p)``: every member's row (``flags``: None for one scenario, else
+    one bool per leaf, True where the leaf carries a leading batch axis)."""
+    if flags is None:
+        return pack(s)[None]
+    treedef = jax.tree_util.tree_structure(s)
+    axes = treedef.unflatten([0 if f else None for f in flags])
+    return jax.vmap(pack, in_axes=(axes,))(s)
+
+
+def _out_shapes(s: Scenario, rows):
+    n = _order(s)
+    n_rec = s.n_steps // s.record_every + 1
+    lead = rows.shape[:-1]
+    return (jax.ShapeDtypeStruct(lead + (n_rec, 18 + 2 * n), jnp.float64),
+            jax.ShapeDtypeStruct(lead, jnp.float64))
+
+
+# ``s`` in _layout, _out_shapes, _call and _call_jvp is one member
+# (``_member``): they read its shapes and static fields only.
+
+
+def _call(s: Scenario, rows):
+    recs, bad = _out_shapes(s, rows)
+    fn = jax.ffi.ffi_call("udejax_rollout", (recs, bad), vmap_method="broadcast_all")
+    return fn(rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+
+
+def _call_jvp(s: Scenario, rows, d_rows):
+    recs, bad = _out_shapes(s, rows)
+    fn = jax.ffi.ffi_call("udejax_rollout_jvp", (recs, recs, bad), vmap_method="broadcast_all")
+    return fn(rows, d_rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+
+
+# -------------------------------------------------------- records and rules
+#
+# A rollout's records are one array (B, N, R), R = 18 + 2n: q, q̇, x, ẋ,
+# x_d, ẋ_d, f, F, τ (2 each), then z (n per axis), as rollout.cc writes
+# them; ``bad`` (B,) is 1.0 for a diverged member. The JAX path's
+# Trajectory converts to the same form (``_records``), so the rules below
+# can hand a derivative to it.
+
+_PAIRS = ("q", "qdot", "x", "xdot", "xd", "xd_dot", "f", "F", "tau")
+
+
+def _records(traj: Trajectory):
+    """A batched Trajectory ``(B, N, ...)`` as ``(records, bad)``."""
+    lead = traj.q.shape[:-1]
+    parts = [getattr(traj, name) for name in _PAIRS] + [traj.z.reshape(lead + (-1,))]
+    return jnp.concatenate(parts, axis=-1), traj.diverged.astype(jnp.float64)
+
+
+def _trajectory(s: Scenario, recs, bad, single: bool) -> Trajectory:
+    n_rec = recs.shape[-2]
+    t = jnp.arange(n_rec, dtype=jnp.float64) * s.record_every * s.dt
+    fields = {name: recs[..., 2 * i:2 * i + 2] for i, name in enumerate(_PAIRS)}
+    fields["z"] = recs[..., 18:].reshape(recs.shape[:-1] + (2, -1))
+    fields["e"] = fields["x"] - fields["xd"]
+    traj = Trajectory(t=jnp.broadcast_to(t, recs.shape[:-1]), diverged=bad > 0.5, **fields)
+    return jax.tree_util.tree_map(lambda v: v[0], traj) if single else traj
+
+
+def _fallback_records(fallback, flags, s):
+    traj = fallback(flags, s)
+    if flags is None:
+        traj = jax.tree_util.tree_map(lambda v: v[None], traj)
+    return _records(traj)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _tangent(fallback, flags, s, ds):
+    """``(records, d records, bad)`` of the rollout of ``s`` along ``ds``."""
+    rows, d_rows = jax.jvp(lambda v: _rows(v, flags), (s,), (ds,))
+    return _call_jvp(_member(s, flags), rows, d_rows)
+
+
+def _second_order(fallback, flags, primals, tangents):
+    # The jvp of (s, ds) -> (records, d records, bad): through the JAX path,
+    # which differentiates as any JAX code does.
+    def first(s, ds):
+        (recs, bad), (d_recs, _) = jax.jvp(lambda v: _fallback_records(fallback, flags, v), (s,), (ds,))
+        return recs, d_recs, bad
+
+    return jax.jvp(first, primals, tangents)
+
+
+_tangent.defjvp(_second_order)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
+def _primal(fallback, flags, s):
+    return _call(_member(s, flags), _rows(s, flags))
+
+
+@_primal.defjvp
+def _primal_jvp(fallback, flags, primals, tangents):
+    # Forward mode only: the tangent comes from the dual kernel, which JAX
+    # cannot transpose. Reverse mode reaches the rollout through ``rules``,
+    # whose jvp rule pushes unit tangents forward (here) and transposes the
+    # contraction with them, or takes the JAX path.
+    recs, d_recs, bad = _tangent(fallback, flags, *primals, *tangents)
+    return (recs, bad), (d_recs, jnp.zeros_like(bad))
+
+
+def rollout(s: Scenario, flags, fallback) -> Trajectory:
+    """The rollout of ``s`` through the native kernel.
+
+    ``flags``: None for one scenario, else a tuple of one bool per leaf of
+    ``s``, True where the leaf carries a leading batch axis. ``fallback``:
+    ``fallback(flags, s)`` gives the same rollout through the JAX path (a
+    module-level function, hashed by identity), for the derivatives that
+    the kernel does not compute itself.
+    """
+    recs, bad = _primal(fallback, flags, s)
+    return _trajectory(s, recs, bad, single=flags is None)
