@@ -114,22 +114,22 @@ MODES["full"] = dict(MODES["default"], grad_horizons=[4.0, 16.0, 160.0])
 
 
 def _median_time(fn, repeats):
-    """``(median, times, first)`` of ``fn()``, as ``_interleaved`` times one function."""
-    return _interleaved({0: fn}, repeats)[0]
+    """``(median, times, first)`` of ``fn()``, as ``interleaved`` times one function."""
+    return interleaved({0: fn}, repeats)[0]
 
 
-def _offsets(batch):
+def stiffness_offsets(batch):
     """``(B,)`` stiffness offsets [N/m], evenly spread over [0, OFFSET_SPAN]."""
     return np.linspace(0.0, OFFSET_SPAN, batch)
 
 
-def _members(batch, horizon, dtype=jnp.float64):
+def paper_members(batch, horizon, dtype=jnp.float64):
     base = u.paper_scenario(t_final=horizon)
     kd = base.Kd
-    return [base.replace(Kd=kd.replace(offset=kd.offset + d)).astype(dtype) for d in _offsets(batch)]
+    return [base.replace(Kd=kd.replace(offset=kd.offset + d)).astype(dtype) for d in stiffness_offsets(batch)]
 
 
-def _one_device_mesh():
+def one_device_mesh():
     return jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
 
 
@@ -143,7 +143,7 @@ def _record(impl, batch, horizon, median, times, first, devices=1, dtype="float6
 # ------------------------------------------------------------------ the paths
 
 
-def _interleaved(fns, repeats):
+def interleaved(fns, repeats):
     """``{name: (median, times, first)}`` for each ``fns[name]()``: one warm-up
     each (``first``: compile + one run [s]), then ``repeats`` rounds that time
     every function in turn, so that the machine's drift hits each alike."""
@@ -182,11 +182,11 @@ def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
     horizon, and a long one would take minutes).
     """
     jax.clear_caches()
-    one = _one_device_mesh()
-    members = _members(batch, horizon)
+    one = one_device_mesh()
+    members = paper_members(batch, horizon)
     batch_s, batched = u.batch.share_scenarios(members)
     base = u.paper_scenario(t_final=horizon)
-    offsets = jnp.asarray(base.Kd.offset + _offsets(batch))
+    offsets = jnp.asarray(base.Kd.offset + stiffness_offsets(batch))
 
     def one_member(k):
         return u.simulate(base.replace(Kd=base.Kd.replace(offset=k)))
@@ -201,9 +201,9 @@ def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
     if mesh_all.size > 1:
         paths[("run_batch", mesh_all.size, None)] = lambda: u.batch.run_batch(batch_s, batched, mesh_all)
     fns = {key: (lambda fn=fn: jax.block_until_ready(fn())) for key, fn in paths.items()}
-    fns[NATIVE] = lambda: native_baseline.rk4_batch(_offsets(batch), horizon)
-    fns["numpy"] = lambda: baselines.rk4_batch(_offsets(batch), numpy_horizon)
-    timed = _interleaved(fns, repeats)
+    fns[NATIVE] = lambda: native_baseline.rk4_batch(stiffness_offsets(batch), horizon)
+    fns["numpy"] = lambda: baselines.rk4_batch(stiffness_offsets(batch), numpy_horizon)
+    timed = interleaved(fns, repeats)
     median, times, _ = timed["numpy"]
     native = _record(NATIVE, batch, horizon, *timed[NATIVE])
     rows = [_record(impl, batch, horizon, *timed[(impl, devices, checks)], devices,
@@ -217,7 +217,7 @@ def time_single(horizon, dtype, repeats):
     """One rollout as a user calls it: ``udejax.simulate``, checks on and off.
 
     In float64, timed in the same rounds: ``run_batch`` of SMALL_BATCH members
-    (``_members``) on one device, and the native C baseline for one member
+    (``paper_members``) on one device, and the native C baseline for one member
     and for SMALL_BATCH, all over ``horizon`` [s]. ``simulate``'s rows carry
     their rate over the one-member native run, ``run_batch``'s over the
     SMALL_BATCH one (``over_native``).
@@ -227,12 +227,12 @@ def time_single(horizon, dtype, repeats):
     fns = {check: (lambda c=check: u.simulate(s, check=c).x.block_until_ready()) for check in (True, False)}
     with_baselines = jnp.dtype(dtype) == jnp.float64
     if with_baselines:
-        batch_s, batched = u.batch.share_scenarios(_members(SMALL_BATCH, horizon))
-        one = _one_device_mesh()
+        batch_s, batched = u.batch.share_scenarios(paper_members(SMALL_BATCH, horizon))
+        one = one_device_mesh()
         fns["run_batch"] = lambda: jax.block_until_ready(u.batch.run_batch(batch_s, batched, one))
         for b in (1, SMALL_BATCH):
-            fns[(NATIVE, b)] = lambda b=b: native_baseline.rk4_batch(_offsets(b), horizon)
-    timed = _interleaved(fns, repeats)
+            fns[(NATIVE, b)] = lambda b=b: native_baseline.rk4_batch(stiffness_offsets(b), horizon)
+    timed = interleaved(fns, repeats)
     rows = [_record("simulate", 1, horizon, *timed[check], dtype=jnp.dtype(dtype).name,
                     checks=check) for check in (True, False)]
     if not with_baselines:
@@ -246,7 +246,7 @@ def time_single(horizon, dtype, repeats):
 def time_batch(batch, horizon, dtype, repeats, mesh):
     """``batch`` members through ``udejax.batch.run_batch`` over ``mesh``."""
     jax.clear_caches()
-    batch_s, batched = u.batch.share_scenarios(_members(batch, horizon, dtype))
+    batch_s, batched = u.batch.share_scenarios(paper_members(batch, horizon, dtype))
     median, times, first = _median_time(
         lambda: u.batch.run_batch(batch_s, batched, mesh).x.block_until_ready(), repeats)
     return _record("run_batch", batch, horizon, median, times, first, mesh.size,
@@ -297,13 +297,13 @@ def check_native(t, records, ref_x, fast):
 def check_agreement(horizon, batch):
     """Max end-effector differences [m] from udejax's reference path (float64),
     and the native baseline's before contact (``check_native``, as ``native``)."""
-    members = _members(batch, horizon)
+    members = paper_members(batch, horizon)
     ref = np.stack([np.asarray(H.compiled_reference_rollout(s).x) for s in members])
-    fast_traj = u.simulate_batch(members, check=False, mesh=_one_device_mesh())
+    fast_traj = u.simulate_batch(members, check=False, mesh=one_device_mesh())
     fast = np.asarray(fast_traj.x)
     single = np.asarray(u.simulate(members[0], check=False).x)
-    t, x_np, _ = baselines.rk4_batch(_offsets(batch), horizon)
-    t_native, native = native_baseline.rk4_batch(_offsets(batch), horizon)
+    t, x_np, _ = baselines.rk4_batch(stiffness_offsets(batch), horizon)
+    t_native, native = native_baseline.rk4_batch(stiffness_offsets(batch), horizon)
     x_ivp, _ = baselines.solve_ivp_single(0.0, t)
     x32 = np.asarray(u.simulate(members[0].astype(jnp.float32), check=False).x, dtype=float)
     return dict(
@@ -601,13 +601,13 @@ def main(argv=None):
     for b in cfg["batches"]:
         stage(f"run_batch B={b}")
         results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float64, cfg["repeats"],
-                                  _one_device_mesh()))
+                                  one_device_mesh()))
         if all_devices.size > 1:
             results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float64, cfg["repeats"],
                                       all_devices))
     for b in cfg["f32_batches"]:
         stage(f"run_batch B={b} float32")
-        for mesh in (_one_device_mesh(), all_devices):
+        for mesh in (one_device_mesh(), all_devices):
             results.append(time_batch(b, cfg["jax_horizon"][b], jnp.float32, cfg["repeats"], mesh))
     stage("solve_ivp")
     results.append(time_solve_ivp(cfg["ivp_horizon"], cfg["repeats"]))

@@ -200,8 +200,10 @@ _SHARDED = textwrap.dedent(
         plain = u.simulate_batch(scs[:n], mesh=one)
         out[n] = dict(
             shape=list(sharded.x.shape),
-            max_diff=max(float(jnp.abs(getattr(sharded, f) - getattr(plain, f)).max())
-                         for f in ("x", "F", "f")),
+            max_dx=float(jnp.abs(sharded.x - plain.x).max()),
+            # Forces relative to their size: F carries the filter's 1/T gain.
+            max_rel=max(float(jnp.abs(getattr(sharded, f) - getattr(plain, f)).max()
+                              / max(1.0, float(jnp.abs(getattr(plain, f)).max()))) for f in ("F", "f")),
             max_f=float(jnp.abs(plain.f).max()),
             spec=str(sharded.x.sharding.spec),
         )
@@ -222,11 +224,13 @@ def test_sharded_sweep_matches_unsharded_on_four_host_devices():
     for n in ("8", "6"):
         assert res[n]["shape"] == [int(n), 501, 2]
         assert res[n]["max_f"] > 0.1  # members are in contact with walls of 4 stiffnesses
-        # Each member computes as unsplit, to rounding: a block that some
-        # member of a shard takes across a contact switch is redone for the
-        # whole shard (_events.py), with time terms evaluated by terms_at
-        # instead of the block's table, which moves the last digits only.
-        assert res[n]["max_diff"] < 1e-12
+        # Each member computes as unsplit, to rounding: the native kernel
+        # steps a member in a vector of four or alone depending on how the
+        # members fall into shards, and the JAX path redoes a block that some
+        # member of a shard takes across a contact switch for the whole
+        # shard, both of which move the last digits only.
+        assert res[n]["max_dx"] < 1e-14
+        assert res[n]["max_rel"] < 1e-11
 
 
 @pytest.mark.slow
