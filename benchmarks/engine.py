@@ -37,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import udejax as u
-from udejax._engine import native as native_kernel
+from udejax import _testing as H
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -54,26 +54,10 @@ SINGLE_HORIZON = 16.0
 GRAD_HORIZON = 4.0
 
 
-@contextlib.contextmanager
-def xla_path():
-    """Rollouts traced inside take the JAX path (as with ``UDEJAX_NATIVE=0``)."""
-    before = os.environ.get("UDEJAX_NATIVE")
-    os.environ["UDEJAX_NATIVE"] = "0"
-    native_kernel._library.cache_clear()
-    try:
-        yield
-    finally:
-        if before is None:
-            del os.environ["UDEJAX_NATIVE"]
-        else:
-            os.environ["UDEJAX_NATIVE"] = before
-        native_kernel._library.cache_clear()
-
-
 def _first(fn, xla: bool):
     """Call ``fn`` once (its compile), on the path asked for: [s]."""
     t0 = time.perf_counter()
-    with xla_path() if xla else contextlib.nullcontext():
+    with H.on_the_jax_path() if xla else contextlib.nullcontext():
         jax.block_until_ready(fn())
     return time.perf_counter() - t0
 
@@ -142,7 +126,7 @@ def main(argv=None):
     parser.add_argument("--refresh-committed", action="store_true",
                         help="write benchmarks/results/engine.json, which docs/performance.md quotes")
     args = parser.parse_args(argv)
-    if not native_kernel.available():
+    if not H.native_available():
         raise SystemExit("the native kernel is not built (pip install -e . with g++ on the PATH)")
     cpu, cc = native_baseline.cpu_model(), native_baseline.compiler_info()
     machine = dict(cpu=cpu["model_name"], cores=os.cpu_count(), march_native=cc["march_native"],

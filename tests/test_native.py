@@ -8,7 +8,6 @@ the independent closed loop, since ``simulate`` takes the native kernel
 wherever it is built.
 """
 
-import functools
 import os
 import subprocess
 import sys
@@ -20,12 +19,12 @@ import numpy as np
 import pytest
 
 import udejax as u
-from udejax._engine import fast, native
+from udejax import _testing as H
 
-pytestmark = pytest.mark.skipif(not native.available(), reason="the native kernel is not built")
+pytestmark = pytest.mark.skipif(not H.native_available(), reason="the native kernel is not built")
 
-jax_path = jax.jit(functools.partial(fast.rollout_single, native=False))
-native_path = jax.jit(fast.rollout_single)
+jax_path = jax.jit(H.jax_path_rollout)
+native_path = jax.jit(H.fast_rollout)
 
 SPLINE = u.sampled(jnp.linspace(0.0, 2.0, 9), 20.0 + 5.0 * jnp.sin(jnp.linspace(0.0, 2.0, 9)))
 CASES = {
@@ -65,7 +64,7 @@ QUICK = ("paper", "spline_and_per_axis")
 @pytest.mark.parametrize("name", [n if n in QUICK else pytest.param(n, marks=pytest.mark.slow) for n in CASES])
 def test_native_matches_the_jax_path(name):
     s = u.paper_scenario(**CASES[name])
-    assert native.supports(s)
+    assert H.native_supports(s)
     nat, ref = native_path(s), jax_path(s)
     assert_same(nat, ref)
     assert np.abs(np.asarray(nat.x - ref.x)).max() < 1e-13
@@ -87,7 +86,7 @@ def test_a_native_batch_equals_its_members_and_survives_a_diverged_one():
         np.testing.assert_allclose(np.asarray(batch.x[i]), np.asarray(one.x), rtol=0, atol=1e-14)
     members = jax.vmap(make)(offsets)
     flags = jax.tree_util.tree_map(lambda _: True, members)
-    on_jax = jax.jit(lambda m: fast.rollout_batch(m, flags, native=False))(members)
+    on_jax = jax.jit(lambda m: H.jax_path_batch(m, flags))(members)
     np.testing.assert_array_equal(np.asarray(on_jax.diverged), np.asarray(batch.diverged))
 
 
@@ -98,7 +97,7 @@ def test_the_dual_kernel_matches_the_jax_paths_jvp_through_contact():
     ds = jax.tree_util.tree_map(jnp.zeros_like, s)
     ds = ds.replace(Kd=ds.Kd.replace(offset=jnp.ones_like(ds.Kd.offset)), q0=jnp.array([1e-2, -2e-2]))
     (_, d_nat), (_, d_jax) = (jax.jit(lambda s, ds, f=f: jax.jvp(f, (s,), (ds,)))(s, ds)
-                              for f in (fast.rollout_single, functools.partial(fast.rollout_single, native=False)))
+                              for f in (H.fast_rollout, H.jax_path_rollout))
     for name in ("x", "f", "z"):
         a, b = np.asarray(getattr(d_nat, name)), np.asarray(getattr(d_jax, name))
         assert np.abs(a - b).max() <= 1e-9 * np.abs(b).max(), name
@@ -119,30 +118,34 @@ def test_gradients_through_simulate_agree_with_finite_differences_and_the_jax_pa
 
 def test_supports_only_what_the_kernel_models():
     s = u.paper_scenario(t_final=0.1)
-    assert native.supports(s)
-    assert not native.supports(s.astype(jnp.float32))
-    assert not native.supports(s.replace(Kd=u.schedules.from_function(lambda t: 20.0 + 0.0 * t)))
-    assert not native.supports(u.paper_scenario(t_final=0.1, sampling=u.controller.sampled_control(period=1e-3)))
+    assert H.native_supports(s)
+    assert not H.native_supports(s.astype(jnp.float32))
+    assert not H.native_supports(s.replace(Kd=u.schedules.from_function(lambda t: 20.0 + 0.0 * t)))
+    assert not H.native_supports(u.paper_scenario(t_final=0.1, sampling=u.controller.sampled_control(period=1e-3)))
 
 
-def test_without_the_library_rollouts_take_the_jax_path_and_say_so_once(tmp_path):
-    # A fresh process whose udejax finds no built library: one warning,
-    # the same trajectory as the native kernel's, to rounding.
+def test_without_the_library_rollouts_say_so_once(tmp_path):
+    with pytest.warns(RuntimeWarning, match="not built") as seen:
+        assert H.native_library(str(tmp_path)) is None
+        assert H.native_library(str(tmp_path)) is None  # cached: no second warning
+    assert len(seen) == 1
+
+
+def test_turned_off_rollouts_take_the_jax_path_to_rounding(tmp_path):
+    # A fresh process with UDEJAX_NATIVE=0: no warning, the JAX path, the
+    # native kernel's trajectory to rounding.
     code = textwrap.dedent(f"""
         import warnings
         import numpy as np
-        from udejax._engine import native
-        native._HERE = {str(tmp_path)!r}
         import udejax as u
-        with warnings.catch_warnings(record=True) as seen:
-            warnings.simplefilter("always")
+        from udejax import _testing as H
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
             x = u.simulate(u.paper_scenario(t_final=0.3)).x
-            u.simulate(u.paper_scenario(t_final=0.3))
-        assert not native.available()
-        assert sum("not built" in str(w.message) for w in seen) == 1, [str(w.message) for w in seen]
+        assert not H.native_available()
         np.save({str(tmp_path / "x.npy")!r}, np.asarray(x))
     """)
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", UDEJAX_NATIVE="0")
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=300)
     ref = np.asarray(native_path(u.paper_scenario(t_final=0.3)).x)
     np.testing.assert_allclose(np.load(tmp_path / "x.npy"), ref, rtol=0, atol=1e-13)

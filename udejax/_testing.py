@@ -11,11 +11,13 @@ tests depend on beyond the public API.
 from __future__ import annotations
 
 import contextlib
+import functools
+import os
 
 import jax
 import jax.numpy as jnp
 
-from ._engine import fast
+from ._engine import fast, native
 from ._engine.events import batch_any as batch_any, dense_weights as dense_weights, locate as locate, suspect as suspect
 from ._engine.kernel import (
     MAX_STEP_ANGLE as MAX_STEP_ANGLE,
@@ -76,6 +78,30 @@ compiled_reference_rollout = jax.jit(reference_rollout)
 # The scan of the fast path without the rollout's vmap and jvp rules (its
 # ``checkpoint`` and ``events`` switches measure what each costs).
 fast_rollout = fast.rollout_single
+# The native kernel: whether it is built, what it models, the library (of
+# another folder, to see the fallback), and the fast path without it.
+native_available = native.available
+native_supports = native.supports
+native_library = native.library
+jax_path_rollout = functools.partial(fast.rollout_single, native=False)
+jax_path_batch = functools.partial(fast.rollout_batch, native=False)
+
+
+@contextlib.contextmanager
+def on_the_jax_path():
+    """Rollouts traced inside take the JAX path, as with ``UDEJAX_NATIVE=0``
+    (what a jitted function traced inside keeps after it)."""
+    before = os.environ.get("UDEJAX_NATIVE")
+    os.environ["UDEJAX_NATIVE"] = "0"
+    native.library.cache_clear()
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ["UDEJAX_NATIVE"]
+        else:
+            os.environ["UDEJAX_NATIVE"] = before
+        native.library.cache_clear()
 
 
 def kernel_rhs(s, t, y):

@@ -52,15 +52,18 @@ NMAX = 6
 # The layout of a member's row, as rollout.cc's udejax_native_version gives it.
 _VERSION = 1
 _KINDS = {Constant: 0, Sinusoid: 1, Sampled: 2}
-_HERE = os.path.dirname(os.path.abspath(__file__))
+# Where ``pip install -e .`` puts the built library (setup.py).
+LIBRARY_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
 @functools.lru_cache(maxsize=None)
-def _library():
-    """The built library, registered with XLA, or None (with why, once)."""
+def library(folder: str = LIBRARY_DIR):
+    """The built library in ``folder``, registered with XLA, or None (with
+    why, once per folder). ``UDEJAX_NATIVE=0`` gives None, silently; the
+    answer is cached, so a change to it counts after ``library.cache_clear()``."""
     if os.environ.get("UDEJAX_NATIVE", "1") == "0":
         return None
-    found = sorted(glob.glob(os.path.join(_HERE, "_native_rollout*.so")))
+    found = sorted(glob.glob(os.path.join(folder, "_native_rollout*.so")))
     if not found:
         warnings.warn(
             "udejax: the native rollout was not built (no C++ compiler at install time?); rollouts take "
@@ -79,7 +82,7 @@ def _library():
 
 def available() -> bool:
     """Whether the native rollout is built and enabled (``UDEJAX_NATIVE``)."""
-    return _library() is not None
+    return library() is not None
 
 
 def supports(s: Scenario, flags=None) -> bool:

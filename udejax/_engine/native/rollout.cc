@@ -13,7 +13,8 @@
 // A block of steps is integrated in vector form; a member in which some
 // step may have crossed a contact switch redoes the block alone, in scalar
 // form, with each step split at its switches (events.py's `resolve`). So
-// every member's result is what it would get in a rollout of its own.
+// every member's result is what it would get in a rollout of its own, to
+// rounding (a member in a vector of four and alone differ by ~1e-15 m).
 //
 // Exposed through XLA's typed FFI as two handlers, `udejax_rollout` and
 // `udejax_rollout_jvp`; udejax/_engine/native.py packs the inputs.
