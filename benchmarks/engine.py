@@ -5,14 +5,15 @@
 In one process, on one device, every workload is timed three ways in
 interleaved rounds (medians; the first call, compile included, apart):
 
-- ``native``: udejax as a user calls it, where the native kernel runs it
-  (``udejax/_engine/native``);
-- ``xla``: the same call with the native kernel switched off
-  (``UDEJAX_NATIVE=0``), the ``lax.scan`` path of earlier releases;
+- ``udejax``: udejax as a user calls it: the native kernel
+  (``udejax/_engine/native``) for one rollout and batches of up to
+  ``NATIVE_MAX_BATCH`` members, the JAX path beyond;
+- ``xla``: the JAX path (``lax.scan``), the native kernel off, as
+  ``UDEJAX_NATIVE=0`` gives and as earlier releases ran;
 - ``C``: ``native_baseline.rk4_batch``, the same algorithm in plain C, one
   thread, which does not locate contact switches (an upper bound).
 
-Workloads: B = 256 and 1024 members over 1 s (``run_batch``), B = 12 over
+Workloads: B = 64, 256 and 1024 members over 1 s (``run_batch``), B = 12 over
 16 s (a tuning iteration's members), one 16 s rollout (``simulate``,
 checks off), and the README's ``value_and_grad`` over 4 s beside its
 forward rollout. The report names the CPU and what ``-march=native``
@@ -49,25 +50,20 @@ DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "engine.json")  # ignored
 COMMITTED_JSON = os.path.join(HERE, "results", "engine.json")
 DT = 1e-4  # [s], the paper scenario's step
 # (name, members, horizon [s]) of the batch workloads.
-BATCHES = (("B=256, 1 s", 256, 1.0), ("B=1024, 1 s", 1024, 1.0), ("B=12, 16 s", 12, 16.0))
+BATCHES = (("B=64, 1 s", 64, 1.0), ("B=256, 1 s", 256, 1.0), ("B=1024, 1 s", 1024, 1.0), ("B=12, 16 s", 12, 16.0))
 SINGLE_HORIZON = 16.0
 GRAD_HORIZON = 4.0
 
 
-def _first(fn, xla: bool):
-    """Call ``fn`` once (its compile), on the path asked for: [s]."""
-    t0 = time.perf_counter()
-    with H.on_the_jax_path() if xla else contextlib.nullcontext():
-        jax.block_until_ready(fn())
-    return time.perf_counter() - t0
-
-
-def time_rounds(fns: dict, xla: set, repeats: int) -> dict:
-    """``{name: dict(median_s, runs_s, first_s)}``: each of ``fns`` compiled
-    once (``xla``: the names traced on the JAX path), then timed in turn,
+def time_rounds(fns: dict, repeats: int) -> dict:
+    """``{name: dict(median_s, runs_s, first_s)}``: each of ``fns`` called
+    once (``first_s``: its compile and one run), then timed in turn,
     ``repeats`` rounds, so that the machine's drift hits each alike."""
-    first = {name: _first(fn, name in xla) for name, fn in fns.items()}
-    runs = {name: [] for name in fns}
+    first, runs = {}, {name: [] for name in fns}
+    for name, fn in fns.items():
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn())
+        first[name] = time.perf_counter() - t0
     for _ in range(repeats):
         for name, fn in fns.items():
             t0 = time.perf_counter()
@@ -78,21 +74,25 @@ def time_rounds(fns: dict, xla: set, repeats: int) -> dict:
 
 
 def batch_workload(batch, horizon, repeats):
+    """``run_batch`` as a user calls it, the JAX path's
+    batch (``rollout_batch`` with the native kernel off: the program
+    ``run_batch`` compiled before it) and the C loop."""
     one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
     batch_s, batched = u.batch.share_scenarios(paper_members(batch, horizon))
-    # Two jit objects, so that each keeps the program traced on its path.
-    runners = {path: jax.jit(lambda s: u.batch.run_batch(s, batched, one)) for path in ("native", "xla")}
-    fns = {path: (lambda r=r: r(batch_s)) for path, r in runners.items()}
-    fns["C"] = lambda: native_baseline.rk4_batch(stiffness_offsets(batch), horizon)
-    return time_rounds(fns, {"xla"}, repeats)
+    native = jax.jit(lambda s: u.batch.run_batch(s, batched, one))
+    xla = jax.jit(lambda s: H.jax_path_batch(s, batched))
+    return time_rounds({"udejax": lambda: native(batch_s), "xla": lambda: xla(batch_s),
+                        "C": lambda: native_baseline.rk4_batch(stiffness_offsets(batch), horizon)}, repeats)
 
 
 def single_workload(horizon, repeats):
+    """``simulate`` (checks off, jitted), the JAX path's rollout (the
+    program ``simulate`` compiled before the native kernel) and the C loop."""
     s = u.paper_scenario(t_final=horizon)
-    runners = {path: jax.jit(lambda s: u.simulate(s, check=False).x) for path in ("native", "xla")}
-    fns = {path: (lambda r=r: r(s)) for path, r in runners.items()}
-    fns["C"] = lambda: native_baseline.rk4_batch(stiffness_offsets(1), horizon)
-    return time_rounds(fns, {"xla"}, repeats)
+    native = jax.jit(lambda s: u.simulate(s, check=False))
+    xla = jax.jit(H.jax_path_rollout)
+    return time_rounds({"udejax": lambda: native(s), "xla": lambda: xla(s),
+                        "C": lambda: native_baseline.rk4_batch(stiffness_offsets(1), horizon)}, repeats)
 
 
 def readme_cost(amplitude, frequency, horizon=GRAD_HORIZON):
@@ -103,16 +103,21 @@ def readme_cost(amplitude, frequency, horizon=GRAD_HORIZON):
 
 
 def gradient_workload(repeats):
+    """The README's ``value_and_grad`` (not jitted, as it calls it) and its
+    forward cost, timed in the same rounds; once with the native kernel,
+    once on the JAX path (each after clearing JAX's caches, since the
+    programs inside ``simulate`` are cached by function, not by path: these
+    two phases run one after the other, not interleaved)."""
     point = (10.0, np.pi / 2)
-    fns, xla = {}, set()
-    for path in ("native", "xla"):
-        grad = jax.jit(jax.value_and_grad(readme_cost, argnums=(0, 1)))
-        forward = jax.jit(readme_cost)
-        fns[f"value_and_grad {path}"] = lambda g=grad: g(*point)
-        fns[f"forward {path}"] = lambda f=forward: f(*point)
-        if path == "xla":
-            xla |= {f"value_and_grad {path}", f"forward {path}"}
-    return time_rounds(fns, xla, repeats)
+    out = {}
+    for path in ("xla", "udejax"):
+        jax.clear_caches()
+        with H.on_the_jax_path() if path == "xla" else contextlib.nullcontext():
+            timed = time_rounds({"value_and_grad": lambda: jax.value_and_grad(readme_cost, argnums=(0, 1))(*point),
+                                 "forward": lambda: readme_cost(*point)}, repeats)
+        out[path] = timed
+    jax.clear_caches()
+    return out
 
 
 def _steps_per_s(batch, horizon, seconds):
@@ -149,8 +154,8 @@ def main(argv=None):
         results[name] = dict(batch=batch, horizon_s=horizon, paths=timed)
     grads = gradient_workload(args.repeats)
     print(f"\nREADME value_and_grad, {GRAD_HORIZON:g} s horizon:")
-    for path in ("native", "xla"):
-        g, f = grads[f"value_and_grad {path}"], grads[f"forward {path}"]
+    for path in ("udejax", "xla"):
+        g, f = grads[path]["value_and_grad"], grads[path]["forward"]
         print(f"  {path:<7} value_and_grad {g['median_s']:.4f} s (first {g['first_s']:.2f} s), forward "
               f"{f['median_s']:.4f} s (first {f['first_s']:.2f} s): {g['median_s'] / f['median_s']:.2f}x forward")
     results["value_and_grad"] = grads

@@ -26,6 +26,11 @@
 
 #include "xla/ffi/api/ffi.h"
 
+// Inlined into their callers whatever GCC's size heuristics say: left as
+// calls, these pass their vectors through memory, which cost about a third
+// of a step (measured with perf on a batch of 256).
+#define HOT __attribute__((always_inline)) inline
+
 namespace ffi = xla::ffi;
 
 namespace {
@@ -162,13 +167,13 @@ constexpr double kCos[8] = {-1.0 / 2, 1.0 / 24, -1.0 / 720, 1.0 / 40320, -1.0 / 
 // (as jnp.round), for |x| < 2^51.
 constexpr double kRound = 6755399441055744.0;
 
-template <int K, class S> inline S horner(const double (&c)[K], S z) {
+template <int K, class S> HOT S horner(const double (&c)[K], S z) {
   S acc = z * 0.0 + c[K - 1];
   for (int i = K - 2; i >= 0; --i) acc = acc * z + c[i];
   return acc;
 }
 
-template <class S> inline void sin_cos_value(S x, S& sin, S& cos) {
+template <class S> HOT void sin_cos_value(S x, S& sin, S& cos) {
   S k = (x * (2 / M_PI) + kRound) - kRound;
   S r = (x - k * kPio2Hi) - k * kPio2Lo;
   S z = r * r;
@@ -487,7 +492,7 @@ template <class T> T schedule(const Sched<T>& s, int a, T t) {
   }
 }
 
-template <class T> Terms<T> time_terms(const Member<T>& mb, T t) {
+template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
   Terms<T> o;
   T s, c;
   sin_cos(mb.omega * t, s, c);
@@ -516,7 +521,7 @@ template <class T> struct Meas {
 
 // kernel._measure. `mode` per lane: -1 for the wall law, 0 out of contact,
 // 1 in contact (the mode a step holds).
-template <class T> inline Meas<T> measure(const Member<T>& k, const Trig<T>& tr, T w1, T w2,
+template <class T> HOT Meas<T> measure(const Member<T>& k, const Trig<T>& tr, T w1, T w2,
                                           SOf<T> mode) {
   Meas<T> o;
   o.s12 = tr.s1 * tr.c2 + tr.c1 * tr.s2;
