@@ -59,7 +59,7 @@ setup(
         language="c++",
         # -ffp-contract=off: no fused multiply-adds, so the C++ kernel rounds
         # as XLA's CPU code does and the two paths agree to a few ulps.
-        extra_compile_args=["-O3", "-std=c++17", "-ffp-contract=off"],
+        extra_compile_args=["-O3", "-g0", "-std=c++17", "-ffp-contract=off"],
         optional=True,
     )],
     cmdclass={"build_ext": OptionalBuildExt},

@@ -221,12 +221,6 @@ def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True, na
 # B = 1024 over 1 s, one chunk ran at 4.4-5.8 M env-steps/s, four of 256 at
 # 8.2-9.1 M, and chunks of 128 or 512 in between.
 BATCH_CHUNK = 256
-# Largest batch the native kernel takes; larger ones run on the JAX path,
-# which shares the time terms over the whole batch and was measured faster
-# from about 80 members on (benchmarks/engine.py; 1.1x at 96, 1.3x at 160,
-# 1.4x at 256 to 1024, on a 2-core znver3). The jvp rule's batches (one
-# member per perturbed scalar) stay well below it.
-NATIVE_MAX_BATCH = 64
 
 
 def _jax_rollout(flags, s: Scenario) -> Trajectory:
@@ -249,8 +243,8 @@ def rollout_batch(s: Scenario, batched, native: bool = True) -> Trajectory:
 
     More than BATCH_CHUNK members run as equal chunks, one after another
     (the last member is repeated to fill the last chunk, then dropped), on
-    the JAX path; a batch of up to NATIVE_MAX_BATCH members goes to the
-    native kernel, in one call, where it models ``s``.
+    the JAX path; the native kernel takes the batch in one call, where it
+    models ``s`` and is the faster (``native.supports``).
     ``native``: as in ``rollout_single``. The native kernel differentiates
     in forward mode only; ``rules.rollout_members`` is this batch with the
     derivatives of every mode.
@@ -259,7 +253,7 @@ def rollout_batch(s: Scenario, batched, native: bool = True) -> Trajectory:
     member_flags = tuple(bool(f) for f in flags)
     leaves = treedef.flatten_up_to(s)
     size = next((jnp.shape(v)[0] for v, b in zip(leaves, flags) if b), 1)
-    if native and size <= NATIVE_MAX_BATCH and native_kernel.supports(s, member_flags):
+    if native and native_kernel.supports(s, member_flags, size):
         return native_kernel.rollout(s, member_flags, _jax_rollout)
     n_chunks = -(-size // BATCH_CHUNK)
     if n_chunks <= 1:

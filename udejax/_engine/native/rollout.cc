@@ -37,7 +37,18 @@ namespace {
 
 // ------------------------------------------------------------------ scalars
 
-constexpr int W = 4;  // members per vector
+// Members per vector: one hardware register of doubles. Two registers per
+// vector (8 members on AVX2, 16 on AVX-512) ran slower than one, as GCC
+// spills them (benchmarks/engine.py; 1.8x slower at B = 64 on AVX-512);
+// -DUDEJAX_W=n overrides.
+#ifndef UDEJAX_W
+#if defined(__AVX512F__)
+#define UDEJAX_W 8
+#else
+#define UDEJAX_W 4
+#endif
+#endif
+constexpr int W = UDEJAX_W;
 typedef double v4 __attribute__((vector_size(8 * W)));
 using m4 = decltype(v4{} < v4{});  // lane masks: all bits set or clear
 
@@ -99,22 +110,40 @@ template <class S, class M> inline Dual<S> sel(M m, Dual<S> a, Dual<S> b) { retu
 inline bool mnot(bool m) { return !m; }
 inline m4 mnot(m4 m) { return ~m; }
 inline bool any(bool m) { return m; }
-inline bool any(m4 m) { return (m[0] | m[1] | m[2] | m[3]) != 0; }
+inline bool any(m4 m) {
+  long acc = 0;
+  for (int l = 0; l < W; ++l) acc |= m[l];
+  return acc != 0;
+}
 inline bool lane_true(bool m, int) { return m; }
 inline bool lane_true(m4 m, int l) { return m[l] != 0; }
 // A mask from its lanes' truth (the other way round).
 template <class M> inline M mask_of(const bool* b);
 template <> inline bool mask_of<bool>(const bool* b) { return b[0]; }
 template <> inline m4 mask_of<m4>(const bool* b) {
-  m4 m = {b[0] ? -1L : 0L, b[1] ? -1L : 0L, b[2] ? -1L : 0L, b[3] ? -1L : 0L};
+  m4 m;
+  for (int l = 0; l < W; ++l) m[l] = b[l] ? -1L : 0L;
   return m;
+}
+
+// Whether a and b are equal in every lane (and, for duals, in their tangents too).
+inline bool identical(double a, double b) { return a == b; }
+inline bool identical(v4 a, v4 b) {
+  for (int l = 0; l < W; ++l)
+    if (!(a[l] == b[l])) return false;
+  return true;
+}
+template <class S> inline bool identical(const Dual<S>& a, const Dual<S>& b) {
+  return identical(a.v, b.v) && identical(a.d, b.d);
 }
 
 template <class T> inline T constant(double c) {
   if constexpr (std::is_same_v<T, double>) {
     return c;
   } else if constexpr (std::is_same_v<T, v4>) {
-    return v4{c, c, c, c};
+    v4 v;
+    for (int l = 0; l < W; ++l) v[l] = c;
+    return v;
   } else {
     return {constant<SOf<T>>(c), constant<SOf<T>>(0.0)};
   }
@@ -128,7 +157,10 @@ inline void set_lane(Dual<v4>& x, int l, const Dual<double>& v) { x.v[l] = v.v; 
 
 // Elementwise functions that the vector type lacks, lane by lane.
 inline double tanh_(double x) { return std::tanh(x); }
-inline v4 tanh_(v4 x) { return v4{std::tanh(x[0]), std::tanh(x[1]), std::tanh(x[2]), std::tanh(x[3])}; }
+inline v4 tanh_(v4 x) {
+  for (int l = 0; l < W; ++l) x[l] = std::tanh(x[l]);
+  return x;
+}
 template <class S> inline Dual<S> tanh_(Dual<S> x) {
   S t = tanh_(x.v);
   return {t, (1.0 - t * t) * x.d};
@@ -284,6 +316,7 @@ template <class U> struct Spline {
 // lane's interval among the knots is its own.
 template <class T> struct Sched {
   int kind = kConstant;
+  bool same_axes = false;     // both axes' parameters equal (a scalar schedule): one evaluation serves both
   T p[4][2];                  // constant: p[0]; sinusoid: amplitude, ω, offset, phase
   Spline<LaneT<T>> lane[W];   // spline: one per lane
 };
@@ -325,6 +358,7 @@ template <class A, class B, class F> void map_member(const Member<A>& in, Member
   out.cx = f(in.cx); out.cy = f(in.cy); out.radius = f(in.radius); out.omega = f(in.omega);
   for (int s = 0; s < 3; ++s) {
     out.sched[s].kind = in.sched[s].kind;
+    out.sched[s].same_axes = in.sched[s].same_axes;
     for (int i = 0; i < 4; ++i)
       for (int a = 0; a < 2; ++a) out.sched[s].p[i][a] = f(in.sched[s].p[i][a]);
   }
@@ -396,6 +430,8 @@ template <class T> void read_member(const double* const* rows, const double* con
     } else if (sc.kind == kSinusoid) {
       for (int i = 0; i < 4; ++i)
         for (int a = 0; a < 2; ++a) sc.p[i][a] = next();
+      sc.same_axes = true;
+      for (int i = 0; i < 4; ++i) sc.same_axes = sc.same_axes && identical(sc.p[i][0], sc.p[i][1]);
     } else {
       const int K = L.knots[s];
       for (int l = 0; l < Tr<T>::lanes; ++l) {
@@ -503,12 +539,15 @@ template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
   o.vd[1] = rw * c;
   o.ad[0] = rw * mb.omega * c;
   o.ad[1] = -(rw * mb.omega * s);
-  for (int a = 0; a < 2; ++a) {
-    o.md[a] = schedule(mb.sched[0], a, t);
-    o.inv_md[a] = 1.0 / o.md[a];
-    o.cd[a] = schedule(mb.sched[1], a, t);
-    o.kd[a] = schedule(mb.sched[2], a, t);
+  // A schedule that is the same on both axes (the paper's) is evaluated
+  // once: the same operations on the same inputs, so the same result.
+  T* outs[3] = {o.md, o.cd, o.kd};
+  for (int s = 0; s < 3; ++s) {
+    outs[s][0] = schedule(mb.sched[s], 0, t);
+    outs[s][1] = mb.sched[s].same_axes ? outs[s][0] : schedule(mb.sched[s], 1, t);
   }
+  o.inv_md[0] = 1.0 / o.md[0];
+  o.inv_md[1] = mb.sched[0].same_axes ? o.inv_md[0] : 1.0 / o.md[1];
   return o;
 }
 
@@ -861,7 +900,8 @@ template <class T, int N> void split_step(const Member<T>& k, const Member<doubl
 // loop.healthy: finite, and every joint rate below the limit.
 template <class T, int N> MOf<T> healthy(const T* y, double limit) {
   constexpr int lanes = Tr<T>::lanes;
-  bool ok[W] = {true, true, true, true};
+  bool ok[W];
+  for (int l = 0; l < W; ++l) ok[l] = true;
   for (int r = 0; r < 4 + 2 * N; ++r) {
     for (int l = 0; l < lanes; ++l) {
       double x;
@@ -932,8 +972,7 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
   const double limit = std::fmin(1e3, 0.1 / dt);  // loop.MAX_JOINT_RATE, kernel.MAX_STEP_ANGLE
   T y[d], y_new[d];
   for (int r = 0; r < d; ++r) y[r] = k.y0[r];
-  bool bad[W] = {false, false, false, false};
-  const bool none[W] = {false, false, false, false};
+  bool bad[W] = {}, none[W] = {};
   {
     MOf<T> ok = healthy<T, N>(y, limit);
     for (int l = 0; l < lanes; ++l) bad[l] = !lane_true(ok, l);
@@ -942,7 +981,7 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
   // as they are, by value alone (the search), and with zero tangents (∂g/∂θ).
   Member<U> ks[W], kz[W];
   Member<double> kv[W];
-  bool built[W] = {false, false, false, false};
+  bool built[W] = {};
   double* o_at[W];
   double* d_at[W];
   auto rows_at = [&](long i) {
@@ -975,7 +1014,8 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     // A member whose block may have crossed a switch redoes it on its own,
     // each step split at its switches (fast.integrate's redone block).
     for (int l = 0; l < lanes; ++l) {
-      if (!lane_true(susp, l) || bad[l]) continue;
+      // Lanes past the batch repeat its last member: not redone, not written.
+      if (!lane_true(susp, l) || bad[l] || !out[l]) continue;
       if (!built[l]) {
         lane_member(k, l, L, ks[l]);
         value_members(ks[l], L, kv[l], kz[l]);
@@ -1004,19 +1044,21 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     if (b0 + l < count) bad_out[member[l]] = bad[l] ? 1.0 : 0.0;
 }
 
-// The whole batch: vectors of W members, and the last few one by one.
+// The whole batch in vectors of W members. The last vector, if the batch
+// does not fill it, repeats the last member in its spare lanes: a vector
+// costs about what one member alone does, so only a single member left
+// over runs in scalar form.
 template <int N> void batch(const Layout& L, const double* P, const double* dP, long count,
                             double* recs, double* drecs, double* bad) {
-  long b = 0;
-  if (count >= W) {
-    for (; b + W <= count; b += W) {
-      if (dP) chunk<Dual<v4>, N>(L, P, dP, b, count, recs, drecs, bad);
-      else chunk<v4, N>(L, P, dP, b, count, recs, drecs, bad);
+  for (long b = 0; b < count; b += W) {
+    if (count - b == 1) {
+      if (dP) chunk<Dual<double>, N>(L, P, dP, b, count, recs, drecs, bad);
+      else chunk<double, N>(L, P, dP, b, count, recs, drecs, bad);
+    } else if (dP) {
+      chunk<Dual<v4>, N>(L, P, dP, b, count, recs, drecs, bad);
+    } else {
+      chunk<v4, N>(L, P, dP, b, count, recs, drecs, bad);
     }
-  }
-  for (; b < count; ++b) {
-    if (dP) chunk<Dual<double>, N>(L, P, dP, b, count, recs, drecs, bad);
-    else chunk<double, N>(L, P, dP, b, count, recs, drecs, bad);
   }
 }
 
@@ -1097,3 +1139,5 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(udejax_rollout_jvp, RolloutJvp,
 
 // The layout's version: native.py checks it against its own.
 extern "C" int udejax_native_version() { return 1; }
+// Members per vector, as built (native.py's batch limit depends on it).
+extern "C" int udejax_native_lanes() { return W; }
