@@ -91,8 +91,11 @@ def single_workload(horizon, repeats):
     s = u.paper_scenario(t_final=horizon)
     native = jax.jit(lambda s: u.simulate(s, check=False))
     xla = jax.jit(H.jax_path_rollout)
-    return time_rounds({"udejax": lambda: native(s), "xla": lambda: xla(s),
-                        "C": lambda: native_baseline.rk4_batch(stiffness_offsets(1), horizon)}, repeats)
+    timed = time_rounds({"udejax": lambda: native(s), "xla": lambda: xla(s),
+                         "C": lambda: native_baseline.rk4_batch(stiffness_offsets(1), horizon)}, repeats)
+    # The two udejax paths over the whole horizon, contact included.
+    timed["udejax"]["x_from_xla_m"] = float(np.abs(np.asarray(native(s).x) - np.asarray(xla(s).x)).max())
+    return timed
 
 
 def readme_cost(amplitude, frequency, horizon=GRAD_HORIZON):
@@ -152,6 +155,8 @@ def main(argv=None):
             print(f"{name:<14}{path:>8}{r['median_s']:>11.4f}{r['first_s']:>10.2f}"
                   f"{r['steps_per_s'] / 1e6:>15.2f}{r['time_over_C']:>8.2f}{r['time_over_xla']:>8.3f}", flush=True)
         results[name] = dict(batch=batch, horizon_s=horizon, paths=timed)
+        if "x_from_xla_m" in timed["udejax"]:
+            print(f"{'':<14}max |x(udejax) - x(xla)| over {horizon:g} s: {timed['udejax']['x_from_xla_m']:.2e} m")
     grads = gradient_workload(args.repeats)
     print(f"\nREADME value_and_grad, {GRAD_HORIZON:g} s horizon:")
     for path in ("udejax", "xla"):

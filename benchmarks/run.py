@@ -341,7 +341,7 @@ def _grad_fn(mode, horizon):
         return readme_example.scenario(p[0], p[1], horizon)
 
     def scan_cost(p, checkpoint=True):
-        return readme_example.metric(H.fast_rollout(make(p), checkpoint=checkpoint))
+        return readme_example.metric(H.jax_path_rollout(make(p), checkpoint=checkpoint))
 
     vector = jnp.asarray(point)
     fns = {

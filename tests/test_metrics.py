@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import udejax as u
+from udejax import _testing as H
 
 
 def _traj():
@@ -177,3 +178,14 @@ def test_noncontact_rms_error_leaves_out_the_contact_samples():
     tr.e = jnp.where(jnp.asarray(touching)[:, None], 1.0, tr.e)
     # measured: equal to the bit (relative error 0)
     np.testing.assert_allclose(u.noncontact_rms_error(tr), [0.01, 0.02], rtol=2e-15)
+
+
+def test_a_peak_tied_to_rounding_shares_its_derivative():
+    # Two samples 1e-14 apart (a periodic impact spike, once per period):
+    # the derivative is the mean of theirs, not the larger one's alone.
+    tied_max = H.tied_max
+    v = jnp.array([1.0, 3.0, 3.0 - 1e-14, 2.0])
+    assert float(tied_max(v)) == 3.0
+    np.testing.assert_array_equal(np.asarray(jax.grad(tied_max)(v)), [0.0, 0.5, 0.5, 0.0])
+    # A clear maximum keeps jnp.max's derivative.
+    np.testing.assert_array_equal(np.asarray(jax.grad(tied_max)(jnp.array([1.0, 3.0, 2.9]))), [0.0, 1.0, 0.0])

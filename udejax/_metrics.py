@@ -311,8 +311,34 @@ def peak_contact_force(traj, wall=None) -> jax.Array:
     """[N]: the largest normal force: max |f1| against the paper's wall (or
     with ``wall`` None), max |f·n| against a ``HalfSpace`` of normal n."""
     if isinstance(wall, HalfSpace):
-        return jnp.max(jnp.abs(traj.f @ wall.normal))
-    return jnp.max(jnp.abs(traj.f[:, 0]))
+        return tied_max(jnp.abs(traj.f @ wall.normal))
+    return tied_max(jnp.abs(traj.f[:, 0]))
+
+
+# Samples within TIE_RTOL of the largest count as tied with it.
+TIE_RTOL = 1e-10
+
+
+@jax.custom_jvp
+def tied_max(v):
+    """``max(v)`` over a 1-D ``v``, whose derivative is the mean of those of
+    the samples tied with the max to TIE_RTOL (relative).
+
+    A periodic contact repeats its impact spike, the same to 1e-13 N from
+    one period to the next, so which sample is the largest is decided by
+    rounding; ``jnp.max``'s derivative (the largest sample's alone) would
+    then change with the last digits of the rollout, and a gradient-based
+    tuning with it. The mean over the tie is the same for any such rounding.
+    """
+    return jnp.max(v)
+
+
+@tied_max.defjvp
+def _tied_max_jvp(primals, tangents):
+    (v,), (dv,) = primals, tangents
+    top = jnp.max(v)
+    tied = v >= top - TIE_RTOL * jnp.abs(top)
+    return top, jnp.sum(jnp.where(tied, dv, 0.0)) / jnp.sum(tied)
 
 
 @per_member

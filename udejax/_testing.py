@@ -45,6 +45,7 @@ from ._engine.step_size import (
 from ._filter_maps import step_for as step_for
 from ._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz
 from ._gradient import compiled_forward_gradient as compiled_forward_gradient
+from ._metrics import tied_max as tied_max
 from ._pytree import pytree_dataclass as pytree_dataclass, vary_with as vary_with
 from ._simulate import compiled_rollout as compiled_rollout
 from ._sweep import check_members as check_members, share_with_kinds as share_with_kinds
