@@ -123,6 +123,11 @@ def gradient_workload(repeats):
     return out
 
 
+def native_lanes() -> int:
+    """Members per vector of the built native kernel (8 with AVX-512, else 4)."""
+    return int(H.native_library().udejax_native_lanes())
+
+
 def _steps_per_s(batch, horizon, seconds):
     return batch * round(horizon / DT) / seconds
 
@@ -137,9 +142,11 @@ def main(argv=None):
     if not H.native_available():
         raise SystemExit("the native kernel is not built (pip install -e . with g++ on the PATH)")
     cpu, cc = native_baseline.cpu_model(), native_baseline.compiler_info()
-    machine = dict(cpu=cpu["model_name"], cores=os.cpu_count(), march_native=cc["march_native"],
+    machine = dict(cpu=cpu["model_name"], cpu_family=cpu["family"], cpu_model=cpu["model"], cores=os.cpu_count(),
+                   avx512=native_lanes() == 8, march_native=cc["march_native"],
                    compiler=cc["version"], load_before=list(os.getloadavg()))
-    print(f"cpu: {cpu['model_name']}, {os.cpu_count()} logical cores; -march=native = {cc['march_native']}; "
+    print(f"cpu: {cpu['model_name']} (family {cpu['family']}, model {cpu['model']}), {os.cpu_count()} logical cores; "
+          f"native kernel: {native_lanes()} members per vector; gcc's -march=native = {cc['march_native']}; "
           f"{cc['version']}; load {machine['load_before']}", flush=True)
     started = time.perf_counter()
     results = {}
