@@ -2,10 +2,11 @@
 
 ``native/rollout.cc`` steps the same closed loop as ``kernel`` and
 ``events`` (RK4 with the sin/cos shift, contact switches located and the
-step split there, the health test, the records), one member at a time in
-vectors of four. ``pip install -e .`` builds it (``setup.py``); where no
-compiler was found, or ``UDEJAX_NATIVE=0`` is set, every rollout takes the
-JAX path instead, after one warning.
+step split there, the health test, the records), the members in vectors of
+one hardware register (eight doubles with AVX-512, four without).
+``pip install -e .`` builds it (``setup.py``); where no compiler was
+found, every rollout takes the JAX path instead, after one warning, and
+with ``UDEJAX_NATIVE=0`` set, silently.
 
 What it covers: Table I's ``Arm`` against the paper's ``Wall``, the
 circle (28) as reference, constant, sinusoidal and spline schedules, any
@@ -89,9 +90,10 @@ def available() -> bool:
 # (AVX2); larger ones run faster on the JAX path, which evaluates the time
 # terms once for the whole batch. Measured on AVX-512 hardware (Zen 5) with
 # both limited to AVX2 (-mno-avx512f, XLA_FLAGS=--xla_cpu_max_isa=AVX2), the
-# paper's scenario swept over K_d's offset for 1 s: the native kernel took 0.70x the JAX path's time at B = 64, 1.2x at
-# B = 256 and 1.09x at B = 1024. Built with vectors of eight (AVX-512) it
-# was the faster at every size measured, to B = 4096 (0.72x-0.78x).
+# paper's scenario swept over K_d's offset for 1 s: the native kernel took
+# 0.70x the JAX path's time at B = 64, 1.2x at B = 256 and 1.09x at
+# B = 1024. Built with vectors of eight (AVX-512) it was the faster at
+# every size measured, to B = 4096 (0.72x-0.78x).
 MAX_BATCH_FOUR_LANES = 128
 
 

@@ -37,10 +37,10 @@ namespace {
 
 // ------------------------------------------------------------------ scalars
 
-// Members per vector: one hardware register of doubles. Two registers per
-// vector (8 members on AVX2, 16 on AVX-512) ran slower than one, as GCC
-// spills them (benchmarks/engine.py; 1.8x slower at B = 64 on AVX-512);
-// -DUDEJAX_W=n overrides.
+// Members per vector: one hardware register of doubles. GCC's vectors of
+// two registers (16 members on AVX-512) ran 1.8x slower at B = 64, and a
+// pair of one-register vectors stepped together 2-3 % faster, not worth
+// its code (benchmarks/engine.py's workloads); -DUDEJAX_W=n overrides.
 #ifndef UDEJAX_W
 #if defined(__AVX512F__)
 #define UDEJAX_W 8
