@@ -20,8 +20,10 @@ from .loop import Trajectory
 # ``simulate`` is one rollout, but users batch it with jax.vmap and
 # differentiate it with jax.grad. Left to JAX, both are slow: vmap turns the
 # packed state (d,) into (B, d), an array of structures whose every row is
-# a strided access, and reverse mode through the scan costs about 30 forward
-# rollouts. ``rollout`` therefore carries two rules of its own:
+# a strided access, and reverse mode through the scan costs about 30 of its
+# forward rollouts (83 of the native kernel's), while the native kernel
+# cannot be reversed at all. ``rollout`` therefore carries two rules of its
+# own:
 #
 # - under vmap (custom_vmap), the members go through ``rollout_batch``, the
 #   structure-of-arrays batch path, with the leaves vmap did not batch
@@ -58,9 +60,11 @@ def _tangent_columns(s: Scenario, perturbed: tuple):
     returns the Trajectory and a Trajectory of its derivatives with a
     leading axis k, ``(k, N, ...)`` (None for the ``diverged`` flag).
 
-    This is plain JAX code, so that a jvp rule built on it composes with
-    every transformation (grad of grad, jax.hessian); under vmap it is
-    batched as any code is, not through the batch path.
+    The batch goes through ``rollout_batch``, so to the native kernel where
+    it runs, whose own rules (its dual kernel for this jvp, the JAX path for
+    the jvp of that) let a jvp rule built on it compose with every
+    transformation (grad of grad, jax.hessian); under vmap it is batched as
+    any code is (the native call takes the extra axes as more members).
     """
     leaves, treedef = jax.tree_util.tree_flatten(s)
     sizes = [int(np.prod(jnp.shape(v), dtype=int)) if p else 0 for v, p in zip(leaves, perturbed)]
