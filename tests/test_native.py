@@ -81,8 +81,8 @@ def test_a_native_batch_equals_its_members_and_survives_a_diverged_one():
     assert np.isnan(np.asarray(batch.x[1, -1])).all()
     for i in (0, 2):
         one = native_path(make(offsets[i]))
-        # A member steps in a vector of four here and alone there: the last
-        # digits may differ.
+        # A member steps in a vector here and alone there: the last digits
+        # may differ.
         np.testing.assert_allclose(np.asarray(batch.x[i]), np.asarray(one.x), rtol=0, atol=1e-14)
     members = jax.vmap(make)(offsets)
     flags = jax.tree_util.tree_map(lambda _: True, members)
@@ -104,7 +104,7 @@ def test_the_dual_kernel_matches_the_jax_paths_jvp_through_contact():
     assert np.abs(np.asarray(d_jax.f)).max() > 1e-3  # the force's tangent is in the comparison
 
 
-def test_gradients_through_simulate_agree_with_finite_differences_and_the_jax_path():
+def test_reverse_and_forward_gradients_through_simulate_agree_with_finite_differences():
     def cost(a):
         traj = u.simulate(u.paper_scenario(Kd=u.sinusoid(a, np.pi / 2, 20.0), t_final=2.0))
         return u.peak_contact_force(traj) ** 2 + 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2)
