@@ -33,6 +33,11 @@ CASES = {
     # A spline K_d and per-axis sinusoidal C_d, in contact from t ≈ 0.46 s.
     "spline_and_per_axis": dict(Kd=SPLINE, Cd=u.sinusoid(jnp.array([2.0, 1.0]), 3.0, jnp.array([12.0, 9.0])),
                                 wall=u.paper_wall(position=0.85), t_final=0.8),
+    # C_d shares the circle's sine (same ω, no phase), K_d has a phase and
+    # must compute its own.
+    "shared_and_phased_sines": dict(Kd=u.sinusoid(10.0, np.pi / 2, 20.0, phase=0.3),
+                                    Cd=u.sinusoid(0.5, np.pi / 2, 1.0), wall=u.paper_wall(position=0.85),
+                                    t_final=0.8),
     "butterworth_output_rest": dict(filter=u.butterworth(0.01), feedback="output", start="rest",
                                     wall=u.paper_wall(position=0.85), t_final=0.8),
     "wall_friction_and_axis_inertias": dict(wall=u.paper_wall(position=0.85, friction=0.3), Mx0=[0.15, 0.4],
@@ -58,7 +63,7 @@ def assert_same(a, b, tol=3e-11):
     np.testing.assert_allclose(np.asarray(a.t), np.asarray(b.t), rtol=0, atol=1e-15)
 
 
-QUICK = ("paper", "spline_and_per_axis")
+QUICK = ("paper", "spline_and_per_axis", "shared_and_phased_sines")
 
 
 @pytest.mark.parametrize("name", [n if n in QUICK else pytest.param(n, marks=pytest.mark.slow) for n in CASES])

@@ -317,6 +317,10 @@ template <class U> struct Spline {
 template <class T> struct Sched {
   int kind = kConstant;
   bool same_axes = false;     // both axes' parameters equal (a scalar schedule): one evaluation serves both
+  // A sinusoid on both axes whose sine argument ω t + φ is, in every lane,
+  // the circle's ω t (sin_from = 0) or an earlier schedule's (1 + its
+  // index): it takes that sine instead of computing the same one again.
+  int sin_from = -1;
   T p[4][2];                  // constant: p[0]; sinusoid: amplitude, ω, offset, phase
   Spline<LaneT<T>> lane[W];   // spline: one per lane
 };
@@ -359,6 +363,7 @@ template <class A, class B, class F> void map_member(const Member<A>& in, Member
   for (int s = 0; s < 3; ++s) {
     out.sched[s].kind = in.sched[s].kind;
     out.sched[s].same_axes = in.sched[s].same_axes;
+    out.sched[s].sin_from = in.sched[s].sin_from;
     for (int i = 0; i < 4; ++i)
       for (int a = 0; a < 2; ++a) out.sched[s].p[i][a] = f(in.sched[s].p[i][a]);
   }
@@ -452,6 +457,19 @@ template <class T> void read_member(const double* const* rows, const double* con
       offset += 5 * K;
     }
   }
+  for (int s = 0; s < 3; ++s) {
+    Sched<T>& sc = mb.sched[s];
+    if (sc.kind != kSinusoid || !sc.same_axes) continue;
+    if (identical(sc.p[1][0], mb.omega) && identical(sc.p[3][0], constant<T>(0.0))) {
+      sc.sin_from = 0;
+      continue;
+    }
+    for (int r = 0; r < s && sc.sin_from < 0; ++r) {
+      const Sched<T>& o = mb.sched[r];
+      if (o.kind == kSinusoid && o.same_axes && identical(sc.p[1][0], o.p[1][0]) && identical(sc.p[3][0], o.p[3][0]))
+        sc.sin_from = 1 + r;
+    }
+  }
 }
 
 // Lane l of a vector member, as a scalar one (for the split steps).
@@ -540,11 +558,23 @@ template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
   o.ad[0] = rw * mb.omega * c;
   o.ad[1] = -(rw * mb.omega * s);
   // A schedule that is the same on both axes (the paper's) is evaluated
-  // once: the same operations on the same inputs, so the same result.
+  // once, and a sinusoid takes a sine already computed for the same
+  // argument (Sched::sin_from; the paper's share the circle's): the same
+  // operations on the same inputs, so the same result.
   T* outs[3] = {o.md, o.cd, o.kd};
-  for (int s = 0; s < 3; ++s) {
-    outs[s][0] = schedule(mb.sched[s], 0, t);
-    outs[s][1] = mb.sched[s].same_axes ? outs[s][0] : schedule(mb.sched[s], 1, t);
+  T sines[4];
+  sines[0] = s;
+  for (int i = 0; i < 3; ++i) {
+    const Sched<T>& sc = mb.sched[i];
+    if (sc.kind == kSinusoid && sc.same_axes) {
+      T sn, cs;
+      if (sc.sin_from >= 0) sn = sines[sc.sin_from]; else sin_cos(sc.p[1][0] * t + sc.p[3][0], sn, cs);
+      sines[i + 1] = sn;
+      outs[i][0] = outs[i][1] = sc.p[0][0] * sn + sc.p[2][0];
+    } else {
+      outs[i][0] = schedule(sc, 0, t);
+      outs[i][1] = sc.same_axes ? outs[i][0] : schedule(sc, 1, t);
+    }
   }
   o.inv_md[0] = 1.0 / o.md[0];
   o.inv_md[1] = mb.sched[0].same_axes ? o.inv_md[0] : 1.0 / o.md[1];
