@@ -244,17 +244,17 @@ def rollout_batch(s: Scenario, batched, native: bool = True) -> Trajectory:
     More than BATCH_CHUNK members run as equal chunks, one after another
     (the last member is repeated to fill the last chunk, then dropped), on
     the JAX path; the native kernel takes the batch in one call, where it
-    models ``s`` and is the faster (``native.supports``).
+    models ``s`` (``native.supports``).
     ``native``: as in ``rollout_single``. The native kernel differentiates
     in forward mode only; ``rules.rollout_members`` is this batch with the
     derivatives of every mode.
     """
     flags, treedef = jax.tree_util.tree_flatten(batched)
     member_flags = tuple(bool(f) for f in flags)
+    if native and native_kernel.supports(s, member_flags):
+        return native_kernel.rollout(s, member_flags, _jax_rollout)
     leaves = treedef.flatten_up_to(s)
     size = next((jnp.shape(v)[0] for v, b in zip(leaves, flags) if b), 1)
-    if native and native_kernel.supports(s, member_flags, size):
-        return native_kernel.rollout(s, member_flags, _jax_rollout)
     n_chunks = -(-size // BATCH_CHUNK)
     if n_chunks <= 1:
         return _rollout_members(s, batched)

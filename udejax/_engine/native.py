@@ -86,24 +86,18 @@ def available() -> bool:
     return library() is not None
 
 
-# Largest batch the native kernel takes when built with vectors of four
-# (AVX2); larger ones run faster on the JAX path, which evaluates the time
-# terms once for the whole batch. Measured on AVX-512 hardware (Zen 5) with
-# both limited to AVX2 (-mno-avx512f, XLA_FLAGS=--xla_cpu_max_isa=AVX2), the
-# paper's scenario swept over K_d's offset for 1 s: the native kernel took
-# 0.70x the JAX path's time at B = 64, 1.2x at B = 256 and 1.09x at
-# B = 1024. Built with vectors of eight (AVX-512) it was the faster at
-# every size measured, to B = 4096 (0.72x-0.78x).
-MAX_BATCH_FOUR_LANES = 128
 
 
-def supports(s: Scenario, flags=None, members: int = 1) -> bool:
-    """Whether the native rollout models ``s`` (see the module's docstring)
-    and is the faster path for ``members`` of it; False also where it is not
-    built or the default device is not a CPU. ``flags``: as in ``rollout``."""
-    lib = library()
-    if lib is not None and lib.udejax_native_lanes() < 8 and members > MAX_BATCH_FOUR_LANES:
-        return False
+def supports(s: Scenario, flags=None) -> bool:
+    """Whether the native rollout models ``s`` (see the module's docstring);
+    False also where it is not built or the default device is not a CPU.
+    ``flags``: as in ``rollout``.
+
+    Where it models ``s`` it is the faster path at every batch size
+    measured (B = 1 to 4096 with vectors of eight, AVX-512; B = 12 to 1024
+    with vectors of four, the kernel and XLA both limited to AVX2 on the
+    same machine: 0.22x-0.85x the JAX path's time), so the size does not
+    enter."""
     if s.sampling is not None or not in_kernel(s) or type(s.reference) is not Circle:
         return False
     if any(type(getattr(s, name)) not in _KINDS for name in ("Md", "Cd", "Kd")):

@@ -22,6 +22,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
+#include <utility>
 #include <vector>
 
 #include "xla/ffi/api/ffi.h"
@@ -216,10 +217,14 @@ template <class S> HOT void sin_cos_value(S x, S& sin, S& cos) {
     sin = q == 0 ? s : q == 1 ? c : q == 2 ? -s : -c;
     cos = q == 0 ? c : q == 1 ? -s : q == 2 ? -c : s;
   } else {
+    // The same choice as the scalar branch's, in bits: an odd quadrant
+    // swaps sin and cos, and bit 1 of q (of q + 1 for cos) flips the sign
+    // (negation is a flip of the sign bit, so the results are the same).
     m4 q = __builtin_convertvector(k, m4) & 3;
-    m4 q0 = q == 0, q1 = q == 1, q2 = q == 2;
-    sin = q0 ? s : q1 ? c : q2 ? -s : -c;
-    cos = q0 ? c : q1 ? -s : q2 ? -c : s;
+    m4 odd = (q & 1) != 0;
+    v4 base_s = odd ? c : s, base_c = odd ? s : c;
+    sin = (v4)((m4)base_s ^ ((q & 2) << 62));
+    cos = (v4)((m4)base_c ^ (((q + 1) & 2) << 62));
   }
 }
 
@@ -546,8 +551,9 @@ template <class T> T schedule(const Sched<T>& s, int a, T t) {
   }
 }
 
-template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
-  Terms<T> o;
+// Written into `o`, not returned: a returned Terms assigned to one already
+// there was copied by memcpy, three times a step (callgrind).
+template <class T> HOT void time_terms_into(const Member<T>& mb, T t, Terms<T>& o) {
   T s, c;
   sin_cos(mb.omega * t, s, c);
   T rw = mb.radius * mb.omega;
@@ -578,6 +584,11 @@ template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
   }
   o.inv_md[0] = 1.0 / o.md[0];
   o.inv_md[1] = mb.sched[0].same_axes ? o.inv_md[0] : 1.0 / o.md[1];
+}
+
+template <class T> HOT Terms<T> time_terms(const Member<T>& mb, T t) {
+  Terms<T> o;
+  time_terms_into(mb, t, o);
   return o;
 }
 
@@ -648,7 +659,7 @@ template <class T> void computed_torque(const ArmK<T>& km, const Terms<T>& tm, c
 
 // kernel._rhs: ẏ of the closed loop at y, with its outputs and the wall's
 // (δ, δ̇, push, mode) for the switch search.
-template <class T, int N> void rhs(const Member<T>& k, const Layout& L, const Terms<T>& tm,
+template <class T, int N> HOT void rhs(const Member<T>& k, const Layout& L, const Terms<T>& tm,
                                    const T* y, const Trig<T>& tr, SOf<T> mode, T* ydot,
                                    Outputs<T>* out, StageAux<T>* aux) {
   T w1 = y[2], w2 = y[3];
@@ -668,13 +679,16 @@ template <class T, int N> void rhs(const Member<T>& k, const Layout& L, const Te
         u[2] = tm.md[a] * me.x[a];
       }
       T* zdot = ydot + 4 + a * N;
+      // B u and D u summed from the first input on, as the loops of
+      // kernel._dot do (a zero start adds nothing), unrolled for m = 2, 3.
+      const bool three = L.m == 3;
       for (int i = 0; i < N; ++i) {
-        T bu = constant<T>(0.0);
-        for (int j = 0; j < L.m; ++j) bu = bu + k.B[i][j] * u[j];
+        T bu = k.B[i][0] * u[0] + k.B[i][1] * u[1];
+        if (three) bu = bu + k.B[i][2] * u[2];
         zdot[i] = dot<T, N>(k.A[i], z) + bu;
       }
-      T du = constant<T>(0.0);
-      for (int j = 0; j < L.m; ++j) du = du + k.D[j] * u[j];
+      T du = k.D[0] * u[0] + k.D[1] * u[1];
+      if (three) du = du + k.D[2] * u[2];
       F[a] = k.mx0[a] * tm.inv_md[a] * (dot<T, N>(k.C, z) + du);
     }
   } else {
@@ -720,13 +734,15 @@ template <class T, int N> struct Step {
 // kernel._rk4 (through _rk4_stages): one classic RK4 step over h in one
 // contact mode, the first stage's unless `mode` fixes it; sin/cos of the
 // stages by shifting those of y.
-template <class T, int N> void rk4(const Member<T>& k, const Layout& L, const Terms<T>* tm,
-                                   const T* y, const Trig<T>& trig, T h, SOf<T> mode, Step<T, N>& s) {
+// The time terms at the step's start, middle and end.
+template <class T, int N> void rk4(const Member<T>& k, const Layout& L, const Terms<T>& t0, const Terms<T>& t_mid,
+                                   const Terms<T>& t1, const T* y, const Trig<T>& trig, T h, SOf<T> mode,
+                                   Step<T, N>& s) {
   constexpr int d = 4 + 2 * N;
   T half = 0.5 * h;
   T v[d];
   s.trig = trig;
-  rhs<T, N>(k, L, tm[0], y, trig, mode, s.k[0], nullptr, &s.st[0]);
+  rhs<T, N>(k, L, t0, y, trig, mode, s.k[0], nullptr, &s.st[0]);
   s.held = s.st[0].contact;
   SOf<T> held = sel(s.held, constant<SOf<T>>(1.0), constant<SOf<T>>(0.0));
   const T step_of[3] = {half, half, h};
@@ -734,7 +750,7 @@ template <class T, int N> void rk4(const Member<T>& k, const Layout& L, const Te
     T c = step_of[i - 1];
     for (int r = 0; r < d; ++r) v[r] = y[r] + c * s.k[i - 1][r];
     Trig<T> ti = shift(trig, c * s.k[i - 1][0], c * s.k[i - 1][1]);
-    rhs<T, N>(k, L, tm[i == 3 ? 2 : 1], v, ti, held, s.k[i], nullptr, &s.st[i]);
+    rhs<T, N>(k, L, i == 3 ? t1 : t_mid, v, ti, held, s.k[i], nullptr, &s.st[i]);
   }
   T sixth = h / 6.0;
   for (int r = 0; r < d; ++r)
@@ -902,7 +918,7 @@ template <class T, int N> void split_step(const Member<T>& k, const Member<doubl
     if (trial && !(val(h_rest) > 0)) continue;  // idle: this member's step is done
     T h_now = trial ? h_rest : h_to;
     Terms<T> tm[3] = {time_terms(k, tt), time_terms(k, tt + 0.5 * h_now), time_terms(k, tt + h_now)};
-    rk4<T, N>(k, L, tm, y, sincos_of(y[0], y[1]), h_now, mode, s);
+    rk4<T, N>(k, L, tm[0], tm[1], tm[2], y, sincos_of(y[0], y[1]), h_now, mode, s);
     bool held = s.held;
     bool need = trial && left > 0 && suspect<T>(s.held, s.st, h_now);
     T theta = constant<T>(1.0);
@@ -1021,7 +1037,7 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     }
   };
   Step<T, N> st;
-  Terms<T> tm[3];
+  Terms<T> tm[3];  // the step's start, middle and end; start and end swap roles
   for (long i = 0; i < L.n_blocks; ++i) {
     const double base = static_cast<double>(i * L.stride);
     rows_at(i);
@@ -1031,15 +1047,17 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     if (all_bad) continue;  // held, and recorded as NaN from here on
     for (int r = 0; r < d; ++r) y_new[r] = y[r];
     MOf<T> susp = mask_of<MOf<T>>(none);
-    tm[0] = time_terms(k, constant<T>(base * dt));
+    Terms<T>* t_start = &tm[0];
+    Terms<T>* t_end = &tm[2];
+    time_terms_into(k, constant<T>(base * dt), *t_start);
     for (long j = 0; j < L.stride; ++j) {
-      tm[1] = time_terms(k, constant<T>((base + (j + 0.5)) * dt));
-      tm[2] = time_terms(k, constant<T>((base + (j + 1)) * dt));
-      rk4<T, N>(k, L, tm, y_new, sincos_of(y_new[0], y_new[1]), constant<T>(dt),
+      time_terms_into(k, constant<T>((base + (j + 0.5)) * dt), tm[1]);
+      time_terms_into(k, constant<T>((base + (j + 1)) * dt), *t_end);
+      rk4<T, N>(k, L, *t_start, tm[1], *t_end, y_new, sincos_of(y_new[0], y_new[1]), constant<T>(dt),
                 constant<SOf<T>>(-1.0), st);
       susp = susp | suspect<T>(st.held, st.st, constant<T>(dt));
       for (int r = 0; r < d; ++r) y_new[r] = st.y_end[r];
-      tm[0] = tm[2];
+      std::swap(t_start, t_end);
     }
     // A member whose block may have crossed a switch redoes it on its own,
     // each step split at its switches (fast.integrate's redone block).
