@@ -5,9 +5,8 @@
 In one process, on one device, every workload is timed three ways in
 interleaved rounds (medians; the first call, compile included, apart):
 
-- ``udejax``: udejax as a user calls it: the native kernel
-  (``udejax/_engine/native``) for one rollout and batches of up to
-  ``NATIVE_MAX_BATCH`` members, the JAX path beyond;
+- ``udejax``: udejax as a user calls it, so the native kernel
+  (``udejax/_engine/native``) for every workload here;
 - ``xla``: the JAX path (``lax.scan``), the native kernel off, as
   ``UDEJAX_NATIVE=0`` gives and as earlier releases ran;
 - ``C``: ``native_baseline.rk4_batch``, the same algorithm in plain C, one

@@ -154,3 +154,24 @@ def test_turned_off_rollouts_take_the_jax_path_to_rounding(tmp_path):
     subprocess.run([sys.executable, "-c", code], check=True, env=env, timeout=300)
     ref = np.asarray(native_path(u.paper_scenario(t_final=0.3)).x)
     np.testing.assert_allclose(np.load(tmp_path / "x.npy"), ref, rtol=0, atol=1e-13)
+
+
+def test_the_peak_force_derivative_is_the_same_on_both_paths_where_periodic_peaks_tie():
+    # Over 16 s the arm hits the wall four times and the impact spikes repeat
+    # to 1e-13 N, so which one is the largest is decided by rounding, and the
+    # two paths round differently. The peak's derivative must not be.
+    P = u.tune.TuningProblem(target="Kd+Cd")
+    s = H.scenario_of(H.initial_theta(P).at[4].add(0.2), P)
+    ds = jax.tree_util.tree_map(jnp.zeros_like, s)
+    ds = ds.replace(Kd=ds.Kd.replace(frequency=jnp.ones_like(ds.Kd.frequency)))
+    peaks = {}
+    for name, f in (("native", H.fast_rollout), ("jax", H.jax_path_rollout)):
+        def force_and_peak(v, f=f):
+            traj = f(v)
+            return traj.f[:, 0], u.peak_contact_force(traj)
+
+        (force, _), (_, d_peak) = jax.jit(lambda s, ds, g=force_and_peak: jax.jvp(g, (s,), (ds,)))(s, ds)
+        peaks[name] = (np.sort(np.abs(np.asarray(force)))[-2:], float(d_peak))
+    (top, d_native), (_, d_jax) = peaks["native"], peaks["jax"]
+    assert top[1] - top[0] < 1e-12 * top[1]  # the case this is about: a tie to rounding
+    assert abs(d_native - d_jax) <= 1e-9 * abs(d_jax)

@@ -166,7 +166,6 @@ template <class S> inline Dual<S> tanh_(Dual<S> x) {
   S t = tanh_(x.v);
   return {t, (1.0 - t * t) * x.d};
 }
-inline bool finite_(double x) { return std::isfinite(x); }
 
 // _wall.contact_mode: the law where mode < 0, else mode > 0.
 inline bool sel_mask(double mode, bool law) { return mode < 0 ? law : mode > 0; }
