@@ -28,7 +28,6 @@ import contextlib
 import datetime
 import json
 import os
-import statistics
 import sys
 import time
 
@@ -43,7 +42,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 import native_baseline  # noqa: E402
-from run import paper_members, stiffness_offsets  # noqa: E402
+from run import interleaved, paper_members, stiffness_offsets  # noqa: E402
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "engine.json")  # ignored by git
 COMMITTED_JSON = os.path.join(HERE, "results", "engine.json")
@@ -55,21 +54,11 @@ GRAD_HORIZON = 4.0
 
 
 def time_rounds(fns: dict, repeats: int) -> dict:
-    """``{name: dict(median_s, runs_s, first_s)}``: each of ``fns`` called
-    once (``first_s``: its compile and one run), then timed in turn,
-    ``repeats`` rounds, so that the machine's drift hits each alike."""
-    first, runs = {}, {name: [] for name in fns}
-    for name, fn in fns.items():
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        first[name] = time.perf_counter() - t0
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            t0 = time.perf_counter()
-            jax.block_until_ready(fn())
-            runs[name].append(time.perf_counter() - t0)
-    return {name: dict(median_s=statistics.median(runs[name]), runs_s=runs[name], first_s=first[name])
-            for name in fns}
+    """``{name: dict(median_s, runs_s, first_s)}``: run.py's ``interleaved``
+    rounds (a first call each, compile included, then ``repeats`` rounds
+    that time every function in turn), each call waited for."""
+    timed = interleaved({name: (lambda fn=fn: jax.block_until_ready(fn())) for name, fn in fns.items()}, repeats)
+    return {name: dict(median_s=m, runs_s=runs, first_s=first) for name, (m, runs, first) in timed.items()}
 
 
 def batch_workload(batch, horizon, repeats):
