@@ -12,6 +12,13 @@ interleaved rounds (medians; the first call, compile included, apart):
 - ``C``: ``native_baseline.rk4_batch``, the same algorithm in plain C, one
   thread, which does not locate contact switches (an upper bound).
 
+``x C`` is a path's median over C's; ``x C min`` over C's fastest round,
+the stricter of the two. C writes its records into a fresh NumPy array,
+which NumPy backs with huge pages where it can; at B = 1024 its rounds
+fall into two or three modes (about 140, 195 and 400+ ms: huge pages,
+4 KiB pages, and huge pages after the kernel had to compact memory for
+them), so its median depends on which modes a run drew.
+
 Workloads: B = 64, 256 and 1024 members over 1 s (``run_batch``), B = 12 over
 16 s (a tuning iteration's members), one 16 s rollout (``simulate``,
 checks off), and the README's ``value_and_grad`` over 4 s beside its
@@ -139,16 +146,18 @@ def main(argv=None):
     started = time.perf_counter()
     results = {}
     print(f"\n{'workload':<14}{'path':>8}{'median s':>11}{'first s':>10}{'M env-steps/s':>15}"
-          f"{'x C':>8}{'x xla':>8}")
+          f"{'x C':>8}{'x C min':>9}{'x xla':>8}")
     for name, batch, horizon in BATCHES + (("one 16 s", 1, SINGLE_HORIZON),):
         timed = (single_workload(horizon, args.repeats) if batch == 1
                  else batch_workload(batch, horizon, args.repeats))
         for path, r in timed.items():
             r["steps_per_s"] = _steps_per_s(batch, horizon, r["median_s"])
             r["time_over_C"] = r["median_s"] / timed["C"]["median_s"]
+            r["time_over_C_min"] = r["median_s"] / min(timed["C"]["runs_s"])
             r["time_over_xla"] = r["median_s"] / timed["xla"]["median_s"]
             print(f"{name:<14}{path:>8}{r['median_s']:>11.4f}{r['first_s']:>10.2f}"
-                  f"{r['steps_per_s'] / 1e6:>15.2f}{r['time_over_C']:>8.2f}{r['time_over_xla']:>8.3f}", flush=True)
+                  f"{r['steps_per_s'] / 1e6:>15.2f}{r['time_over_C']:>8.2f}{r['time_over_C_min']:>9.2f}"
+                  f"{r['time_over_xla']:>8.3f}", flush=True)
         results[name] = dict(batch=batch, horizon_s=horizon, paths=timed)
         if "x_from_xla_m" in timed["udejax"]:
             print(f"{'':<14}max |x(udejax) - x(xla)| over {horizon:g} s: {timed['udejax']['x_from_xla_m']:.2e} m")

@@ -309,8 +309,9 @@ def _joint_accel(k, trig, w1, w2, t1, t2):
     r2 = t2 - h * w1 * w1 - k.g2 * c12 - k.b[1] * w2
     m12 = k.m22 + k.h0 * c2
     m11 = k.m11_0 + 2 * k.h0 * c2
-    det = m11 * k.m22 - m12 * m12
-    return (k.m22 * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    # One division for both rows: a division costs several multiplications.
+    inv_det = 1 / (m11 * k.m22 - m12 * m12)
+    return (k.m22 * r1 - m12 * r2) * inv_det, (m11 * r2 - m12 * r1) * inv_det
 
 
 def plant_rhs(k: Constants, y, trig, tau):

@@ -51,7 +51,7 @@ from .loop import Trajectory, controller_blocks, nominal_model, packed_initial_s
 # Largest controller order per axis that the C++ source is instantiated for.
 NMAX = 6
 # The layout of a member's row, as rollout.cc's udejax_native_version gives it.
-_VERSION = 1
+_VERSION = 2
 _KINDS = {Constant: 0, Sinusoid: 1, Sampled: 2}
 # Where ``pip install -e .`` puts the built library (setup.py).
 LIBRARY_DIR = os.path.dirname(os.path.abspath(__file__))
@@ -190,78 +190,79 @@ def _rows(s: Scenario, flags):
     return jax.vmap(pack, in_axes=(axes,))(s)
 
 
+# The Trajectory's fields that rollout.cc writes, in its order, between t
+# and the diverged flag (as 1.0 / 0.0): each is one result buffer, so that
+# the outputs reach the caller as written, without a copy.
+_FIELDS = ("q", "qdot", "x", "xdot", "xd", "xd_dot", "e", "f", "F", "tau", "z")
+
+
 def _out_shapes(s: Scenario, rows):
+    """``(t, *fields, bad)``: t (B, N) [s], each field (B, N, 2), z (B, N, 2, n), bad (B,)."""
     n = _order(s)
     n_rec = s.n_steps // s.record_every + 1
     lead = rows.shape[:-1]
-    return (jax.ShapeDtypeStruct(lead + (n_rec, 18 + 2 * n), jnp.float64),
-            jax.ShapeDtypeStruct(lead, jnp.float64))
+    shape = lambda *tail: jax.ShapeDtypeStruct(lead + tail, jnp.float64)  # noqa: E731
+    fields = tuple(shape(n_rec, 2, n) if name == "z" else shape(n_rec, 2) for name in _FIELDS)
+    return shape(n_rec), fields, shape()
 
 
 # ``s`` in _layout, _out_shapes, _call and _call_jvp is one member
-# (``_member``): they read its shapes and static fields only.
+# (``_member``): they read its shapes and static fields only. Both calls
+# return ``(t, fields, bad)``, and _call_jvp the fields' tangents too.
 
 
 def _call(s: Scenario, rows):
-    recs, bad = _out_shapes(s, rows)
-    fn = jax.ffi.ffi_call("udejax_rollout", (recs, bad), vmap_method="broadcast_all")
-    return fn(rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+    t, fields, bad = _out_shapes(s, rows)
+    fn = jax.ffi.ffi_call("udejax_rollout", (t, *fields, bad), vmap_method="broadcast_all")
+    out = fn(rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+    return out[0], tuple(out[1:-1]), out[-1]
 
 
 def _call_jvp(s: Scenario, rows, d_rows):
-    recs, bad = _out_shapes(s, rows)
-    fn = jax.ffi.ffi_call("udejax_rollout_jvp", (recs, recs, bad), vmap_method="broadcast_all")
-    return fn(rows, d_rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+    t, fields, bad = _out_shapes(s, rows)
+    fn = jax.ffi.ffi_call("udejax_rollout_jvp", (t, *fields, *fields, bad), vmap_method="broadcast_all")
+    out = fn(rows, d_rows, layout=_layout(s, rows.shape[-1]), dt=np.float64(s.dt))
+    n = len(_FIELDS)
+    return out[0], tuple(out[1:1 + n]), tuple(out[1 + n:1 + 2 * n]), out[-1]
 
 
-# -------------------------------------------------------- records and rules
+# -------------------------------------------------------- outputs and rules
 #
-# A rollout's records are one array (B, N, R), R = 18 + 2n: q, q̇, x, ẋ,
-# x_d, ẋ_d, f, F, τ (2 each), then z (n per axis), as rollout.cc writes
-# them; ``bad`` (B,) is 1.0 for a diverged member. The JAX path's
-# Trajectory converts to the same form (``_records``), so the rules below
-# can hand a derivative to it.
-
-_PAIRS = ("q", "qdot", "x", "xdot", "xd", "xd_dot", "f", "F", "tau")
+# The rules below hand a derivative to the JAX path, whose batched
+# Trajectory converts to the kernel's outputs with ``_outputs``.
 
 
-def _records(traj: Trajectory):
-    """A batched Trajectory ``(B, N, ...)`` as ``(records, bad)``."""
-    lead = traj.q.shape[:-1]
-    parts = [getattr(traj, name) for name in _PAIRS] + [traj.z.reshape(lead + (-1,))]
-    return jnp.concatenate(parts, axis=-1), traj.diverged.astype(jnp.float64)
+def _outputs(traj: Trajectory):
+    """A batched Trajectory ``(B, N, ...)`` as the kernel's ``(t, fields, bad)``."""
+    t = jnp.broadcast_to(traj.t, traj.q.shape[:-1])
+    return t, tuple(getattr(traj, name) for name in _FIELDS), traj.diverged.astype(jnp.float64)
 
 
-def _trajectory(s: Scenario, recs, bad, single: bool) -> Trajectory:
-    n_rec = recs.shape[-2]
-    t = jnp.arange(n_rec, dtype=jnp.float64) * s.record_every * s.dt
-    fields = {name: recs[..., 2 * i:2 * i + 2] for i, name in enumerate(_PAIRS)}
-    fields["z"] = recs[..., 18:].reshape(recs.shape[:-1] + (2, -1))
-    fields["e"] = fields["x"] - fields["xd"]
-    traj = Trajectory(t=jnp.broadcast_to(t, recs.shape[:-1]), diverged=bad > 0.5, **fields)
+def _trajectory(t, fields, bad, single: bool) -> Trajectory:
+    traj = Trajectory(t=t, diverged=bad > 0.5, **dict(zip(_FIELDS, fields)))
     return jax.tree_util.tree_map(lambda v: v[0], traj) if single else traj
 
 
-def _fallback_records(fallback, flags, s):
+def _fallback_outputs(fallback, flags, s):
     traj = fallback(flags, s)
     if flags is None:
         traj = jax.tree_util.tree_map(lambda v: v[None], traj)
-    return _records(traj)
+    return _outputs(traj)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _tangent(fallback, flags, s, ds):
-    """``(records, d records, bad)`` of the rollout of ``s`` along ``ds``."""
+    """``(t, fields, d fields, bad)`` of the rollout of ``s`` along ``ds``."""
     rows, d_rows = jax.jvp(lambda v: _rows(v, flags), (s,), (ds,))
     return _call_jvp(_member(s, flags), rows, d_rows)
 
 
 def _second_order(fallback, flags, primals, tangents):
-    # The jvp of (s, ds) -> (records, d records, bad): through the JAX path,
-    # which differentiates as any JAX code does.
+    # The jvp of (s, ds) -> (t, fields, d fields, bad): through the JAX
+    # path, which differentiates as any JAX code does.
     def first(s, ds):
-        (recs, bad), (d_recs, _) = jax.jvp(lambda v: _fallback_records(fallback, flags, v), (s,), (ds,))
-        return recs, d_recs, bad
+        (t, fields, bad), (_, d_fields, _) = jax.jvp(lambda v: _fallback_outputs(fallback, flags, v), (s,), (ds,))
+        return t, fields, d_fields, bad
 
     return jax.jvp(first, primals, tangents)
 
@@ -280,8 +281,8 @@ def _primal_jvp(fallback, flags, primals, tangents):
     # cannot transpose. Reverse mode reaches the rollout through ``rules``,
     # whose jvp rule pushes unit tangents forward (here) and transposes the
     # contraction with them, or takes the JAX path.
-    recs, d_recs, bad = _tangent(fallback, flags, *primals, *tangents)
-    return (recs, bad), (d_recs, jnp.zeros_like(bad))
+    t, fields, d_fields, bad = _tangent(fallback, flags, *primals, *tangents)
+    return (t, fields, bad), (jnp.zeros_like(t), d_fields, jnp.zeros_like(bad))
 
 
 def rollout(s: Scenario, flags, fallback) -> Trajectory:
@@ -293,5 +294,5 @@ def rollout(s: Scenario, flags, fallback) -> Trajectory:
     module-level function, hashed by identity), for the derivatives that
     the kernel does not compute itself.
     """
-    recs, bad = _primal(fallback, flags, s)
-    return _trajectory(s, recs, bad, single=flags is None)
+    t, fields, bad = _primal(fallback, flags, s)
+    return _trajectory(t, fields, bad, single=flags is None)

@@ -20,10 +20,15 @@
 // `udejax_rollout_jvp`; udejax/_engine/native.py packs the inputs.
 
 #include <cmath>
+#include <cstdlib>
 #include <cstdint>
 #include <cstring>
 #include <utility>
 #include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
 
 #include "xla/ffi/api/ffi.h"
 
@@ -236,6 +241,46 @@ template <class S> inline void sin_cos(const Dual<S>& x, Dual<S>& s, Dual<S>& c)
   c = {cv, -sv * x.d};
 }
 
+// sin and cos of x given their values sv, cv, computed elsewhere by
+// sin_cos_value: the same numbers, and the same tangents as sin_cos's.
+inline void sin_cos_known(double, double sv, double cv, double& s, double& c) { s = sv; c = cv; }
+inline void sin_cos_known(v4, double sv, double cv, v4& s, v4& c) { s = constant<v4>(sv); c = constant<v4>(cv); }
+template <class S> inline void sin_cos_known(const Dual<S>& x, double sv, double cv, Dual<S>& s, Dual<S>& c) {
+  S svv = constant<S>(sv), cvv = constant<S>(cv);
+  s = {svv, cvv * x.d};
+  c = {cvv, -svv * x.d};
+}
+
+// Whether every lane of x has the same value (its first lane's, in `v`).
+inline bool uniform(double x, double& v) { v = x; return true; }
+inline bool uniform(v4 x, double& v) {
+  v = x[0];
+  bool same = true;
+  for (int l = 1; l < W; ++l) same = same && x[l] == v;
+  return same;
+}
+template <class S> inline bool uniform(const Dual<S>& x, double& v) { return uniform(x.v, v); }
+
+// sin and cos of ω t_h at the half steps t_h = (base + h / 2) dt,
+// h = 0 .. 2 stride, into phase[2h], phase[2h + 1]: W time points a vector,
+// where the lanes of one member vector would compute the same time point W
+// times. The time points are formed as `chunk` forms them, so each value is
+// the one sin_cos would give there (tests/test_native.py checks the
+// rollouts against the JAX path, which computes every one).
+inline void phase_table(double omega, double base, long stride, double dt, double* phase) {
+  const long n = 2 * stride + 1;
+  for (long h0 = 0; h0 < n; h0 += W) {
+    v4 t;
+    for (int l = 0; l < W; ++l) t[l] = (base + 0.5 * static_cast<double>(h0 + l < n ? h0 + l : n - 1)) * dt;
+    v4 sn, cs;
+    sin_cos_value(constant<v4>(omega) * t, sn, cs);
+    for (int l = 0; l < W && h0 + l < n; ++l) {
+      phase[2 * (h0 + l)] = sn[l];
+      phase[2 * (h0 + l) + 1] = cs[l];
+    }
+  }
+}
+
 template <class T> struct Trig { T s1, c1, s2, c2; };
 
 template <class T> inline Trig<T> sincos_of(T q1, T q2) {
@@ -294,11 +339,12 @@ struct Layout {
     return kind[i] == kConstant ? 2 : kind[i] == kSinusoid ? 8 : 5 * knots[i];
   }
   int d() const { return 4 + 2 * n; }
+  // Where the circle's ω sits in a row (read_member reads it there).
+  int omega_at() const { return 16 + n * n + n * m + n + m + (ct ? 9 : 0) + d() + 3; }
   int expected_p() const {
     return 16 + n * n + n * m + n + m + (ct ? 9 : 0) + d() + 4 + sched_size(0) + sched_size(1) +
            sched_size(2);
   }
-  int rec_size() const { return 18 + 2 * n; }
 };
 
 constexpr int NMAX = 6;  // native.py routes larger filters to the JAX path
@@ -428,7 +474,9 @@ template <class T> void read_member(const double* const* rows, const double* con
   if (L.ct) arm(mb.model);
   mb.friction = nonzero_anywhere(mb.mu);
   for (int r = 0; r < L.d(); ++r) mb.y0[r] = next();
-  mb.cx = next(); mb.cy = next(); mb.radius = next(); mb.omega = next();
+  mb.cx = next(); mb.cy = next(); mb.radius = next();
+  if (offset != L.omega_at()) std::abort();  // Layout::omega_at is out of step with this reader
+  mb.omega = next();
   for (int s = 0; s < 3; ++s) {
     Sched<T>& sc = mb.sched[s];
     sc.kind = L.kind[s];
@@ -552,9 +600,13 @@ template <class T> T schedule(const Sched<T>& s, int a, T t) {
 
 // Written into `o`, not returned: a returned Terms assigned to one already
 // there was copied by memcpy, three times a step (callgrind).
-template <class T> HOT void time_terms_into(const Member<T>& mb, T t, Terms<T>& o) {
+// `phase`, where not null: sin and cos of the circle's ω t, already known
+// (the block's phase table in `chunk`).
+template <class T> HOT void time_terms_into(const Member<T>& mb, T t, Terms<T>& o,
+                                            const double* phase = nullptr) {
   T s, c;
-  sin_cos(mb.omega * t, s, c);
+  if (phase) sin_cos_known(mb.omega * t, phase[0], phase[1], s, c);
+  else sin_cos(mb.omega * t, s, c);
   T rw = mb.radius * mb.omega;
   o.xd[0] = mb.cx + mb.radius * (-c);
   o.xd[1] = mb.cy + mb.radius * s;
@@ -702,11 +754,11 @@ template <class T, int N> HOT void rhs(const Member<T>& k, const Layout& L, cons
   T r2 = t2 - h * w1 * w1 - ar.g2 * me.c12 - ar.b2 * w2;
   T m12 = ar.m22 + ar.h0 * tr.c2;
   T m11 = ar.m11_0 + 2.0 * ar.h0 * tr.c2;
-  T det = m11 * ar.m22 - m12 * m12;
+  T inv_det = 1.0 / (m11 * ar.m22 - m12 * m12);
   ydot[0] = w1;
   ydot[1] = w2;
-  ydot[2] = (ar.m22 * r1 - m12 * r2) / det;
-  ydot[3] = (m11 * r2 - m12 * r1) / det;
+  ydot[2] = (ar.m22 * r1 - m12 * r2) * inv_det;
+  ydot[3] = (m11 * r2 - m12 * r1) * inv_det;
   if (out) {
     for (int a = 0; a < 2; ++a) {
       out->x[a] = me.x[a];
@@ -957,31 +1009,57 @@ template <class T, int N> MOf<T> healthy(const T* y, double limit) {
   return mask_of<MOf<T>>(ok);
 }
 
-// Writes one record per lane (fast.integrate's `sample`): q, q̇, x, ẋ,
-// x_d, ẋ_d, f, F, τ, z; NaN (tangent 0) where the member has diverged.
-template <class T, int N> void record(const Member<T>& k, const Layout& L, const T* y, double t,
-                                      const bool* bad, double* const* out, double* const* dout) {
+// The Trajectory's fields (loop.Trajectory, in its order): t, then q, q̇,
+// x, ẋ, x_d, ẋ_d, e, f, F, τ (two per sample each) and z (2n), each one
+// result buffer of its own, so that a rollout's outputs reach the user as
+// they are written (slicing them out of one array of records copied them
+// all again: 8 ms of a 70 ms batch of 256 members).
+constexpr int N_FIELDS = 11;  // q to z: the fields with a tangent
+struct Out {
+  long n_rec;                 // samples per member
+  int width[N_FIELDS];        // doubles per sample: 2, and 2n for z
+  double* t;                  // (B, n_rec) [s]
+  double* field[N_FIELDS];    // (B, n_rec, width)
+  double* dfield[N_FIELDS];   // their tangents, or null
+  double* bad;                // (B,): 1.0 for a diverged member
+};
+
+// Lane l of the w values at `src` into sample `at` of a field (and its
+// tangent), NaN and 0 where the member has diverged.
+template <class T, int w> HOT void write_lane(const T* src, int l, bool bad, long at, double* field,
+                                              double* dfield) {
+  double* dst = field + at * w;
+  for (int r = 0; r < w; ++r) {
+    LaneT<T> x;
+    if constexpr (Tr<T>::lanes == 1) x = src[r]; else x = lane(src[r], l);
+    if constexpr (IsDual<T>::value) {
+      dst[r] = bad ? NAN : x.v;
+      dfield[at * w + r] = bad ? 0.0 : x.d;
+    } else {
+      dst[r] = bad ? NAN : x;
+    }
+  }
+}
+
+// Writes sample i of each lane's member (fast.integrate's `sample`); NaN
+// (tangent 0) where the member has diverged. member[l] < 0: a spare lane.
+template <class T, int N> void record(const Member<T>& k, const Layout& L, const T* y, long i,
+                                      const bool* bad, const long* member, const Out& o) {
   constexpr int d = 4 + 2 * N;
+  const double t = static_cast<double>(i * L.stride) * L.dt;
   Terms<T> tm = time_terms(k, constant<T>(t));
   T ydot[d];
-  Outputs<T> o;
-  rhs<T, N>(k, L, tm, y, sincos_of(y[0], y[1]), constant<SOf<T>>(-1.0), ydot, &o, nullptr);
-  T row[18 + 2 * NMAX];
-  int c = 0;
-  for (int i = 0; i < 4; ++i) row[c++] = y[i];
-  const T* pairs[7] = {o.x, o.xdot, tm.xd, tm.vd, o.f, o.F, o.tau};
-  for (const T* pr : pairs)
-    for (int a = 0; a < 2; ++a) row[c++] = pr[a];
-  for (int i = 0; i < 2 * N; ++i) row[c++] = y[4 + i];
+  Outputs<T> out;
+  rhs<T, N>(k, L, tm, y, sincos_of(y[0], y[1]), constant<SOf<T>>(-1.0), ydot, &out, nullptr);
+  T e[2] = {out.x[0] - tm.xd[0], out.x[1] - tm.xd[1]};
+  const T* src[N_FIELDS] = {y, y + 2, out.x, out.xdot, tm.xd, tm.vd, e, out.f, out.F, out.tau, y + 4};
   for (int l = 0; l < Tr<T>::lanes; ++l) {
-    if (!out[l]) continue;
-    for (int r = 0; r < c; ++r) {
-      LaneT<T> x;
-      if constexpr (Tr<T>::lanes == 1) x = row[r]; else x = lane(row[r], l);
-      double v, dv = 0.0;
-      if constexpr (IsDual<T>::value) { v = x.v; dv = x.d; } else { v = x; }
-      out[l][r] = bad[l] ? NAN : v;
-      if (dout) dout[l][r] = bad[l] ? 0.0 : dv;
+    if (member[l] < 0) continue;
+    const long at = member[l] * o.n_rec + i;
+    o.t[at] = t;
+    for (int f = 0; f < N_FIELDS; ++f) {
+      if (f == N_FIELDS - 1) write_lane<T, 2 * N>(src[f], l, bad[l], at, o.field[f], o.dfield[f]);
+      else write_lane<T, 2>(src[f], l, bad[l], at, o.field[f], o.dfield[f]);
     }
   }
 }
@@ -989,8 +1067,10 @@ template <class T, int N> void record(const Member<T>& k, const Layout& L, const
 // Rolls out members [b0, b0 + lanes) of the batch's `count` (lanes past it
 // repeat the last member and are not written): fast.integrate, member by
 // member.
+// `horizon_phase`: the circle's phase at every half step of the horizon
+// (phase_table from t = 0), where the whole batch shares ω; else null.
 template <class T, int N> void chunk(const Layout& L, const double* P, const double* dP, long b0,
-                                     long count, double* recs, double* drecs, double* bad_out) {
+                                     long count, const double* horizon_phase, const Out& o) {
   constexpr int d = 4 + 2 * N;
   constexpr int lanes = Tr<T>::lanes;
   using U = LaneT<T>;
@@ -1004,15 +1084,8 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
   }
   Member<T> k;
   read_member(rows, drows, L, k);
-  const int R = L.rec_size();
-  const long n_rec = L.n_blocks + 1;
-  double* out[W];
-  double* dout[W];
-  for (int l = 0; l < lanes; ++l) {
-    bool real = b0 + l < count;
-    out[l] = real ? recs + member[l] * n_rec * R : nullptr;
-    dout[l] = real && drecs ? drecs + member[l] * n_rec * R : nullptr;
-  }
+  long written[W];  // the member each lane writes, -1 for the spare lanes
+  for (int l = 0; l < lanes; ++l) written[l] = b0 + l < count ? member[l] : -1;
   const double dt = L.dt;
   const double limit = std::fmin(1e3, 0.1 / dt);  // loop.MAX_JOINT_RATE, kernel.MAX_STEP_ANGLE
   T y[d], y_new[d];
@@ -1027,20 +1100,19 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
   Member<U> ks[W], kz[W];
   Member<double> kv[W];
   bool built[W] = {};
-  double* o_at[W];
-  double* d_at[W];
-  auto rows_at = [&](long i) {
-    for (int l = 0; l < lanes; ++l) {
-      o_at[l] = out[l] ? out[l] + i * R : nullptr;
-      d_at[l] = dout[l] ? dout[l] + i * R : nullptr;
-    }
-  };
   Step<T, N> st;
   Terms<T> tm[3];  // the step's start, middle and end; start and end swap roles
+  // The circle's phase at the block's half steps: the batch's table, or
+  // where every lane has the same ω, one table per block instead of a
+  // sin/cos at every stage time.
+  double omega;
+  const bool own = !horizon_phase && uniform(k.omega, omega);
+  std::vector<double> phase(own ? 2 * (2 * L.stride + 1) : 0);
+  const double* block_phase = nullptr;
+  auto at = [&](long h) { return block_phase ? block_phase + 2 * h : nullptr; };
   for (long i = 0; i < L.n_blocks; ++i) {
     const double base = static_cast<double>(i * L.stride);
-    rows_at(i);
-    record<T, N>(k, L, y, base * dt, bad, o_at, drecs ? d_at : nullptr);
+    record<T, N>(k, L, y, i, bad, written, o);
     bool all_bad = true;
     for (int l = 0; l < lanes; ++l) all_bad = all_bad && bad[l];
     if (all_bad) continue;  // held, and recorded as NaN from here on
@@ -1048,10 +1120,16 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     MOf<T> susp = mask_of<MOf<T>>(none);
     Terms<T>* t_start = &tm[0];
     Terms<T>* t_end = &tm[2];
-    time_terms_into(k, constant<T>(base * dt), *t_start);
+    if (own) {
+      phase_table(omega, base, L.stride, dt, phase.data());
+      block_phase = phase.data();
+    } else if (horizon_phase) {
+      block_phase = horizon_phase + 2 * (2 * i * L.stride);
+    }
+    time_terms_into(k, constant<T>(base * dt), *t_start, at(0));
     for (long j = 0; j < L.stride; ++j) {
-      time_terms_into(k, constant<T>((base + (j + 0.5)) * dt), tm[1]);
-      time_terms_into(k, constant<T>((base + (j + 1)) * dt), *t_end);
+      time_terms_into(k, constant<T>((base + (j + 0.5)) * dt), tm[1], at(2 * j + 1));
+      time_terms_into(k, constant<T>((base + (j + 1)) * dt), *t_end, at(2 * j + 2));
       rk4<T, N>(k, L, *t_start, tm[1], *t_end, y_new, sincos_of(y_new[0], y_new[1]), constant<T>(dt),
                 constant<SOf<T>>(-1.0), st);
       susp = susp | suspect<T>(st.held, st.st, constant<T>(dt));
@@ -1062,7 +1140,7 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     // each step split at its switches (fast.integrate's redone block).
     for (int l = 0; l < lanes; ++l) {
       // Lanes past the batch repeat its last member: not redone, not written.
-      if (!lane_true(susp, l) || bad[l] || !out[l]) continue;
+      if (!lane_true(susp, l) || bad[l] || written[l] < 0) continue;
       if (!built[l]) {
         lane_member(k, l, L, ks[l]);
         value_members(ks[l], L, kv[l], kz[l]);
@@ -1084,33 +1162,87 @@ template <class T, int N> void chunk(const Layout& L, const double* P, const dou
     MOf<T> keep = mask_of<MOf<T>>(bad);
     for (int r = 0; r < d; ++r) y[r] = sel(keep, y[r], y_new[r]);
   }
-  rows_at(L.n_blocks);
-  record<T, N>(k, L, y, static_cast<double>(L.n_blocks * L.stride) * dt, bad, o_at,
-               drecs ? d_at : nullptr);
+  record<T, N>(k, L, y, L.n_blocks, bad, written, o);
   for (int l = 0; l < lanes; ++l)
-    if (b0 + l < count) bad_out[member[l]] = bad[l] ? 1.0 : 0.0;
+    if (written[l] >= 0) o.bad[written[l]] = bad[l] ? 1.0 : 0.0;
 }
 
 // The whole batch in vectors of W members. The last vector, if the batch
 // does not fill it, repeats the last member in its spare lanes: a vector
 // costs about what one member alone does, so only a single member left
 // over runs in scalar form.
-template <int N> void batch(const Layout& L, const double* P, const double* dP, long count,
-                            double* recs, double* drecs, double* bad) {
+//
+// Where every member has the same ω (by value) and the batch spans more
+// than one vector, the circle's phase is tabled once for the horizon
+// (16 bytes a half step: 5 MB for 16 s at dt = 1e-4, at most kMaxPhase),
+// instead of once per block in each vector.
+constexpr long kMaxPhase = long{1} << 20;  // half steps: 16 MiB
+template <int N> void batch(const Layout& L, const double* P, const double* dP, long count, const Out& o) {
+  const long half_steps = 2 * L.n_blocks * L.stride + 1;
+  bool shared = count > W && half_steps <= kMaxPhase;
+  const double omega = count > 0 ? P[L.omega_at()] : 0.0;
+  for (long b = 1; b < count && shared; ++b) shared = P[b * L.p + L.omega_at()] == omega;
+  std::vector<double> phase(shared ? 2 * half_steps : 0);
+  if (shared) phase_table(omega, 0.0, L.n_blocks * L.stride, L.dt, phase.data());
+  const double* table = shared ? phase.data() : nullptr;
   for (long b = 0; b < count; b += W) {
     if (count - b == 1) {
-      if (dP) chunk<Dual<double>, N>(L, P, dP, b, count, recs, drecs, bad);
-      else chunk<double, N>(L, P, dP, b, count, recs, drecs, bad);
+      if (dP) chunk<Dual<double>, N>(L, P, dP, b, count, table, o);
+      else chunk<double, N>(L, P, dP, b, count, table, o);
     } else if (dP) {
-      chunk<Dual<v4>, N>(L, P, dP, b, count, recs, drecs, bad);
+      chunk<Dual<v4>, N>(L, P, dP, b, count, table, o);
     } else {
-      chunk<v4, N>(L, P, dP, b, count, recs, drecs, bad);
+      chunk<v4, N>(L, P, dP, b, count, table, o);
     }
   }
 }
 
+// Asks the kernel to back the 2 MiB-aligned part of a result buffer with
+// huge pages, as NumPy does for its arrays of 4 MiB or more: the
+// buffers come fresh from XLA at each call, and faulting them in by 4 KiB
+// pages took 17 ms per 49 MB here, against 3.5 ms by huge pages. Only where
+// the pages are first touched does it change anything, and it changes no
+// value; where it is refused (no transparent huge pages), nothing happens.
+void prefer_huge_pages(double* data, size_t count) {
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kHuge = uintptr_t{2} << 20;
+  const size_t bytes = count * sizeof(double);
+  const uintptr_t begin = (reinterpret_cast<uintptr_t>(data) + kHuge - 1) & ~(kHuge - 1);
+  const uintptr_t end = (reinterpret_cast<uintptr_t>(data) + bytes) & ~(kHuge - 1);
+  if (end > begin) madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);
+#else
+  (void)data;
+  (void)count;
+#endif
+}
+
+// The results' buffers: t, the N_FIELDS fields, their tangents if `tangents`,
+// then `bad`; checked against the shapes the layout gives.
+ffi::Error outputs(const ffi::RemainingRets& rets, const Layout& L, long count, bool tangents, Out& o) {
+  const size_t n_out = 2 + N_FIELDS * (tangents ? 2 : 1);
+  if (rets.size() != n_out) return ffi::Error::InvalidArgument("udejax native rollout: wrong number of results");
+  o.n_rec = L.n_blocks + 1;
+  for (int f = 0; f < N_FIELDS; ++f) o.width[f] = f == N_FIELDS - 1 ? 2 * L.n : 2;
+  auto buffer = [&](size_t i, size_t size, double*& ptr) -> bool {
+    auto r = rets.get<ffi::Buffer<ffi::F64>>(i);
+    if (!r.has_value() || (*r)->element_count() != size) return false;
+    ptr = (*r)->typed_data();
+    prefer_huge_pages(ptr, size);
+    return true;
+  };
+  bool ok = buffer(0, count * o.n_rec, o.t) && buffer(n_out - 1, count, o.bad);
+  for (int f = 0; f < N_FIELDS; ++f) {
+    const size_t size = count * o.n_rec * o.width[f];
+    ok = ok && buffer(1 + f, size, o.field[f]);
+    o.dfield[f] = nullptr;
+    if (tangents) ok = ok && buffer(1 + N_FIELDS + f, size, o.dfield[f]);
+  }
+  return ok ? ffi::Error::Success()
+            : ffi::Error::InvalidArgument("udejax native rollout: output shapes do not match");
+}
+
 ffi::Error run(ffi::Buffer<ffi::F64> P, const double* dP, ffi::Span<const int64_t> layout, double dt,
-               double* recs, double* drecs, double* bad, size_t rec_count, size_t bad_count) {
+               const ffi::RemainingRets& rets) {
   if (layout.size() != 12) return ffi::Error::InvalidArgument("udejax native rollout: layout needs 12 entries");
   Layout L;
   L.n = static_cast<int>(layout[0]);
@@ -1133,35 +1265,32 @@ ffi::Error run(ffi::Buffer<ffi::F64> P, const double* dP, ffi::Span<const int64_
     if (L.kind[s] < kConstant || L.kind[s] > kSpline || (L.kind[s] == kSpline && L.knots[s] < 2))
       return ffi::Error::InvalidArgument("udejax native rollout: unsupported schedule");
   const long count = static_cast<long>(P.element_count() / L.p);
-  if (rec_count != static_cast<size_t>(count * (L.n_blocks + 1) * L.rec_size()) ||
-      bad_count != static_cast<size_t>(count))
-    return ffi::Error::InvalidArgument("udejax native rollout: output shapes do not match");
+  Out o;
+  if (ffi::Error err = outputs(rets, L, count, dP != nullptr, o); err.failure()) return err;
   const double* p = P.typed_data();
   switch (L.n) {
-    case 0: batch<0>(L, p, dP, count, recs, drecs, bad); break;
-    case 1: batch<1>(L, p, dP, count, recs, drecs, bad); break;
-    case 2: batch<2>(L, p, dP, count, recs, drecs, bad); break;
-    case 3: batch<3>(L, p, dP, count, recs, drecs, bad); break;
-    case 4: batch<4>(L, p, dP, count, recs, drecs, bad); break;
-    case 5: batch<5>(L, p, dP, count, recs, drecs, bad); break;
-    case 6: batch<6>(L, p, dP, count, recs, drecs, bad); break;
+    case 0: batch<0>(L, p, dP, count, o); break;
+    case 1: batch<1>(L, p, dP, count, o); break;
+    case 2: batch<2>(L, p, dP, count, o); break;
+    case 3: batch<3>(L, p, dP, count, o); break;
+    case 4: batch<4>(L, p, dP, count, o); break;
+    case 5: batch<5>(L, p, dP, count, o); break;
+    case 6: batch<6>(L, p, dP, count, o); break;
   }
   return ffi::Error::Success();
 }
 
-ffi::Error Rollout(ffi::Buffer<ffi::F64> P, ffi::ResultBuffer<ffi::F64> recs, ffi::ResultBuffer<ffi::F64> bad,
-                   ffi::Span<const int64_t> layout, double dt) {
-  return run(P, nullptr, layout, dt, recs->typed_data(), nullptr, bad->typed_data(), recs->element_count(),
-             bad->element_count());
+// Results: t, the fields (q to z), bad.
+ffi::Error Rollout(ffi::Buffer<ffi::F64> P, ffi::RemainingRets rets, ffi::Span<const int64_t> layout, double dt) {
+  return run(P, nullptr, layout, dt, rets);
 }
 
-ffi::Error RolloutJvp(ffi::Buffer<ffi::F64> P, ffi::Buffer<ffi::F64> dP, ffi::ResultBuffer<ffi::F64> recs,
-                      ffi::ResultBuffer<ffi::F64> drecs, ffi::ResultBuffer<ffi::F64> bad,
+// Results: t, the fields, their tangents along the rows' tangents dP, bad.
+ffi::Error RolloutJvp(ffi::Buffer<ffi::F64> P, ffi::Buffer<ffi::F64> dP, ffi::RemainingRets rets,
                       ffi::Span<const int64_t> layout, double dt) {
   if (dP.element_count() != P.element_count())
     return ffi::Error::InvalidArgument("udejax native rollout: the tangent rows do not match the inputs");
-  return run(P, dP.typed_data(), layout, dt, recs->typed_data(), drecs->typed_data(), bad->typed_data(),
-             recs->element_count(), bad->element_count());
+  return run(P, dP.typed_data(), layout, dt, rets);
 }
 
 }  // namespace
@@ -1169,8 +1298,7 @@ ffi::Error RolloutJvp(ffi::Buffer<ffi::F64> P, ffi::Buffer<ffi::F64> dP, ffi::Re
 XLA_FFI_DEFINE_HANDLER_SYMBOL(udejax_rollout, Rollout,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .RemainingRets()
                                   .Attr<ffi::Span<const int64_t>>("layout")
                                   .Attr<double>("dt"));
 
@@ -1178,13 +1306,11 @@ XLA_FFI_DEFINE_HANDLER_SYMBOL(udejax_rollout_jvp, RolloutJvp,
                               ffi::Ffi::Bind()
                                   .Arg<ffi::Buffer<ffi::F64>>()
                                   .Arg<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
-                                  .Ret<ffi::Buffer<ffi::F64>>()
+                                  .RemainingRets()
                                   .Attr<ffi::Span<const int64_t>>("layout")
                                   .Attr<double>("dt"));
 
 // The layout's version: native.py checks it against its own.
-extern "C" int udejax_native_version() { return 1; }
+extern "C" int udejax_native_version() { return 2; }
 // Members per vector, as built (native.py's batch limit depends on it).
 extern "C" int udejax_native_lanes() { return W; }
