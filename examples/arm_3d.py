@@ -159,4 +159,5 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     main(args.horizon, args.payload, args.out, args.figures)

@@ -142,4 +142,5 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     a = build_parser().parse_args()
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     main(tuple(a.maps), a.quick, a.out, a.figures)

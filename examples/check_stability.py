@@ -151,4 +151,5 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
+    ud.enable_compilation_cache()  # keep the compiled programs for the next run
     main(out=args.out, show=args.show)

@@ -271,5 +271,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     a = build_parser().parse_args(sys.argv[1:])
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     main(maps=a.maps, grid=a.grid, quick=a.quick, out=a.out, figures=a.figures, t_final=a.t_final,
          replot=a.replot)

@@ -672,5 +672,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     args = build_parser().parse_args()
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     main(cases=args.case, out=args.out, t_final=args.t_final,
          refresh_committed=args.refresh_committed)

@@ -266,5 +266,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 if __name__ == "__main__":
     a = build_parser().parse_args()
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     res = main(samples=a.samples, quick=a.quick, out=a.out, figures=a.figures)
     print(json.dumps({k: res[k] for k in ("payload_doubling_kg", "monte_carlo", "seconds")}, indent=2))

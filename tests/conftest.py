@@ -25,6 +25,9 @@ import os
 from pathlib import Path
 
 os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2**30))
+# The scripts a test runs in a subprocess turn on udejax's cache
+# (``enable_compilation_cache``): into the suite's folder, not the user's.
+os.environ.setdefault("UDEJAX_CACHE_DIR", str(Path(__file__).resolve().parents[1] / "out" / "xla-cache"))
 
 import jax  # noqa: E402  (reads the environment above at import)
 
@@ -35,3 +38,48 @@ if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
 # Every rollout, batch and gradient program, not JAX's eager single operations
 # (each compiles in milliseconds; reading them back would cost about as much).
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.05)
+
+
+# ------------------------------------------------ what each test compiles
+#
+# With UDEJAX_TEST_COSTS set to a folder, each worker writes there, per
+# test, the JAX programs it compiled or read back and the seconds spent
+# tracing, lowering and compiling them (JAX's monitoring events), as
+# costs-<worker>.json; benchmarks/test_costs.py runs the suite so and
+# tabulates them per file (docs/architecture.md, "Running the tests").
+
+_COSTS_DIR = os.environ.get("UDEJAX_TEST_COSTS")
+_EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace_s",
+           "/jax/core/compile/jaxpr_to_mlir_module_duration": "lower_s",
+           "/jax/core/compile/backend_compile_duration": "compile_s"}
+_costs: dict = {}
+_current = [None]
+
+if _COSTS_DIR:
+    import json
+
+    import pytest
+
+    def _listen(event, seconds, **kwargs):
+        field = _EVENTS.get(event)
+        if field is None or _current[0] is None:
+            return
+        row = _costs.setdefault(_current[0], dict(programs=0, trace_s=0.0, lower_s=0.0, compile_s=0.0))
+        row[field] += seconds
+        if field == "compile_s":
+            row["programs"] += 1
+
+    jax.monitoring.register_event_duration_secs_listener(_listen)
+
+    @pytest.hookimpl(hookwrapper=True)
+    def pytest_runtest_protocol(item, nextitem):
+        # Setup included: a module's fixtures compile in its first test's.
+        _current[0] = item.nodeid
+        yield
+        _current[0] = None
+
+    def pytest_sessionfinish(session):
+        worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+        os.makedirs(_COSTS_DIR, exist_ok=True)
+        with open(os.path.join(_COSTS_DIR, f"costs-{worker}.json"), "w") as fh:
+            json.dump(_costs, fh)

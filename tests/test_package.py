@@ -78,7 +78,8 @@ ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_m
          "CERTIFICATES": "_tuning_problem", "spline_knots": "_tuning_problem",
          "contact_damping": "_tuning_cost", "evaluate_held_out": "_tuning_cost", "held_out_seed": "_tuning_cost",
          "horizon_log_multiplier": "_tuning_cost", "risk_weights": "_tuning_cost", "rollout_cost": "_tuning_cost",
-         "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty"}
+         "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty",
+         "enable_compilation_cache": "_cache"}
 
 
 def _old_names() -> dict:

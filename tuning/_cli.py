@@ -13,6 +13,7 @@ import math
 import os
 import shutil
 
+from udejax import enable_compilation_cache
 from udejax.plotting import plot_before_after, plot_convergence
 from udejax.tune import (
     ARMS,
@@ -205,6 +206,7 @@ def run_script(target: str, argv=None) -> TuningResult:
     """Parse ``argv`` with ``build_parser(target)`` and call ``script_main``."""
     parser = build_parser(target)
     args = parser.parse_args(argv)
+    enable_compilation_cache()  # keep the compiled programs for the next run
     if args.grid and args.grid < 2:
         parser.error(f"argument --grid: must be >= 2 points per parameter, got {args.grid}")
     if getattr(args, "refresh_committed", False) and args.arm != "table1":

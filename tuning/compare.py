@@ -244,6 +244,7 @@ def cli(argv=None):
     """The command line: parse ``argv`` (default sys.argv) and run ``main``."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    u.enable_compilation_cache()  # keep the compiled programs for the next run
     labels = {label for label, _, _ in ROWS}
     runs = {}
     for spec in args.run:

@@ -42,6 +42,7 @@ from . import (
     schedules as schedules,
     tune as tune,
 )
+from ._cache import enable_compilation_cache as enable_compilation_cache
 from ._cases import Case as Case, section_iv_cases as section_iv_cases
 from ._engine import Trajectory as Trajectory, check_step_size as check_step_size
 from ._filters import (
@@ -98,6 +99,8 @@ __all__ = [
     "check_stability", "stability_penalty", "StabilityReport",
     # results
     "summary", "section_iv_cases", "Case", "noncontact_rms_error", "peak_contact_force",
+    # compiled programs kept between processes
+    "enable_compilation_cache",
     # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
     "analysis", "batch", "controller", "metrics", "models", "plant", "schedules", "tune",
 ]

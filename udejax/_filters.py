@@ -33,6 +33,8 @@ scenario (default 1e-4 s).
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -339,6 +341,11 @@ def realize(den_common, numerators, integrators: int, inputs: tuple = ()) -> Sta
     return StateSpace(A, B, C, D, k, tuple(inputs))
 
 
+# Jitted: outside a trace (the scenario checks realize the filter on
+# concrete values), its ~90 small operations would each compile on first
+# use, 1.1 s of a first simulate; as one program they compile once per
+# filter structure (and the persistent cache keeps it).
+@functools.partial(jax.jit, static_argnames=("feedback",))
 def ude_blocks(filt: Filter, feedback: str = "full", tau_d=1e-4) -> StateSpace:
     """The UDE law's filter part as one MISO system per axis.
 

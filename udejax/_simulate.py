@@ -8,6 +8,7 @@ if the rollout diverged.
 from __future__ import annotations
 
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import numpy as np
@@ -36,10 +37,18 @@ def simulate(scenario: Scenario, check: bool = True) -> Trajectory:
     value checks are skipped and ``Trajectory.diverged`` reports failure.
     """
     check_scenario(scenario, numeric=check)
-    concrete = is_concrete(scenario)
-    if check and concrete:
-        check_step_size(scenario)
-    traj = compiled_rollout(scenario)
+    if check and is_concrete(scenario):
+        # The step-size check compiles a linearisation of its own: about
+        # 5 s for an MJCF arm, against 8 s for its rollout. The two are
+        # traced, compiled and run side by side (XLA compiles without
+        # Python's lock), and the check's verdict is awaited before the
+        # trajectory is returned.
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            verdict = pool.submit(check_step_size, scenario)
+            traj = compiled_rollout(scenario)
+            verdict.result()  # its ValueError, if the step is too large
+    else:
+        traj = compiled_rollout(scenario)
     # A concrete scenario inside someone's jit (closed over, not an argument)
     # still gives a traced trajectory: warn only on a value.
     if is_concrete(traj.diverged) and bool(traj.diverged):

@@ -17,6 +17,7 @@ import os
 import jax
 import jax.numpy as jnp
 
+from ._cache import ENV as _CACHE_ENV, machine_key as machine_key
 from ._engine import fast, native
 from ._engine.events import batch_any as batch_any, dense_weights as dense_weights, locate as locate, suspect as suspect
 from ._engine.kernel import (
@@ -81,6 +82,7 @@ compiled_reference_rollout = jax.jit(reference_rollout)
 fast_rollout = fast.rollout_single
 # The native kernel: whether it is built, what it models, the library (of
 # another folder, to see the fallback), and the fast path without it.
+CACHE_ENV = _CACHE_ENV  # the variable that moves or turns off the compilation cache
 native_available = native.available
 native_supports = native.supports
 native_library = native.library

@@ -57,6 +57,12 @@ _KINDS = {Constant: 0, Sinusoid: 1, Sampled: 2}
 LIBRARY_DIR = os.path.dirname(os.path.abspath(__file__))
 
 
+def built_library_path(folder: str = LIBRARY_DIR) -> str | None:
+    """The path of the library ``pip install -e .`` built into ``folder``, or None."""
+    found = sorted(glob.glob(os.path.join(folder, "_native_rollout*.so")))
+    return found[0] if found else None
+
+
 @functools.lru_cache(maxsize=None)
 def library(folder: str = LIBRARY_DIR):
     """The built library in ``folder``, registered with XLA, or None (with
@@ -64,16 +70,16 @@ def library(folder: str = LIBRARY_DIR):
     answer is cached, so a change to it counts after ``library.cache_clear()``."""
     if os.environ.get("UDEJAX_NATIVE", "1") == "0":
         return None
-    found = sorted(glob.glob(os.path.join(folder, "_native_rollout*.so")))
-    if not found:
+    path = built_library_path(folder)
+    if path is None:
         warnings.warn(
             "udejax: the native rollout was not built (no C++ compiler at install time?); rollouts take "
             "the JAX path, several times slower on a CPU. Reinstall with g++ on the PATH "
             "(pip install -e .) to build it.", RuntimeWarning, stacklevel=3)
         return None
-    lib = ctypes.cdll.LoadLibrary(found[0])
+    lib = ctypes.cdll.LoadLibrary(path)
     if lib.udejax_native_version() != _VERSION:
-        warnings.warn(f"udejax: the native rollout in {found[0]} is of another version; rebuild it "
+        warnings.warn(f"udejax: the native rollout in {path} is of another version; rebuild it "
                       "(pip install -e .). Rollouts take the JAX path.", RuntimeWarning, stacklevel=3)
         return None
     for name in ("udejax_rollout", "udejax_rollout_jvp"):
