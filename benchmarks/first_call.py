@@ -1,6 +1,6 @@
 """What a new user waits for: each README idiom's first call, in a fresh process.
 
-    python benchmarks/first_call.py [--repeats 3] [--json PATH | --refresh-committed]
+    python benchmarks/first_call.py [--repeats 3] [--mjcf] [--json PATH | --refresh-committed]
 
 The README's idioms as it writes them, at its horizons:
 
@@ -10,6 +10,10 @@ The README's idioms as it writes them, at its horizons:
   of the example cost over 4 s;
 - ``vmap``: the peak force of three stiffness offsets through
   ``jax.vmap``, over 4 s.
+
+``--mjcf`` adds the panda (``simulate(models.scenario("panda"))``, 16 s,
+with its checks and without them), once per mode: its first call is tens
+of seconds.
 
 Each is timed in three fresh processes per repeat: ``cold``, as the README
 runs it (no persistent cache; JAX compiles everything); ``cache, first``,
@@ -21,7 +25,7 @@ running, until the result is ready) and a second call in the same process
 [s]. Medians over ``--repeats`` are printed and saved with every run in
 ``out/benchmarks/first_call.json`` (``--refresh-committed``: the committed
 ``benchmarks/results/first_call.json`` that docs/performance.md quotes).
-About 2 minutes on a 2-core CPU.
+About a minute on a 2-core CPU, two more with ``--mjcf``.
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import tempfile
 import time
 
 IDIOMS = ("simulate", "value_and_grad", "vmap")
+MJCF_IDIOMS = ("panda", "panda_unchecked")
 MODES = ("cold", "cache, first", "cache, second")
 FIELDS = ("import_s", "first_s", "second_s")
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -54,6 +59,9 @@ def _idiom(name: str):
 
     import udejax as u
 
+    if name.startswith("panda"):
+        s = u.models.scenario("panda")
+        return lambda: u.simulate(s, check=name == "panda").x
     if name == "simulate":
         s = u.paper_scenario(Kd=u.constant(10.0), filter=u.butterworth(0.001), feedback="output",
                              x0=(0.9, 0.6), start="rest")
@@ -93,7 +101,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--refresh-committed", dest="json", action="store_const", const=COMMITTED_JSON,
                         help="write benchmarks/results/first_call.json (committed, quoted in "
                              "docs/performance.md) instead of --json")
-    parser.add_argument("--one", default=None, choices=IDIOMS, help=argparse.SUPPRESS)
+    parser.add_argument("--mjcf", action="store_true", help="also the panda, once per mode")
+    parser.add_argument("--one", default=None, choices=IDIOMS + MJCF_IDIOMS, help=argparse.SUPPRESS)
     parser.add_argument("--cache", default=None, help=argparse.SUPPRESS)
     return parser
 
@@ -111,10 +120,11 @@ def main() -> None:
     if args.one:  # a child process: measure one idiom, print it as JSON
         print(json.dumps(measure(args.one, args.cache)))
         return
-    runs = {name: {mode: [] for mode in MODES} for name in IDIOMS}
-    total, start, k = args.repeats * len(IDIOMS) * len(MODES), time.perf_counter(), 0
-    for _ in range(args.repeats):
-        for name in IDIOMS:  # in turn, so that the machine's drift hits each alike
+    plan = [IDIOMS] * args.repeats + ([MJCF_IDIOMS] if args.mjcf else [])
+    runs = {name: {mode: [] for mode in MODES} for names in plan for name in names}
+    total, start, k = sum(map(len, plan)) * len(MODES), time.perf_counter(), 0
+    for names in plan:
+        for name in names:  # in turn, so that the machine's drift hits each alike
             with tempfile.TemporaryDirectory() as folder:
                 for mode in MODES:
                     k += 1
@@ -130,7 +140,8 @@ def main() -> None:
     os.makedirs(os.path.dirname(os.path.abspath(args.json)), exist_ok=True)
     with open(args.json, "w") as fh:
         json.dump(dict(date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                       repeats=args.repeats, load=list(os.getloadavg()), medians=medians, runs=runs,
+                       repeats=args.repeats, mjcf=args.mjcf, load=list(os.getloadavg()), medians=medians,
+                       runs=runs,
                        seconds=time.perf_counter() - start), fh, indent=1)
     print(f"wrote {args.json}")
 

@@ -1,7 +1,7 @@
 """Where the test suite's time goes: per test file, its tests, their time and
 the JAX programs they compile.
 
-    python benchmarks/test_costs.py [--out out/benchmarks/test_costs.json] [-- pytest args]
+    python benchmarks/test_costs.py [--out PATH | --refresh-committed] [-- pytest args]
 
 Runs the README's test command with an empty, private compilation cache
 (so that every program is compiled, as in a clean clone) and with
@@ -28,6 +28,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "test_costs.json")  # ignored by git
+COMMITTED_JSON = os.path.join(HERE, "results", "test_costs.json")
 # pytest's --durations lines: "12.34s call     tests/test_x.py::test_y[case]"
 DURATION = re.compile(r"^\s*([0-9.]+)s\s+(setup|call|teardown)\s+(\S+)")
 
@@ -35,6 +36,8 @@ DURATION = re.compile(r"^\s*([0-9.]+)s\s+(setup|call|teardown)\s+(\S+)")
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default=DEFAULT_JSON, help="where to write the table as JSON")
+    parser.add_argument("--refresh-committed", dest="out", action="store_const", const=COMMITTED_JSON,
+                        help="write benchmarks/results/test_costs.json, which docs/architecture.md quotes")
     parser.add_argument("pytest_args", nargs="*", help="more arguments for pytest (after --)")
     return parser
 
@@ -45,7 +48,7 @@ def main(argv=None) -> dict:
         env = dict(os.environ, UDEJAX_TEST_COSTS=os.path.join(tmp, "costs"),
                    JAX_COMPILATION_CACHE_DIR=os.path.join(tmp, "xla-cache"))
         cmd = [sys.executable, "-m", "pytest", "-q", "-n", "auto", "--dist", "loadfile", "--durations=0",
-               "-p", "no:cacheprovider", *args.pytest_args]
+               "--durations-min=0", "-p", "no:cacheprovider", *args.pytest_args]
         start = time.perf_counter()
         done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True)
         wall = time.perf_counter() - start

@@ -36,6 +36,7 @@ SCRIPTS = {
     "tuning/compare.py": ("out", None, "out"),
     "benchmarks/run.py": ("json", RESULTS / "run.json", None),
     "benchmarks/first_call.py": ("json", RESULTS / "first_call.json", None),
+    "benchmarks/test_costs.py": ("out", RESULTS / "test_costs.json", None),
     "benchmarks/reproduce_section_iv.py": ("json", RESULTS / "reproduce_section_iv.json", None),
 }
 
