@@ -6,15 +6,16 @@
 // one follows operation for operation, and tests/test_native.py ties them.
 //
 // One source, templated on the scalar type, gives
-//   - the primal, with `double`, four members a vector (GCC's vector
-//     extensions: structure of arrays, every operation elementwise), and
+//   - the primal, with `double`, in vectors of one hardware register of
+//     members (eight with AVX-512, four without: GCC's vector extensions,
+//     structure of arrays, every operation elementwise), and
 //   - forward-mode tangents, with `Dual`, one tangent direction per member
 //     (udejax's jvp rules seed one direction per batch member).
 // A block of steps is integrated in vector form; a member in which some
 // step may have crossed a contact switch redoes the block alone, in scalar
 // form, with each step split at its switches (events.py's `resolve`). So
 // every member's result is what it would get in a rollout of its own, to
-// rounding (a member in a vector of four and alone differ by ~1e-15 m).
+// rounding (a member in a vector and alone differ by ~1e-15 m).
 //
 // Exposed through XLA's typed FFI as two handlers, `udejax_rollout` and
 // `udejax_rollout_jvp`; udejax/_engine/native.py packs the inputs.
