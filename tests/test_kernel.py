@@ -44,12 +44,19 @@ SCENARIOS = {
 }
 
 
-# The paper's scenario in the quick tier, the others with the slow tests.
-@pytest.mark.parametrize("name", [n if n == "paper" else pytest.param(n, marks=pytest.mark.slow)
-                                  for n in sorted(SCENARIOS)])
-def test_fast_path_matches_reference_path(name):
+# The two fast paths: the native kernel, as ``simulate`` takes it on a CPU,
+# and the JAX path it is held to (test_native.py), the accelerators' path.
+FAST_PATHS = {"native": u.simulate, "jax_path": jax.jit(H.jax_path_rollout)}
+
+
+# The paper's scenario in the quick tier on both fast paths, the others with
+# the slow tests on the native kernel (test_native.py ties the JAX path to
+# it on each of their kinds).
+@pytest.mark.parametrize("name, path", [("paper", "native"), ("paper", "jax_path")] + [
+    pytest.param(n, "native", marks=pytest.mark.slow) for n in sorted(SCENARIOS) if n != "paper"])
+def test_fast_path_matches_reference_path(name, path):
     s = u.paper_scenario(**SCENARIOS[name])
-    fast, ref = u.simulate(s), H.compiled_reference_rollout(s)
+    fast, ref = FAST_PATHS[path](s), H.compiled_reference_rollout(s)
     assert not bool(fast.diverged) and not bool(ref.diverged)
     assert np.abs(np.asarray(fast.x - ref.x)).max() < 1e-9  # the bar the fast path is held to
     for field in ("q", "qdot", "xdot", "z", "xd", "e"):

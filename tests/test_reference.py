@@ -24,6 +24,7 @@ import pytest
 import reference_model as R
 
 import udejax as u
+from udejax import _testing as H
 
 T_SHORT = 3.0  # one horizon for all short runs, so that udejax compiles once per structure
 
@@ -53,10 +54,10 @@ def _check_scenario_matches_reference(s, loop):
         assert float(s.tau_d) == pytest.approx(loop.tau_d, rel=1e-15)
 
 
-def _run(s, loop, t_max=None, **ivp):
+def _run(s, loop, t_max=None, rollout=u.simulate, **ivp):
     """udejax trajectory (as numpy) and the reference at udejax's sample times up to t_max."""
     _check_scenario_matches_reference(s, loop)
-    tr = u.simulate(s)
+    tr = rollout(s)
     assert not bool(tr.diverged)
     ud = {k: np.asarray(getattr(tr, k)) for k in ("t", "q", "qdot", "x", "xdot", "xd", "e", "f", "F", "tau")}
     n = s.record_every * s.dt
@@ -294,10 +295,12 @@ def test_paper_scenario_matches_reference():
     assert ref["switches"][0][0] == pytest.approx(1.5903, abs=1e-3)
 
 
-def test_butterworth_zero_start_matches_reference():
-    """Butterworth (32), T1 = 0.01, zero start, from Section IV-D's x(0) = (0.9, 0.6)."""
+@pytest.mark.parametrize("path", ["native", "jax_path"])
+def test_butterworth_zero_start_matches_reference(path):
+    """Butterworth (32), T1 = 0.01, zero start, from Section IV-D's x(0) = (0.9, 0.6),
+    on both fast paths: the native kernel and the JAX path accelerators take."""
     s, loop = _from_iv_d_start(u.butterworth(0.01), R.butterworth(0.01), start="zero")
-    ud, ref = _run(s, loop)
+    ud, ref = _run(s, loop, rollout=u.simulate if path == "native" else jax.jit(H.jax_path_rollout))
     _report("butterworth T1=0.01, x0=(0.9,0.6), 3 s", ud, ref)
     _check_recorded_consistency(ud, loop)
     # F starts at ~1.2 kN: e(0) = (0.1, -0.4) enters H1's direct term.

@@ -51,14 +51,17 @@ def test_halving_the_default_step_moves_x_by_less_than_a_micron(paper):
     assert diff < 1e-6  # the contact switches set it; the order is checked below
 
 
-def test_rk4_converges_at_fourth_order_in_free_motion():
+@pytest.mark.parametrize("path", ["native", "jax_path"])
+def test_rk4_converges_at_fourth_order_in_free_motion(path):
     """Before the first contact (1.59 s) the loop is smooth, so halving the
     step must divide the error by 2⁴ = 16: a second-order method gives 4,
     wrong stage weights less. The error of step h is estimated as the
     change from h to h/2 (Richardson), so three rollouts give the ratio.
-    Measured: changes 1.4e-8 and 8.0e-10 m, ratio 17.7."""
+    Measured: changes 1.4e-8 and 8.0e-10 m, ratio 17.7. On both fast paths:
+    the native kernel, and the JAX path that accelerators take."""
+    rollout = u.simulate if path == "native" else jax.jit(H.jax_path_rollout)
     s = u.paper_scenario(t_final=1.5)
-    x = [np.asarray(u.simulate(s.replace(dt=h, record_every=round(0.01 / h))).x)
+    x = [np.asarray(rollout(s.replace(dt=h, record_every=round(0.01 / h))).x)
          for h in (1e-3, 5e-4, 2.5e-4)]
     change = [np.abs(coarse - fine).max() for coarse, fine in zip(x, x[1:])]
     assert change[1] > 1e-11, change  # well above rounding
