@@ -39,19 +39,15 @@ import os
 import sys
 import time
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX and MuJoCo only when first used: --help answers at once
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import udejax as u  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "arm_3d")  # ignored by git
 COMMITTED = os.path.join(ROOT, "examples", "figures")  # what docs/arms.md shows
-HOME = np.asarray(u.models.PANDA_HOME)  # the ready pose
 W = np.pi / 2
 
 
@@ -81,11 +77,13 @@ def metrics(traj, s) -> dict:
                 peak_contact_force_N=float(u.peak_contact_force(traj, s.wall)),
                 max_deformation_mm=float(u.metrics.max_wall_deformation(traj, s.wall) * 1e3),
                 first_contact_s=float(u.metrics.first_contact_time(traj)),
-                max_joint_deviation_rad=float(np.abs(np.asarray(traj.q) - HOME).max()),
+                max_joint_deviation_rad=float(np.abs(np.asarray(traj.q) - np.asarray(u.models.PANDA_HOME)).max()),
                 diverged=bool(traj.diverged))
 
 
 def figure(results: dict, path: str) -> None:
+    import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(2, 2, figsize=(10, 7))
     (a, b), (c, d) = ax
     first = next(iter(results.values()))

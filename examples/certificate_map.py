@@ -33,19 +33,11 @@ import json
 import os
 import time
 
-import jax
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)
+import udejax as u  # float64; JAX and matplotlib load when first used: --help answers at once
 
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import ListedColormap  # noqa: E402
-
-import udejax as u  # noqa: E402
-from udejax.analysis import certificate_map  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "certificate_map")  # ignored by git
@@ -80,6 +72,9 @@ def summary(m) -> dict:
 
 
 def draw(results: dict, specs: dict, path: str) -> None:
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+
     fig, axes = plt.subplots(1, len(results), figsize=(5.6 * len(results), 4.6), constrained_layout=True,
                              squeeze=False)
     cmap = ListedColormap(["#d62728", "#ffbf40", "#2ca02c", "#000000"])
@@ -113,7 +108,7 @@ def main(names=("kd", "cd", "paper"), quick=False, out=OUT, figure_dir=None) -> 
         md, cd, kd, target, amps, _, _ = specs[name]
         amps = amps[::4] if quick else amps
         t0 = time.perf_counter()
-        m = certificate_map(md, cd, kd, target, amps, W * np.asarray(multiples, float), progress=True)
+        m = u.analysis.certificate_map(md, cd, kd, target, amps, W * np.asarray(multiples, float), progress=True)
         seconds = time.perf_counter() - t0
         m.save(os.path.join(out, f"certificate_map_{name}.npz"))
         results[name] = m

@@ -21,11 +21,9 @@ import argparse
 import math
 import os
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-import udejax as ud
+import udejax as ud  # imports JAX only when first used: --help answers at once
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "stability")  # ignored by git
@@ -63,6 +61,9 @@ def stiffness_sweep(frequencies, a=2.0, b=10.0, M=0.001, C=0.5, points=1025):
     if shorter) covers the whole horizon. Returns ``(alpha_min, alpha_max)``,
     each ``(len(frequencies),)`` [1/s].
     """
+    import jax
+    import jax.numpy as jnp
+
     tau = jnp.linspace(0.0, 1.0, points)
 
     def interval(w):

@@ -38,15 +38,11 @@ import os
 import sys
 import time
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX and matplotlib only when first used: --help answers at once
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
-
-import udejax as u  # noqa: E402
-from udejax.plotting import plot_filter_maps  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "filter_maps")  # ignored by git
@@ -170,6 +166,8 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
     ``replot``: read the maps from ``out``'s .npz instead of computing them
     (the timings then are those of the run that wrote them).
     """
+    import jax
+
     n = 6 if quick else int(grid)
     figures = figures or out
     if quick and os.path.abspath(figures) == COMMITTED:
@@ -220,7 +218,7 @@ def main(maps=("kw", "mismatch", "md"), grid=20, quick=False, out=OUT,
             drawn.append(m)
             titles.append(f"{FILTER_TITLES[f_name]}, vs {u.analysis.AXES[y_name].label}")
             marks.append(paper_marks(y_name, mx11)[f_name])
-        fig = plot_filter_maps(drawn, titles, marks, damping=SAFE_DAMPING)
+        fig = u.plotting.plot_filter_maps(drawn, titles, marks, damping=SAFE_DAMPING)
         fig.suptitle(f"Paper scenario, {t_final:g} s: chatter and tracking over the filter and "
                      f"{u.analysis.AXES[y_name].label}", fontsize=13)
         path = os.path.join(figures, f"filter_map_{name}.png")

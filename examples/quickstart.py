@@ -13,14 +13,11 @@ import argparse
 import os
 import time
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX and matplotlib only when first used: --help answers at once
 
-import numpy as np  # noqa: E402
-
-import udejax as u  # noqa: E402
-from udejax.plotting import plot_trajectory  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out")  # ignored by git
@@ -45,7 +42,7 @@ def main(out: str = OUT, t_final: float = 16.0) -> str:
 
     os.makedirs(out, exist_ok=True)
     path = os.path.join(out, "quickstart.png")
-    fig = plot_trajectory(traj, scenario, title="UDE variable impedance control, Section IV-B")
+    fig = u.plotting.plot_trajectory(traj, scenario, title="UDE variable impedance control, Section IV-B")
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")
     return path

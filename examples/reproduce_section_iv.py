@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import math
 import os
 import re
@@ -34,16 +35,11 @@ import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX only when first used: --help answers at once
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-
-import udejax as u  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "section_iv")  # ignored by git
@@ -68,7 +64,12 @@ LAYOUTS = {
     11: ("x1_run", "x2_run", "e1_run", "e2_run"),
 }
 
-_summary_batch = jax.jit(u.summary)  # a batched Trajectory gives one value per member
+@functools.lru_cache(maxsize=None)
+def _summary_batch():
+    """``u.summary`` jitted: a batched Trajectory gives one value per member."""
+    import jax
+
+    return jax.jit(u.summary)
 
 
 # ---------------------------------------------------------------------------
@@ -85,6 +86,8 @@ class Batch:
         self.wall = float(self.scenarios[0].wall.position)
         for name in ("t", "x", "xdot", "xd", "xd_dot", "e", "f", "F", "diverged"):
             setattr(self, name, np.asarray(getattr(traj, name)))
+        import jax
+
         self.contact = np.asarray(jax.vmap(u.metrics.in_contact)(traj))  # (B, N)
         self.impacts = np.asarray(jax.vmap(u.metrics.contact_impacts)(traj))  # (B,)
         self.impacts_per_contact = np.asarray(jax.vmap(u.metrics.impacts_per_contact)(traj))  # (B,)
@@ -121,6 +124,8 @@ def simulate_case(case):
     Returns ``(batches, trajs)``: the numpy ``Batch``es and the JAX
     Trajectories (for the metrics).
     """
+    import jax
+
     batches, trajs = [], []
     for members in case.batches:
         traj = u.simulate_batch([s for _, s in members])
@@ -419,6 +424,8 @@ def plot_case(case, batches, path):
 
     Uses the object-oriented API only (no pyplot), so that it can run in a
     worker thread while the next case simulates. Returns its seconds."""
+    from matplotlib.figure import Figure
+
     start = time.perf_counter()
     panels = LAYOUTS[case.figure]
     # One set of zoom windows per case, from its first batch (in case D the
@@ -454,11 +461,14 @@ def plot_case(case, batches, path):
 def case_rows(case, trajs):
     """One row per member: case, label, every ``summary`` metric (per-axis
     ones as ``key_1``, ``key_2``) and the Theorem 1 verdict."""
+    import jax
+    import jax.numpy as jnp
+
     rows = []
     for members, traj in zip(case.batches, trajs):
         walls = jax.tree_util.tree_map(lambda *w: jnp.stack([jnp.asarray(x) for x in w]),
                                        *[s.wall for _, s in members])
-        metrics = _summary_batch(traj, walls)
+        metrics = _summary_batch()(traj, walls)
         metrics = {k: np.asarray(metrics[k]) for k in u.metrics.SUMMARY_KEYS}
         for i, (label, s) in enumerate(members):
             row = {"case": case.name, "label": label}

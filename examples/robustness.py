@@ -37,17 +37,11 @@ import sys
 import time
 import warnings
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX only when first used: --help answers at once
 
-import jax  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.colors import LogNorm  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-
-import udejax as u  # noqa: E402
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "robustness")  # ignored by git
@@ -151,6 +145,10 @@ def plot_studies(payloads, sweep, rows, Ts, periods, diverged, refused):
     """The figure: payload sweep; Monte Carlo error and peak force against the
     payload, coloured by the wall stiffness; the divergence map, its rate
     rising upward."""
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LogNorm
+    from matplotlib.lines import Line2D
+
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.4))
     ax = [axes[0, 0], axes[0, 1], axes[1, 1], axes[1, 0]]
     for c in CONTROLLERS:
@@ -209,6 +207,9 @@ def main(samples=64, quick=False, out=OUT, figures=None):
     """Run the three studies; returns the summary dict (also written to OUT).
 
     ``figures``: the folder for robustness.png, default ``out``."""
+    import jax
+    import matplotlib.pyplot as plt
+
     figures = figures or out
     if quick and os.path.abspath(figures) == COMMITTED:
         raise ValueError("figures: a quick run's figure would replace the committed one of the full studies")

@@ -118,13 +118,22 @@ def _run_python(code: str, timeout: float = 120.0, cwd=None) -> subprocess.Compl
 _IMPORT_CODE = (
     "import sys, types\n"
     "import udejax as u\n"
+    "import udejax.tune as t\n"
+    "assert 'jax' not in sys.modules, 'import udejax loaded JAX'\n"
     "assert 'matplotlib' not in sys.modules, 'import udejax loaded matplotlib'\n"
-    "assert 'udejax.plotting' not in sys.modules, 'plotting was imported eagerly'\n"
-    "modules = sorted(n for n in vars(u) if not n.startswith('_') and isinstance(vars(u)[n], types.ModuleType))\n"
-    f"assert modules == {sorted(SUBMODULES)!r}, f'modules in the public namespace: {{modules}}'\n"
-    "assert 'plotting' in dir(u) and 'plotting' not in vars(u)\n"
+    "assert t.ARMS and t.TuningWeights().track > 0 and 'jax' not in sys.modules, 'the CLI names loaded JAX'\n"
+    "def public():\n"
+    "    return sorted(n for n, v in vars(u).items() if not n.startswith('_') and isinstance(v, types.ModuleType))\n"
+    "assert public() == ['tune'], f'modules imported eagerly: {public()}'\n"
+    f"assert set({sorted(SUBMODULES)!r}) | {{'plotting'}} <= set(dir(u))\n"
+    "assert 'plotting' not in vars(u)\n"
     "assert callable(u.plotting.plot_trajectory)\n"
     "assert 'udejax.plotting' in sys.modules\n"
+    f"for name in {sorted(SUBMODULES)!r}:\n"
+    "    getattr(u, name)\n"
+    f"assert public() == {sorted([*SUBMODULES, 'plotting'])!r}, public()\n"
+    "import jax\n"
+    "assert jax.config.jax_enable_x64, 'float64 is off'\n"
     "try:\n"
     "    u.no_such_name\n"
     "except AttributeError as err:\n"
@@ -134,7 +143,7 @@ _IMPORT_CODE = (
     "print('ok')\n")
 
 
-def test_import_does_not_load_matplotlib_and_plotting_loads_on_use():
+def test_import_loads_neither_jax_nor_matplotlib_and_each_submodule_loads_on_use():
     r = _run_python(_IMPORT_CODE)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == "ok"
@@ -151,9 +160,12 @@ def test_the_core_namespace_is_small_and_is_what_dir_lists():
     core = _core()
     assert len(core) <= 40, core
     assert len(set(u.__all__)) == len(u.__all__)
-    # Nothing public in the module but the core names and the submodules
-    # (and plotting, once some test has loaded it).
-    public = {n for n in vars(u) if not n.startswith("_")} - set(u._LAZY_SUBMODULES)
+    # Every name loads on first use; once all have, nothing public is in the
+    # module but the core names and the submodules (and plotting, once some
+    # test has loaded it).
+    for name in u.__all__:
+        getattr(u, name)
+    public = {n for n in vars(u) if not n.startswith("_")} - {"plotting"}
     assert public == set(u.__all__), public ^ set(u.__all__)
     assert sorted(n for n in u.__all__ if n not in core) == sorted(SUBMODULES)
     assert dir(u) == sorted(set(u.__all__) | {"plotting", "__version__"})
@@ -198,6 +210,8 @@ def test_a_submodule_lists_its_names_and_they_are_the_old_objects(sub):
     assert module.__doc__ and len(module.__doc__.strip()) > 40
     names = module.__all__
     assert len(set(names)) == len(names)
+    for name in names:
+        getattr(module, name)  # a lazily exported name loads on first use
     public = {n for n in vars(module) if not n.startswith("_")}
     assert public == set(names), public ^ set(names)
     renamed = {"AXES": "MAP_AXES"}

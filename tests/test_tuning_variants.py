@@ -574,7 +574,7 @@ def test_script_main_builds_the_variant_problem(monkeypatch):
         seen.append(problem)
         raise Stop
 
-    monkeypatch.setattr(_cli, "tune_schedule", fake)
+    monkeypatch.setattr(_cli.tuning, "tune_schedule", fake)
     with pytest.raises(Stop):
         _cli.script_main("Kd", horizon=HORIZON, schedule="spline:5", tune_filter=True, zeta_margin=0.2,
                          certificate="floquet", min_decay_rate=3.0, progress=False)

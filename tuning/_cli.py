@@ -13,8 +13,10 @@ import math
 import os
 import shutil
 
-from udejax import enable_compilation_cache
-from udejax.plotting import plot_before_after, plot_convergence
+# The names the parser needs import no JAX, so that --help answers at once;
+# the rest is reached through ``tuning`` when a run needs it.
+import udejax
+from udejax import tune as tuning
 from udejax.tune import (
     ARMS,
     CERTIFICATES,
@@ -22,15 +24,8 @@ from udejax.tune import (
     FORCE_METRICS,
     GRADIENT_MODES,
     PARAMETERS,
-    TuningProblem as Problem,
-    TuningResult,
     TuningWeights as Weights,
-    evaluate_held_out,
-    grid_search,
-    held_out_seed,
-    measure_gradient_modes,
     spline_knots,
-    tune_schedule,
 )
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -175,12 +170,12 @@ def _flat(params: dict) -> dict:
     return out
 
 
-def _nominal_run(problem, nominal, out, **kwargs) -> TuningResult:
+def _nominal_run(problem, nominal, out, **kwargs) -> tuning.TuningResult:
     """The nominal optimum a robust run starts from: ``nominal``'s result.json
     (which must be of the same problem), or a nominal run into ``out/nominal``
     (resumed if a killed one is there)."""
     if nominal is not None:
-        r = TuningResult.load(os.path.join(nominal, "result.json"))
+        r = tuning.TuningResult.load(os.path.join(nominal, "result.json"))
         mine = dict(target=problem.target, tune=problem.tune, horizon=problem.horizon, arm=problem.arm,
                     plants=0, weights=dict(dataclasses.asdict(problem.weights), force_metric=problem.force_metric))
         theirs = dict(target=r.target, tune=tuple(r.tune), horizon=r.horizon, arm=r.arm, plants=r.plants,
@@ -192,7 +187,7 @@ def _nominal_run(problem, nominal, out, **kwargs) -> TuningResult:
     folder = None if out is None else os.path.join(out, "nominal")
     resume = folder if folder is not None and os.path.exists(os.path.join(folder, "state.npz")) else None
     print(f"nominal run first (the robust run starts from its optimum){'' if folder is None else ' into ' + folder}")
-    return tune_schedule(problem, out=folder, resume=resume, starts=4, **kwargs)
+    return tuning.tune_schedule(problem, out=folder, resume=resume, starts=4, **kwargs)
 
 
 def _shown(name, value) -> str:
@@ -202,11 +197,11 @@ def _shown(name, value) -> str:
     return f"{name} = {value:.5g}"
 
 
-def run_script(target: str, argv=None) -> TuningResult:
+def run_script(target: str, argv=None) -> tuning.TuningResult:
     """Parse ``argv`` with ``build_parser(target)`` and call ``script_main``."""
     parser = build_parser(target)
     args = parser.parse_args(argv)
-    enable_compilation_cache()  # keep the compiled programs for the next run
+    udejax.enable_compilation_cache()  # keep the compiled programs for the next run
     if args.grid and args.grid < 2:
         parser.error(f"argument --grid: must be >= 2 points per parameter, got {args.grid}")
     if getattr(args, "refresh_committed", False) and args.arm != "table1":
@@ -250,7 +245,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
                 gradient_mode="forward", grid=0, measure_gradients=False,
                 progress=True, refresh_committed=False, robust=0, cvar=1.0, held_out=0, nominal=None,
                 plant_seed=0, schedule="sinusoid", tune_filter=False, zeta_margin=0.15,
-                certificate="theorem1", min_decay_rate=1.0) -> TuningResult:
+                certificate="theorem1", min_decay_rate=1.0) -> tuning.TuningResult:
     """What the scripts do: tune, optionally grid-search, save and plot.
 
     ``robust`` N > 0: tune for the risk-weighted cost over N random plants
@@ -268,7 +263,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
     if refresh_committed and (target not in COMMITTED or (out is None and resume is None)):
         raise ValueError(f"refresh_committed: needs out, and a target with a committed figure "
                          f"({sorted(COMMITTED)}), got out={out!r}, target={target!r}")
-    problem = Problem(target=target, tune=tuple(tune), horizon=horizon,
+    problem = tuning.TuningProblem(target=target, tune=tuple(tune), horizon=horizon,
                       weights=Weights(w_track, w_force, w_stab), force_metric=force_metric, arm=arm,
                       plants=robust, cvar=cvar, seed=plant_seed, schedule=schedule, tune_filter=tune_filter,
                       zeta_margin=zeta_margin, certificate=certificate, min_decay_rate=min_decay_rate)
@@ -282,20 +277,20 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
         learning_rate = ROBUST_LEARNING_RATE if robust else LEARNING_RATE
     timings = None
     if measure_gradients:
-        timings = measure_gradient_modes(problem, starts=1)
+        timings = tuning.measure_gradient_modes(problem, starts=1)
         print(f"gradients, 1 start, T = {horizon:g} s: " + ", ".join(
             f"{m} {timings[m]['run_s']:.2f} s/call (compile {timings[m]['compile_s']:.1f} s)"
             for m in GRADIENT_MODES) + f"; max rel. difference {timings['max_rel_diff']:.2e}")
-    result = tune_schedule(problem, steps=steps, starts=starts, learning_rate=learning_rate,
+    result = tuning.tune_schedule(problem, steps=steps, starts=starts, learning_rate=learning_rate,
                            gradient_mode=gradient_mode, out=out, resume=resume, progress=progress,
                            start=start)
     if held_out:
         candidates = {"tuned": result.replacements(), "paper": {}}
         if start is not None:
             candidates["nominal_tuned"] = start.replacements()
-        stats = evaluate_held_out(problem, candidates, held_out)
+        stats = tuning.evaluate_held_out(problem, candidates, held_out)
         result = dataclasses.replace(result, held_out=dict(
-            plants=held_out, seed=list(held_out_seed(problem)),
+            plants=held_out, seed=list(tuning.held_out_seed(problem)),
             **{k: v["mean"] for k, v in stats.items()}, p95={k: v["p95"] for k, v in stats.items()},
             diverged={k: v["diverged"] for k, v in stats.items()}, costs={k: v["costs"] for k, v in stats.items()}))
     drop = 100 * (1 - result.final_cost / result.initial_cost)
@@ -324,7 +319,7 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
             f"{k} {h[k]:.4g} / {h['p95'][k]:.4g}" for k in ("tuned", "nominal_tuned", "paper") if k in h))
     grid_res = None
     if grid:
-        grid_res = grid_search(problem, grid, progress=progress)
+        grid_res = tuning.grid_search(problem, grid, progress=progress)
         print(f"  grid search: best J {grid_res.cost:.5g} with {grid_res.rollouts} rollouts "
               f"({grid_res.seconds:.0f} s) at " + ", ".join(
                   f"{k} = {_flat(grid_res.params)[k]:.4g}" for k in problem.labels())
@@ -341,10 +336,10 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
         if timings is not None:
             extra["gradient_timings"] = timings
         result.save(os.path.join(out, "result.json"), **extra)
-        fig = plot_convergence(result, grid_res.cost if grid_res else None)
+        fig = udejax.plotting.plot_convergence(result, grid_res.cost if grid_res else None)
         fig.savefig(os.path.join(out, "convergence.png"), dpi=110)
         plt.close(fig)
-        fig = plot_before_after(result)
+        fig = udejax.plotting.plot_before_after(result)
         fig.savefig(os.path.join(out, "before_after.png"), dpi=110)
         plt.close(fig)
         print(f"  wrote {out}/result.json, convergence.png, before_after.png")

@@ -37,23 +37,11 @@ import math
 import os
 import shutil
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
+import udejax as u  # imports JAX only when first used: --help answers at once
 
-import jax  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import udejax as u  # noqa: E402
-from udejax.analysis import check_floquet, check_kronander_billard  # noqa: E402
-from udejax.tune import (  # noqa: E402
-    TuningProblem,
-    TuningResult,
-    contact_damping,
-    evaluate_held_out,
-    rollout_cost,
-)
+os.environ["MPLBACKEND"] = "Agg"  # figures to files
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "tuning_compare")
@@ -78,14 +66,14 @@ def certificates(s, horizon: float) -> dict:
     r = u.check_stability(s.Md, s.Cd, s.Kd, horizon)
     out = dict(theorem1=bool(r.feasible), alpha=[float(r.alpha_min), float(r.alpha_max)])
     try:
-        kb = check_kronander_billard(s.Md, s.Cd, s.Kd, horizon)
+        kb = u.analysis.check_kronander_billard(s.Md, s.Cd, s.Kd, horizon)
         out["kronander_billard"] = bool(kb.feasible)
     except ValueError as err:  # the paper's M_d varies: the conditions do not apply
         out["kronander_billard"] = f"n/a: {str(err).split(';')[0]}"
     try:
-        fl, over = check_floquet(s.Md, s.Cd, s.Kd), "period"
+        fl, over = u.analysis.check_floquet(s.Md, s.Cd, s.Kd), "period"
     except ValueError:  # no common period (incommensurate, or a spline): over the horizon
-        fl, over = check_floquet(s.Md, s.Cd, s.Kd, period=horizon), "horizon"
+        fl, over = u.analysis.check_floquet(s.Md, s.Cd, s.Kd, period=horizon), "horizon"
     out.update(floquet=bool(fl.feasible), floquet_log_mu=fl.log_max_multiplier,
                floquet_decay_rate=fl.decay_rate, floquet_over=over, floquet_period=fl.period)
     return out
@@ -97,30 +85,31 @@ def load_rows(runs: dict) -> list:
     for label, folder, command in ROWS:
         folder = os.path.join(ROOT, runs.get(label, folder))  # an absolute folder stays as it is
         path = os.path.join(folder, "result.json")
-        rows.append((label, TuningResult.load(path) if os.path.exists(path) else None, folder, command))
+        rows.append((label, u.tune.TuningResult.load(path) if os.path.exists(path) else None, folder, command))
     return rows
 
 
 def evaluate(rows, held_out: int, progress=print) -> list:
     """One dict per row that has a result: its numbers for the table."""
-    problem = TuningProblem(target="Kd+Cd")  # the default weights and horizon; the cost is the same for every target
+    # The default weights and horizon; the cost is the same for every target.
+    problem = u.tune.TuningProblem(target="Kd+Cd")
     found = [(label, r) for label, r, _, _ in rows if label == PAPER or r is not None]
     for label, r in found:
         if r is not None and r.arm != "table1":  # every row is scored on the paper's scenario
             raise ValueError(f"{label}: a run on arm {r.arm!r}; the comparison is of the paper's scenario")
     repl = {label: ({} if r is None else r.replacements()) for label, r in found}
     progress(f"held out: {len(found)} schedules on {held_out} fresh plants")
-    held = evaluate_held_out(problem, repl, held_out)
+    held = u.tune.evaluate_held_out(problem, repl, held_out)
     folders = {label: folder for label, _, folder, _ in rows}
     out = []
     for label, r in found:
         s = problem.base().replace(**repl[label])
         progress(f"{label}: nominal rollout and certificates")
-        row = dict(label=label, nominal=rollout_cost(problem, repl[label]),
+        row = dict(label=label, nominal=u.tune.rollout_cost(problem, repl[label]),
                    held_out=dict(mean=held[label]["mean"], p95=held[label]["p95"], max=held[label]["max"],
                                  diverged=held[label]["diverged"], costs=held[label]["costs"]),
                    certificates=certificates(s, problem.horizon),
-                   contact_damping=float(contact_damping(problem, s)),
+                   contact_damping=float(u.tune.contact_damping(problem, s)),
                    filter_T=float(s.filter.den[0]))
         if r is not None:
             row.update(seconds=r.seconds, final_cost=r.final_cost, params=r.params, target=r.target,
@@ -128,7 +117,7 @@ def evaluate(rows, held_out: int, progress=print) -> list:
             if r.plants:  # its nominal run came first
                 nominal = os.path.join(folders[label], "nominal", "result.json")
                 if os.path.exists(nominal):
-                    row["nominal_run_seconds"] = TuningResult.load(nominal).seconds
+                    row["nominal_run_seconds"] = u.tune.TuningResult.load(nominal).seconds
         out.append(row)
     return out
 
@@ -162,7 +151,10 @@ def table(evaluated, missing) -> str:
 
 def plot(evaluated, rows):
     """Schedules, normal force and noncontact error on the nominal plant, and the held-out costs."""
-    problem = TuningProblem(target="Kd+Cd")
+    import jax
+    import matplotlib.pyplot as plt
+
+    problem = u.tune.TuningProblem(target="Kd+Cd")
     results = {label: r for label, r, _, _ in rows}
     fig, ax = plt.subplots(2, 3, figsize=(16, 8.5), constrained_layout=True)
     t_show = 8.0  # four passes of the schedules' slowest variation are enough to see them
@@ -205,6 +197,8 @@ def plot(evaluated, rows):
 
 def main(held_out=32, runs=None, out=OUT, refresh_committed=False, progress=True):
     """The comparison, from Python: returns ``evaluate``'s rows."""
+    import matplotlib.pyplot as plt
+
     say = print if progress else (lambda *_: None)
     rows = load_rows(runs or {})
     missing = [(label, command) for label, r, _, command in rows if label != PAPER and r is None]

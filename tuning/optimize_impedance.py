@@ -16,9 +16,9 @@ rewrites examples/figures/tuning_impedance_before_after.png.
 
 from __future__ import annotations
 
-import matplotlib
+import os
 
-matplotlib.use("Agg")
+os.environ["MPLBACKEND"] = "Agg"  # figures to files; set, not imported, so that --help stays quick
 
 import _cli  # noqa: E402  (tuning/_cli.py, beside this script)
 

@@ -20,68 +20,65 @@ Float64 is switched on at import, unless the environment variable
 (``JAX_ENABLE_X64=0`` gives float32). ``Scenario.astype(jnp.float32)`` gives
 a float32 rollout in a float64 session.
 
-``udejax.plotting`` is imported on first use, so that ``import udejax`` does
-not import matplotlib (about a second, and a dependency a headless sweep
-does not need).
+Every name and submodule is imported on first use, so that ``import udejax``
+imports neither JAX (about 0.7 s) nor matplotlib (a dependency a headless
+sweep does not need): a script answers ``--help`` without them.
 
 The flat names of earlier releases (``udejax.run_batch``, ...) still resolve,
 with a DeprecationWarning naming the new spelling; they go in the next release.
 """
 
-import importlib as _importlib
 import warnings as _warnings
 
-from . import (
-    _config,  # noqa: F401 (first: float64 and XLA's flags must be set before anything runs)
-    analysis as analysis,
-    batch as batch,
-    controller as controller,
-    metrics as metrics,
-    models as models,
-    plant as plant,
-    schedules as schedules,
-    tune as tune,
-)
-from ._cache import enable_compilation_cache as enable_compilation_cache
-from ._cases import Case as Case, section_iv_cases as section_iv_cases
-from ._engine import Trajectory as Trajectory, check_step_size as check_step_size
-from ._filters import (
-    Filter as Filter,
-    butterworth as butterworth,
-    first_order as first_order,
-    internal_model as internal_model,
-    rational as rational,
-)
-from ._gradient import forward_gradient as forward_gradient
-from ._metrics import (
-    noncontact_rms_error as noncontact_rms_error,
-    peak_contact_force as peak_contact_force,
-    summary as summary,
-)
-from ._mjcf import mjcf_arm as mjcf_arm
-from ._plant import Arm as Arm, table1_arm as table1_arm
-from ._reference import Circle as Circle, circle as circle
-from ._sampling import Sampling as Sampling
-from ._scenario import (
-    Scenario as Scenario,
-    check_scenario as check_scenario,
-    paper_scenario as paper_scenario,
-)
-from ._schedules import (
-    Schedule as Schedule,
-    constant as constant,
-    from_function as from_function,
-    sampled as sampled,
-    sinusoid as sinusoid,
-)
-from ._simulate import simulate as simulate
-from ._stability import (
-    StabilityReport as StabilityReport,
-    check_stability as check_stability,
-    stability_penalty as stability_penalty,
-)
-from ._sweep import simulate_batch as simulate_batch, stack_scenarios as stack_scenarios, unstack as unstack
-from ._wall import Wall as Wall, paper_wall as paper_wall
+from . import _config  # noqa: F401 (first: float64 and XLA's flags, before JAX starts)
+from ._lazy import exports as _exports
+
+# Every name below, and the public submodules, imported on first use
+# (``_lazy``): ``import udejax`` itself imports no JAX.
+_EXPORTS = {
+    "analysis": (".analysis", None),
+    "batch": (".batch", None),
+    "controller": (".controller", None),
+    "metrics": (".metrics", None),
+    "models": (".models", None),
+    "plant": (".plant", None),
+    "schedules": (".schedules", None),
+    "tune": (".tune", None),
+    "enable_compilation_cache": ("._cache", "enable_compilation_cache"),
+    "Case": ("._cases", "Case"), "section_iv_cases": ("._cases", "section_iv_cases"),
+    "Trajectory": ("._engine", "Trajectory"), "check_step_size": ("._engine", "check_step_size"),
+    "Filter": ("._filters", "Filter"),
+    "butterworth": ("._filters", "butterworth"),
+    "first_order": ("._filters", "first_order"),
+    "internal_model": ("._filters", "internal_model"),
+    "rational": ("._filters", "rational"),
+    "forward_gradient": ("._gradient", "forward_gradient"),
+    "noncontact_rms_error": ("._metrics", "noncontact_rms_error"),
+    "peak_contact_force": ("._metrics", "peak_contact_force"),
+    "summary": ("._metrics", "summary"),
+    "mjcf_arm": ("._mjcf", "mjcf_arm"),
+    "Arm": ("._plant", "Arm"), "table1_arm": ("._plant", "table1_arm"),
+    "Circle": ("._reference", "Circle"), "circle": ("._reference", "circle"),
+    "Sampling": ("._sampling", "Sampling"),
+    "Scenario": ("._scenario", "Scenario"),
+    "check_scenario": ("._scenario", "check_scenario"),
+    "paper_scenario": ("._scenario", "paper_scenario"),
+    "Schedule": ("._schedules", "Schedule"),
+    "constant": ("._schedules", "constant"),
+    "from_function": ("._schedules", "from_function"),
+    "sampled": ("._schedules", "sampled"),
+    "sinusoid": ("._schedules", "sinusoid"),
+    "simulate": ("._simulate", "simulate"),
+    "StabilityReport": ("._stability", "StabilityReport"),
+    "check_stability": ("._stability", "check_stability"),
+    "stability_penalty": ("._stability", "stability_penalty"),
+    "simulate_batch": ("._sweep", "simulate_batch"),
+    "stack_scenarios": ("._sweep", "stack_scenarios"),
+    "unstack": ("._sweep", "unstack"),
+    "Wall": ("._wall", "Wall"), "paper_wall": ("._wall", "paper_wall"),
+    "plotting": (".plotting", None),
+}
+_lazy_getattr, _lazy_dir = _exports(__name__, _EXPORTS)
 
 __version__ = "0.1.0"
 
@@ -104,9 +101,6 @@ __all__ = [
     # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
     "analysis", "batch", "controller", "metrics", "models", "plant", "schedules", "tune",
 ]
-
-# Public submodules, imported when first used (``udejax.plotting``).
-_LAZY_SUBMODULES = ("plotting",)
 
 # Where each flat name of earlier releases lives now, as submodule: names
 # (under the same name there, but ``MAP_AXES``, now ``analysis.AXES``).
@@ -150,15 +144,13 @@ _DEPRECATED["MAP_AXES"] = ("analysis", "AXES")
 
 
 def __getattr__(name):
-    if name in _LAZY_SUBMODULES:
-        return _importlib.import_module(f"{__name__}.{name}")
     if name in _DEPRECATED:
         sub, new = _DEPRECATED[name]
         _warnings.warn(f"{__name__}.{name} is now {__name__}.{sub}.{new}; the old name will be "
                       "removed in the next release", DeprecationWarning, stacklevel=2)
-        return getattr(globals()[sub], new)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+        return getattr(_lazy_getattr(sub), new)
+    return _lazy_getattr(name)
 
 
 def __dir__():
-    return sorted(set(__all__) | set(_LAZY_SUBMODULES) | {"__version__"})
+    return sorted(set(__all__) | {"plotting", "__version__"})

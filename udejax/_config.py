@@ -5,7 +5,10 @@ at import) already sees them. Each leaves a choice the user has made alone.
 
 - **Float64.** ``jax_enable_x64`` is switched on, unless ``JAX_ENABLE_X64``
   is set in the environment (then JAX's own setting stands;
-  ``JAX_ENABLE_X64=0`` gives float32).
+  ``JAX_ENABLE_X64=0`` gives float32). Where JAX is not imported yet, this
+  is done by setting ``JAX_ENABLE_X64=1`` in the environment, which JAX
+  reads at import, so that ``import udejax`` need not import JAX itself;
+  processes started from this one inherit it.
 - **XLA's classic CPU loop emitters.** ``--xla_cpu_use_fusion_emitters=false``
   is added to ``XLA_FLAGS``, unless ``XLA_FLAGS`` already names that flag.
   Measured on a 2-core x86-64 CPU (``benchmarks/run.py``), XLA's newer
@@ -18,11 +21,13 @@ at import) already sees them. Each leaves a choice the user has made alone.
 """
 
 import os
-
-import jax
+import sys
 
 if "JAX_ENABLE_X64" not in os.environ:
-    jax.config.update("jax_enable_x64", True)
+    if "jax" in sys.modules:  # imported before udejax: its flags are read, so set this one
+        sys.modules["jax"].config.update("jax_enable_x64", True)
+    else:  # read by JAX when it is first imported (udejax imports it only when first used)
+        os.environ["JAX_ENABLE_X64"] = "1"
 
 _EMITTERS = "--xla_cpu_use_fusion_emitters"
 if _EMITTERS.lstrip("-") not in os.environ.get("XLA_FLAGS", ""):

@@ -30,39 +30,24 @@ from ._filters import first_order
 from ._models import scenario
 from ._scenario import paper_scenario
 from ._schedules import Sampled, Sinusoid, sampled, sinusoid
+from ._tuning_names import (
+    ARMS as ARMS,
+    CERTIFICATES as CERTIFICATES,
+    DEFAULT_TUNE as DEFAULT_TUNE,
+    FORCE_METRICS as FORCE_METRICS,
+    GRADIENT_MODES as GRADIENT_MODES,
+    JOINT as JOINT,
+    PARAMETER_INDEX as PARAMETER_INDEX,
+    PARAMETERS as PARAMETERS,
+    SINUSOID as SINUSOID,
+    SINUSOID_BLOCK as SINUSOID_BLOCK,
+    TARGETS as TARGETS,
+    TuningWeights as TuningWeights,
+    spline_knots as spline_knots,
+)
 from ._uncertainty import draw_plants, plant_batch
 
-PARAMETERS = ("amplitude", "frequency", "offset", "phase")
-TARGETS = ("Kd", "Cd")
-# Both schedules tuned at once, K_d's entries first in θ.
-JOINT = "Kd+Cd"
-FORCE_METRICS = ("force", "deformation")
-GRADIENT_MODES = ("forward", "grad")
-# The scenarios a problem can tune on: the paper's (Table I's analytic arm,
-# the fast path) and the 7-DOF panda's (``udejax.models.scenario``).
-ARMS = ("table1", "panda")
-DEFAULT_TUNE = ("amplitude", "frequency")
-# The stability tests the penalty can hold the schedules to.
-CERTIFICATES = ("theorem1", "floquet")
-# The schedule forms a problem tunes: a sinusoid, or "spline:K" (K knots).
-SINUSOID = "sinusoid"
-# Index of each schedule parameter within its schedule's block of θ.
-PARAMETER_INDEX = {"amplitude": 0, "frequency": 1, "offset": 2, "phase": 3}
-SINUSOID_BLOCK = len(PARAMETER_INDEX)
-
-
 # ---------------------------------------------------------------- problem
-
-
-@dataclasses.dataclass(frozen=True)
-class TuningWeights:
-    """Cost weights: ``w_track`` [1/m²], ``w_force`` [1/N²] (or [1/m²] for the
-    deformation), ``w_stab`` (dimensionless). The defaults put the tracking
-    and force terms at about 1 each for the paper's schedules."""
-
-    track: float = 1.5e6
-    force: float = 1.5
-    stab: float = 10.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -233,16 +218,6 @@ class TuningProblem:
     def knot_times(self) -> np.ndarray:
         """``(K,)`` [s]: a spline schedule's knots, evenly over [0, horizon]."""
         return np.linspace(0.0, self.horizon, self.block)
-
-
-def spline_knots(schedule: str) -> int:
-    """K of ``schedule="spline:K"`` (K ≥ 4), 0 for "sinusoid"; ValueError otherwise."""
-    if schedule == SINUSOID:
-        return 0
-    head, _, k = str(schedule).partition(":")
-    if head != "spline" or not k.isdigit() or int(k) < 4:
-        raise ValueError(f"schedule: must be {SINUSOID!r} or 'spline:K' with K >= 4 knots, got {schedule!r}")
-    return int(k)
 
 
 @functools.lru_cache(maxsize=16)

@@ -6,22 +6,10 @@ and the problem, weights and results they take and give.
 The names here are re-exported from private modules; this module holds no logic.
 """
 
-from ._tuning import (
-    GridResult as GridResult,
-    TuningResult as TuningResult,
-    grid_search as grid_search,
-    measure_gradient_modes as measure_gradient_modes,
-    tune_schedule as tune_schedule,
-)
-from ._tuning_cost import (
-    contact_damping as contact_damping,
-    evaluate_held_out as evaluate_held_out,
-    held_out_seed as held_out_seed,
-    horizon_log_multiplier as horizon_log_multiplier,
-    risk_weights as risk_weights,
-    rollout_cost as rollout_cost,
-)
-from ._tuning_problem import (
+# The names a command line needs, at once (no JAX); the rest, which import
+# JAX, on first use (``_lazy``).
+from ._lazy import exports as _exports
+from ._tuning_names import (
     ARMS as ARMS,
     CERTIFICATES as CERTIFICATES,
     DEFAULT_TUNE as DEFAULT_TUNE,
@@ -29,31 +17,31 @@ from ._tuning_problem import (
     GRADIENT_MODES as GRADIENT_MODES,
     JOINT as JOINT,
     PARAMETERS as PARAMETERS,
-    TuningProblem as TuningProblem,
     TuningWeights as TuningWeights,
     spline_knots as spline_knots,
 )
 
-__all__ = [
-    "tune_schedule",
-    "grid_search",
-    "TuningProblem",
-    "TuningWeights",
-    "TuningResult",
-    "GridResult",
-    "ARMS",
-    "CERTIFICATES",
-    "DEFAULT_TUNE",
-    "FORCE_METRICS",
-    "GRADIENT_MODES",
-    "JOINT",
-    "PARAMETERS",
-    "measure_gradient_modes",
-    "evaluate_held_out",
-    "held_out_seed",
-    "contact_damping",
-    "horizon_log_multiplier",
-    "risk_weights",
-    "rollout_cost",
-    "spline_knots",
-]
+_LAZY = {
+    "GridResult": ("._tuning", "GridResult"), "TuningResult": ("._tuning", "TuningResult"),
+    "grid_search": ("._tuning", "grid_search"), "measure_gradient_modes": ("._tuning", "measure_gradient_modes"),
+    "tune_schedule": ("._tuning", "tune_schedule"),
+    "contact_damping": ("._tuning_cost", "contact_damping"),
+    "evaluate_held_out": ("._tuning_cost", "evaluate_held_out"),
+    "held_out_seed": ("._tuning_cost", "held_out_seed"),
+    "horizon_log_multiplier": ("._tuning_cost", "horizon_log_multiplier"),
+    "risk_weights": ("._tuning_cost", "risk_weights"), "rollout_cost": ("._tuning_cost", "rollout_cost"),
+    "TuningProblem": ("._tuning_problem", "TuningProblem"),
+}
+_lazy_getattr, _lazy_dir = _exports(__name__, _LAZY)
+
+
+def __getattr__(name):
+    return _lazy_getattr(name)
+
+
+def __dir__():
+    return _lazy_dir()
+
+
+__all__ = ["ARMS", "CERTIFICATES", "DEFAULT_TUNE", "FORCE_METRICS", "GRADIENT_MODES", "JOINT", "PARAMETERS",
+           "TuningWeights", "spline_knots", *_LAZY]
