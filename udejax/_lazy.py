@@ -13,22 +13,25 @@ import importlib
 import sys
 
 
-def exports(module: str, table: dict):
+def exports(module: str, names: dict, submodules: tuple = ()):
     """``(__getattr__, __dir__)`` for the module named ``module`` that
-    re-exports ``table``: name -> (the module that defines it, relative to
-    ``module``'s package, and the name there, or None for that module)."""
+    re-exports ``names`` (the module that defines them, relative to
+    ``module``'s package -> the names it gives) and ``submodules`` (of
+    ``module``'s package, each under its own name)."""
+    where = {name: (source, name) for source, given in names.items() for name in given}
+    where.update({sub: ("." + sub, None) for sub in submodules})
 
     def getattr_(name):
-        if name not in table:
+        if name not in where:
             raise AttributeError(f"module {module!r} has no attribute {name!r}")
-        where, attr = table[name]
+        source, attr = where[name]
         home = sys.modules[module]
-        found = importlib.import_module(where, home.__package__)
+        found = importlib.import_module(source, home.__package__)
         value = found if attr is None else getattr(found, attr)
         setattr(home, name, value)  # later lookups skip this function
         return value
 
     def dir_():
-        return sorted(set(table) | set(vars(sys.modules[module])))
+        return sorted(set(where) | set(vars(sys.modules[module])))
 
     return getattr_, dir_

@@ -34,20 +34,14 @@ from ._tuning_cost import (
     penalty_term,
     rollout_terms,
 )
+from ._tuning_names import GRADIENT_MODES, JOINT, PARAMETER_INDEX, SINUSOID, SINUSOID_BLOCK, TARGETS, spline_knots
 from ._tuning_problem import (
-    GRADIENT_MODES,
-    JOINT,
-    PARAMETER_INDEX,
-    SINUSOID,
-    SINUSOID_BLOCK,
-    TARGETS,
     TuningProblem,
     decode_theta,
     encode_theta,
     replacements_of,
     schedule_of,
     schedule_params,
-    spline_knots,
 )
 
 # ------------------------------------------------------------- optimiser

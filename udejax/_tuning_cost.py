@@ -28,8 +28,8 @@ from ._gradient import forward_gradient
 from ._metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
 from ._simulate import simulate
 from ._stability import check_stability, layout, stability_penalty
+from ._tuning_names import GRADIENT_MODES
 from ._tuning_problem import (
-    GRADIENT_MODES,
     TuningProblem,
     base_scenario,
     decode_theta,

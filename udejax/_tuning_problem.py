@@ -31,19 +31,18 @@ from ._models import scenario
 from ._scenario import paper_scenario
 from ._schedules import Sampled, Sinusoid, sampled, sinusoid
 from ._tuning_names import (
-    ARMS as ARMS,
-    CERTIFICATES as CERTIFICATES,
-    DEFAULT_TUNE as DEFAULT_TUNE,
-    FORCE_METRICS as FORCE_METRICS,
-    GRADIENT_MODES as GRADIENT_MODES,
-    JOINT as JOINT,
-    PARAMETER_INDEX as PARAMETER_INDEX,
-    PARAMETERS as PARAMETERS,
-    SINUSOID as SINUSOID,
-    SINUSOID_BLOCK as SINUSOID_BLOCK,
-    TARGETS as TARGETS,
-    TuningWeights as TuningWeights,
-    spline_knots as spline_knots,
+    ARMS,
+    CERTIFICATES,
+    DEFAULT_TUNE,
+    FORCE_METRICS,
+    JOINT,
+    PARAMETER_INDEX,
+    PARAMETERS,
+    SINUSOID,
+    SINUSOID_BLOCK,
+    TARGETS,
+    TuningWeights,
+    spline_knots,
 )
 from ._uncertainty import draw_plants, plant_batch
 

@@ -8,7 +8,7 @@ import numpy as np
 from ._filter_maps import AXES
 from ._metrics import in_contact
 from ._simulate import simulate
-from ._tuning_problem import PARAMETERS
+from ._tuning_names import PARAMETERS
 from ._wall import HalfSpace
 
 

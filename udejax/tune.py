@@ -22,15 +22,10 @@ from ._tuning_names import (
 )
 
 _LAZY = {
-    "GridResult": ("._tuning", "GridResult"), "TuningResult": ("._tuning", "TuningResult"),
-    "grid_search": ("._tuning", "grid_search"), "measure_gradient_modes": ("._tuning", "measure_gradient_modes"),
-    "tune_schedule": ("._tuning", "tune_schedule"),
-    "contact_damping": ("._tuning_cost", "contact_damping"),
-    "evaluate_held_out": ("._tuning_cost", "evaluate_held_out"),
-    "held_out_seed": ("._tuning_cost", "held_out_seed"),
-    "horizon_log_multiplier": ("._tuning_cost", "horizon_log_multiplier"),
-    "risk_weights": ("._tuning_cost", "risk_weights"), "rollout_cost": ("._tuning_cost", "rollout_cost"),
-    "TuningProblem": ("._tuning_problem", "TuningProblem"),
+    "._tuning": ("GridResult", "TuningResult", "grid_search", "measure_gradient_modes", "tune_schedule"),
+    "._tuning_cost": ("contact_damping", "evaluate_held_out", "held_out_seed", "horizon_log_multiplier",
+                      "risk_weights", "rollout_cost"),
+    "._tuning_problem": ("TuningProblem",),
 }
 _lazy_getattr, _lazy_dir = _exports(__name__, _LAZY)
 
@@ -44,4 +39,4 @@ def __dir__():
 
 
 __all__ = ["ARMS", "CERTIFICATES", "DEFAULT_TUNE", "FORCE_METRICS", "GRADIENT_MODES", "JOINT", "PARAMETERS",
-           "TuningWeights", "spline_knots", *_LAZY]
+           "TuningWeights", "spline_knots", *(name for names in _LAZY.values() for name in names)]
