@@ -239,6 +239,7 @@ def test_without_mujoco_the_error_says_what_to_install():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert 'pip install "udejax[mjx]"' in r.stdout
+    assert 'pip install -e ".[mjx]"' in r.stdout  # what works from a clone
 
 
 # About 40 s, nearly all compiling MJX's stages into the matrix-form rollout.

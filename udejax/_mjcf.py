@@ -51,7 +51,10 @@ from . import _tree
 from ._plant import Plant
 from ._pytree import as_float, pytree_dataclass, static_field
 
-INSTALL_HINT = 'pip install "udejax[mjx]" (or: pip install mujoco-mjx)'
+# An installed package takes the extra by name; a clone of the repository
+# (where most users start) only as an editable install of itself.
+INSTALL_HINT = ('pip install "udejax[mjx]", or from a clone of the repository '
+                'pip install -e ".[mjx]" (or: pip install "mujoco-mjx>=3.3")')
 
 
 def _mujoco():
