@@ -80,7 +80,8 @@ def check_filter(num: np.ndarray, den: np.ndarray, where: str) -> None:
     if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
         raise ValueError(f"{where}: num and den must be 1-D coefficient vectors")
     if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-        raise ValueError(f"{where}: coefficients must be finite")
+        raise ValueError(f"{where}: coefficients must be finite, got num = {num.tolist()}, "
+                         f"den = {den.tolist()}")
     if den[0] == 0:
         raise ValueError(f"{where}: the leading coefficient of den must be non-zero")
     if not np.any(num != 0):
@@ -146,15 +147,26 @@ def rational(num, den, integrators: int | None = None) -> Filter:
     return Filter(num, den, int(integrators))
 
 
+def _time_constant(value, name: str, where: str):
+    """``value`` as a float array, refused (when concrete) unless it is a
+    finite scalar > 0: the error names the constructor's argument."""
+    value = as_float(value)
+    if value.shape != ():
+        raise ValueError(f"{where}: {name} must be a scalar [s], got shape {value.shape}")
+    if is_concrete(value) and not (np.isfinite(float(value)) and float(value) > 0):
+        raise ValueError(f"{where}: {name} must be finite and > 0 [s], got {float(value)}")
+    return value
+
+
 def first_order(T=0.01) -> Filter:
     """G_f = 1/(Ts + 1), T [s] (Section IV-B uses T = 0.01)."""
-    T = as_float(T)
+    T = _time_constant(T, "T", "first_order")
     return _checked(Filter(jnp.ones((1,), T.dtype), jnp.stack([T, jnp.ones_like(T)]), 1), "first_order")
 
 
 def butterworth(T1=0.001) -> Filter:
     """The second-order Butterworth filter (32): 1/((T1 s)² + √2 T1 s + 1)."""
-    T1 = as_float(T1)
+    T1 = _time_constant(T1, "T1", "butterworth")
     one = jnp.ones_like(T1)
     den = jnp.stack([T1**2, jnp.sqrt(2.0) * T1, one])
     return _checked(Filter(jnp.ones((1,), T1.dtype), den, 1), "butterworth")
@@ -168,7 +180,7 @@ def internal_model(T2=10.0, exact: bool = False) -> Filter:
     mode. ``exact=True`` replaces 2.5 by 0.25π², giving unit DC gain and a
     double integrator in the controller.
     """
-    T2 = as_float(T2)
+    T2 = _time_constant(T2, "T2", "internal_model")
     one = jnp.ones_like(T2)
     w2 = 0.25 * jnp.pi**2 * one
     c = w2 if exact else 2.5 * one

@@ -42,6 +42,11 @@ def sampled_control(period: float = 1e-3, delay: float = 0.0, noise_x=0.0, noise
     """A ``Sampling``: controller every ``period`` [s] (1 kHz by default),
     measurements ``delay`` [s] late, noise standard deviations, torque limit
     (scalar, or per joint (n,)) [N m], and ``key``: an int seed or a PRNG key."""
+    for name, value, low in (("period", period, "> 0"), ("delay", delay, ">= 0")):
+        ok = isinstance(value, (int, float, np.number)) and math.isfinite(value) and (
+            value > 0 if low == "> 0" else value >= 0)
+        if not ok:
+            raise ValueError(f"sampled_control: {name} must be a finite number {low} [s], got {value!r}")
     if isinstance(key, (int, np.integer)):
         key = jax.random.PRNGKey(int(key))
     limit = as_float(torque_limit)
@@ -79,8 +84,10 @@ def check_sampling_structure(s) -> None:
                          f"joint, got {jnp.shape(smp.torque_limit)}")
     if jnp.shape(smp.key) != (2,) or jnp.asarray(smp.key).dtype != jnp.uint32:
         raise ValueError("Scenario.sampling.key: expected a jax.random.PRNGKey, shape (2,) uint32")
-    if not (isinstance(smp.period, float) and smp.period > 0):
-        raise ValueError(f"Scenario.sampling.period: must be a number > 0 [s], got {smp.period!r}")
+    if not (isinstance(smp.period, float) and math.isfinite(smp.period) and smp.period > 0):
+        raise ValueError(f"Scenario.sampling.period: must be a finite number > 0 [s], got {smp.period!r}")
+    if not (isinstance(smp.delay, float) and math.isfinite(smp.delay)):
+        raise ValueError(f"Scenario.sampling.delay: must be a finite number >= 0 [s], got {smp.delay!r}")
     if not _whole(smp.period / s.dt) or round(smp.period / s.dt) < 1:
         raise ValueError(f"Scenario.sampling.period: {smp.period:g} s is not a whole number of "
                          f"plant steps dt = {s.dt:g} s")

@@ -8,6 +8,9 @@ start, the horizon, the step and the recording stride are static structure.
 from __future__ import annotations
 
 import dataclasses
+import os
+import sys
+import warnings
 
 import jax
 import jax.numpy as jnp
@@ -27,6 +30,18 @@ FEEDBACK_MODES = ("full", "output")
 # model-based baseline of _baseline.py, which inverts (2) with ``model``.
 CONTROLLERS = ("ude", "computed_torque")
 START_MODES = ("zero", "rest")
+
+# A rollout longer than this many RK4 steps is refused: 1e9 steps take
+# minutes even on the native kernel, and a horizon that long is almost
+# always a slip in dt (1e-12 for 1e-4, say), which would otherwise hang.
+MAX_STEPS = 10**9
+# A rollout whose record would take more memory than this is refused.
+MAX_RECORD_BYTES = 4 * 2**30
+# A schedule or reference is refused when one period of it spans fewer RK4
+# steps than this: the stages sample it every dt/2, and below 4 steps a
+# period (8 samples) it begins to alias, so the rollout no longer follows
+# the schedule it was given.
+MIN_STEPS_PER_PERIOD = 4
 
 
 @pytree_dataclass
@@ -140,12 +155,15 @@ class Scenario:
         if x0 is not None:
             new = dataclasses.replace(new, q0=_initial_joints(new.arm, as_float(x0), new.q0))
         if xdot0 is not None:
+            xdot0 = as_float(xdot0)
+            if is_concrete(xdot0) and not np.all(np.isfinite(np.asarray(xdot0))):
+                raise ValueError(f"Scenario.xdot0: must be finite, got {np.asarray(xdot0).tolist()}")
             J = jacobian(new.arm, new.q0)
             if J.shape[0] != J.shape[1]:
                 raise ValueError(
                     f"Scenario.xdot0: needs a square Jacobian to solve for qdot0, but Scenario.arm "
                     f"({type(new.arm).__name__}) has J of shape {J.shape}; give qdot0")
-            new = dataclasses.replace(new, qdot0=jnp.linalg.solve(J, as_float(xdot0)))
+            new = dataclasses.replace(new, qdot0=jnp.linalg.solve(J, xdot0))
         return new
 
     def astype(self, dtype) -> "Scenario":
@@ -170,6 +188,8 @@ def _initial_joints(arm, x0, q_branch):
             f"Scenario.arm is a {type(arm).__name__}; give q0 instead")
     if x0.shape != (2,):
         raise ValueError(f"Scenario.x0: expected shape (2,), got {x0.shape}")
+    if is_concrete(x0) and not np.all(np.isfinite(np.asarray(x0))):
+        raise ValueError(f"Scenario.x0: must be finite, got {np.asarray(x0).tolist()}")
     if is_concrete(arm, x0):
         _check_reachable(arm, np.asarray(x0)[None], "Scenario.x0")
     # Same elbow branch as the pose it replaces (q2 <= 0 for the paper's pose).
@@ -425,6 +445,35 @@ def _check_structure(s: Scenario) -> None:
         raise ValueError(
             f"Scenario.record_every: must divide the step count {s.n_steps}, got {s.record_every}"
         )
+    _check_size(s)
+
+
+def record_bytes(s: Scenario) -> int:
+    """A lower bound on the memory [bytes] of ``s``'s Trajectory: t, and per
+    sample q, qdot, tau (n_joints each) and x, xdot, xd, xd_dot, e, f, F
+    (m each), in the scenario's float type; z adds the controller's states."""
+    n, m = int(s.arm.n_joints), int(s.arm.task_dim)
+    itemsize = jnp.dtype(jnp.result_type(s.q0)).itemsize
+    return s.n_records * (1 + 3 * n + 7 * m) * itemsize
+
+
+def _check_size(s: Scenario) -> None:
+    """Refuse a horizon of more than MAX_STEPS steps, or a record of more
+    than MAX_RECORD_BYTES, naming the limit and what it would take; these
+    are checked before anything is traced, so a slip in dt cannot hang."""
+    steps = s.t_final / s.dt
+    gb = lambda b: f"{b / 1e9:.3g} GB"  # noqa: E731
+    if steps > MAX_STEPS:
+        need = steps / s.record_every * (1 + 3 * int(s.arm.n_joints) + 7 * int(s.arm.task_dim)) * 8
+        raise ValueError(
+            f"Scenario.dt: t_final / dt = {s.t_final:g} s / {s.dt:g} s is {steps:.3g} RK4 steps, "
+            f"beyond the limit of {MAX_STEPS:.0e} steps (its record alone would take at least "
+            f"{gb(need)}); use a larger dt or a shorter t_final")
+    if record_bytes(s) > MAX_RECORD_BYTES:
+        raise ValueError(
+            f"Scenario.record_every: {s.n_records} samples (every {s.record_every} of "
+            f"{s.n_steps} steps) would take at least {gb(record_bytes(s))}, beyond the limit of "
+            f"{gb(MAX_RECORD_BYTES)} per rollout; record less often (a larger record_every)")
 
 
 def _check_rest_start(s: Scenario, modes: np.ndarray | None = None) -> None:
@@ -526,14 +575,63 @@ def _check_start(s: Scenario, modes: np.ndarray | None = None) -> None:
         _check_rest_start(s, modes)
 
 
-def _schedule_positive(name: str):
+def _short(values) -> str:
+    """An array's values for an error message, elided past a few entries."""
+    return np.array2string(np.asarray(values), threshold=8, precision=6, separator=", ")
+
+
+def _check_finite_leaves(obj, where: str) -> None:
+    """Refuse a non-finite floating leaf of ``obj``, naming it (``where``
+    plus its path, e.g. Scenario.Kd.frequency)."""
+    for path, leaf in jax.tree_util.tree_flatten_with_path(obj)[0]:
+        arr = np.asarray(leaf)
+        if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+            raise ValueError(f"{where}{jax.tree_util.keystr(path)}: must be finite, got {_short(arr)}")
+
+
+def _check_resolved(where: str, period: float, s: Scenario) -> None:
+    """Refuse a schedule or reference whose fastest period [s] spans fewer
+    than MIN_STEPS_PER_PERIOD steps, and warn when it spans fewer than two
+    record intervals (the rollout is right; its samples alias)."""
+    if not np.isfinite(period):
+        return
+    if period < MIN_STEPS_PER_PERIOD * s.dt:
+        raise ValueError(
+            f"{where}: varies with a period of {period:.3g} s, {period / s.dt:.3g} steps of dt = "
+            f"{s.dt:g} s; a rollout resolves no fewer than {MIN_STEPS_PER_PERIOD} steps a period. "
+            "Use a smaller dt or a slower schedule")
+    interval = s.record_every * s.dt
+    if period < 2 * interval:
+        warnings.warn(
+            f"{where}: varies with a period of {period:.3g} s, under two record intervals "
+            f"(record_every · dt = {interval:g} s): the rollout follows it, but the Trajectory's "
+            "samples alias it; lower record_every to see it",
+            RuntimeWarning, stacklevel=_caller_level())
+
+
+def _caller_level() -> int:
+    """``warnings.warn``'s stacklevel that points at the first frame outside
+    udejax: the user's call, however deep the checks run."""
+    package = os.path.dirname(os.path.abspath(__file__))
+    frame, level = sys._getframe(1), 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(package):
+        frame, level = frame.f_back, level + 1
+    return level
+
+
+def _check_schedule(name: str):
     def check(s: Scenario) -> None:
-        low, t_at = getattr(s, name).minimum(s.t_final)
-        if not (np.isfinite(low) and low > 0):
+        schedule = getattr(s, name)
+        _check_finite_leaves(schedule, f"Scenario.{name}")
+        low, t_at = schedule.minimum(s.t_final)
+        if not np.isfinite(low):
+            raise ValueError(f"Scenario.{name}: the schedule is not finite: {low} at t = {t_at:.4g} s")
+        if not low > 0:
             raise ValueError(
                 f"Scenario.{name}: the schedule must stay > 0, but reaches {low:.6g} at "
                 f"t = {t_at:.4g} s"
             )
+        _check_resolved(f"Scenario.{name}", schedule.fastest_period(), s)
 
     return check
 
@@ -554,9 +652,18 @@ def _check_reference(s: Scenario, points: np.ndarray | None = None) -> None:
     The reach is the Arm's annulus; another Plant states no reach, and a
     reference beyond it shows as the rollout's tracking error instead.
     """
+    _check_finite_leaves(s.reference, "Scenario.reference")
+    frequency = getattr(s.reference, "frequency", None)
+    if frequency is not None:
+        w = float(np.max(np.abs(np.asarray(frequency))))
+        _check_resolved("Scenario.reference.frequency", 2 * np.pi / w if w > 0 else np.inf, s)
+    pts = _reference_points(s) if points is None else points
+    bad = ~np.all(np.isfinite(pts), axis=-1)
+    if np.any(bad):
+        t = _reference_times(s)[int(np.argmax(bad))]
+        raise ValueError(f"Scenario.reference: x_d(t) is not finite at t = {t:.4g} s")
     if not isinstance(s.arm, Arm):
         return
-    pts = _reference_points(s) if points is None else points
     _check_reachable(s.arm, pts, "Scenario.reference", _reference_times(s))
 
 
@@ -574,9 +681,9 @@ _VALUE_CHECKS = (
     (("Mx0", "tau_d", "q0", "qdot0"), _check_nominal_and_initial),
     (("filter",), _check_filter_values),
     (("filter", "tau_d"), _check_start),
-    (("Md",), _schedule_positive("Md")),
-    (("Cd",), _schedule_positive("Cd")),
-    (("Kd",), _schedule_positive("Kd")),
+    (("Md",), _check_schedule("Md")),
+    (("Cd",), _check_schedule("Cd")),
+    (("Kd",), _check_schedule("Kd")),
     (("reference", "arm.l1", "arm.l2"), _check_reference),
 )
 

@@ -201,9 +201,18 @@ class FromFunction(Schedule):
         return float(self.period)
 
 
+def _finite(where: str, **arrays) -> None:
+    """Refuse a concrete argument with a non-finite entry, naming it."""
+    for name, value in arrays.items():
+        if not isinstance(value, jax.core.Tracer) and not np.all(np.isfinite(np.asarray(value))):
+            raise ValueError(f"{where}: {name} must be finite, got {np.asarray(value).tolist()}")
+
+
 def constant(value) -> Constant:
     """A constant schedule: scalar, per-axis ``(n,)`` or matrix ``(n, n)``."""
-    return Constant(as_float(value))
+    value = as_float(value)
+    _finite("constant", value=value)
+    return Constant(value)
 
 
 def sinusoid(amplitude, frequency, offset, phase=0.0) -> Sinusoid:
@@ -212,6 +221,7 @@ def sinusoid(amplitude, frequency, offset, phase=0.0) -> Sinusoid:
     Every argument is a scalar or per-axis ``(n,)``; they broadcast together.
     """
     a, w, b, p = (as_float(v) for v in (amplitude, frequency, offset, phase))
+    _finite("sinusoid", amplitude=a, frequency=w, offset=b, phase=p)
     shape = jnp.broadcast_shapes(a.shape, w.shape, b.shape, p.shape)
     if len(shape) > 1:
         raise ValueError(
@@ -235,6 +245,7 @@ def sampled(times, values) -> Sampled:
             f"sampled: values must have shape (K,) or (K, n) with K = {ts.shape[0]}, "
             f"got {ys.shape}"
         )
+    _finite("sampled", times=ts, values=ys)
     if not isinstance(ts, jax.core.Tracer) and not bool(np.all(np.diff(np.asarray(ts)) > 0)):
         raise ValueError("sampled: times must be strictly increasing")
     return Sampled(ts, ys, _natural_spline_curvature(ts, ys))

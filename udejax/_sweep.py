@@ -16,6 +16,7 @@ member that diverges only sets its own ``diverged`` flag.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import warnings
 
@@ -31,25 +32,76 @@ from ._scenario import Scenario, check_scenario, first_failing_member
 BATCH_AXIS = "batch"
 
 
+def _describe(value) -> str:
+    if dataclasses.is_dataclass(value):
+        return f"a {type(value).__name__}"
+    if value is None or isinstance(value, (str, int, float, bool)):
+        return repr(value)
+    return f"a {type(value).__name__}"
+
+
+def _first_difference(a, b, path: str = "Scenario"):
+    """Where two scenarios first differ in structure: ``(path, a's, b's)``,
+    descriptions of what each holds there, or None.
+
+    Dataclasses are compared field by field (a static field by value, as
+    the treedef compares it); arrays and numbers are leaves, equal in
+    structure whatever their values; a tuple or a list by length, then
+    entry by entry."""
+    if dataclasses.is_dataclass(a) or dataclasses.is_dataclass(b):
+        if type(a) is not type(b):
+            return path, _describe(a), _describe(b)
+        for f in dataclasses.fields(a):
+            x, y = getattr(a, f.name), getattr(b, f.name)
+            if f.metadata.get("static") and not _same_static(x, y):
+                return f"{path}.{f.name}", _describe(x), _describe(y)
+            found = _first_difference(x, y, f"{path}.{f.name}")
+            if found:
+                return found
+        return None
+    if isinstance(a, (tuple, list)) and isinstance(b, (tuple, list)):
+        if len(a) != len(b):
+            return path, f"{len(a)} entries", f"{len(b)} entries"
+        for k, (x, y) in enumerate(zip(a, b)):
+            found = _first_difference(x, y, f"{path}[{k}]")
+            if found:
+                return found
+        return None
+    if (a is None) != (b is None):
+        return path, _describe(a), _describe(b)
+    return None
+
+
+def _same_static(x, y) -> bool:
+    try:
+        return bool(x == y)
+    except Exception:  # a static value with no plain equality: let the treedef decide
+        return True
+
+
 def _check_same_structure(scenarios) -> list:
-    """Raise unless every member has scenario 0's structure and leaf shapes;
-    returns each member's leaves."""
-    first_leaves, first = jax.tree_util.tree_flatten(scenarios[0])
+    """Raise unless every member has scenario 0's structure and leaf shapes,
+    naming the first field that differs; returns each member's leaves."""
+    first_paths, first = jax.tree_util.tree_flatten_with_path(scenarios[0])
+    first_leaves = [v for _, v in first_paths]
     shapes = [jnp.shape(a) for a in first_leaves]
     columns = [first_leaves]
     for i, s in enumerate(scenarios[1:], start=1):
         leaves, treedef = jax.tree_util.tree_flatten(s)
         if treedef != first:
+            found = _first_difference(scenarios[0], s)
+            where = (f"{found[0]} is {found[1]} in scenario 0 and {found[2]} in scenario {i}"
+                     if found else "their pytree structures differ")
             raise ValueError(
-                f"stack_scenarios: scenario {i} differs in structure from scenario 0 "
-                "(schedule or filter type, filter order, feedback, start, t_final, dt or "
-                "record_every); such members need separate batches"
+                f"stack_scenarios: scenario {i} differs in structure from scenario 0: {where}; "
+                "members of different structure need separate batches"
             )
-        for a, b, first_leaf in zip(shapes, leaves, first_leaves):
+        for (path, first_leaf), a, b in zip(first_paths, shapes, leaves):
             if b is not first_leaf and jnp.shape(b) != a:
                 raise ValueError(
-                    f"stack_scenarios: scenario {i} has a leaf of shape {jnp.shape(b)} where "
-                    f"scenario 0 has {a}"
+                    f"stack_scenarios: scenario {i} differs in shape from scenario 0: "
+                    f"Scenario{jax.tree_util.keystr(path)} has shape {jnp.shape(b)} in scenario {i} "
+                    f"and {a} in scenario 0"
                 )
         columns.append(leaves)
     return columns
