@@ -48,7 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import is_concrete
+from ._pytree import check_finite_leaves, is_concrete
 from ._schedules import Constant, Sinusoid
 from ._stability import (
     canonical,
@@ -369,9 +369,25 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
     n, matrix = layout(Md, Cd, Kd)
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_floquet needs concrete schedules; under vmap use monodromy")
+    for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
+        check_finite_leaves(schedule, name)
     period = common_period(Md, Cd, Kd) if period is None else check_t_final(period)
+    # (4) is solved for ẍ through M_d⁻¹: a singular or negative inertia has
+    # no Floquet test to run (Theorem 1 refuses it alike).
+    low, t_low = Md.minimum(period)
+    if not low > 0:
+        raise ValueError(f"Md must be positive definite over the period: its smallest value is "
+                         f"{low:.6g} at t = {t_low:.4g} s")
     if steps is None:
         steps = floquet_steps(Md, Cd, Kd, period, n, matrix)
+        if steps > max_steps:
+            name, fastest = min(((k, float(getattr(v, "fastest_period", lambda: math.inf)()))
+                                 for k, v in (("Md", Md), ("Cd", Cd), ("Kd", Kd))), key=lambda kv: kv[1])
+            raise ValueError(
+                f"steps: the schedules need {steps:.3g} Magnus steps over the period of {period:.4g} s, "
+                f"more than max_steps = {max_steps}: a step resolves both the fastest schedule ({name}, "
+                f"a period of {fastest:.3g} s) and the fastest rate of (4), which a large Kd/Md or "
+                "Cd/Md sets; raise max_steps or use slower schedules")
     if not 1 <= steps <= max_steps:
         raise ValueError(f"steps: {steps} Magnus steps over the period, outside [1, max_steps = {max_steps}]")
     Phi, log_scale = monodromy(Md, Cd, Kd, jnp.asarray(period, float), steps=int(steps), n=n, matrix=matrix)

@@ -57,6 +57,21 @@ def is_plain_number(value) -> bool:
     )
 
 
+def short_repr(values) -> str:
+    """An array's values for an error message, elided past a few entries."""
+    return np.array2string(np.asarray(values), threshold=8, precision=6, separator=", ")
+
+
+def check_finite_leaves(tree, where: str) -> None:
+    """Raise ValueError for a non-finite floating leaf of a concrete
+    ``tree``, naming it: ``where`` and the leaf's path (``Scenario.Kd`` and
+    ``.frequency``, say)."""
+    for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        arr = np.asarray(leaf)
+        if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
+            raise ValueError(f"{where}{jax.tree_util.keystr(path)}: must be finite, got {short_repr(arr)}")
+
+
 def is_concrete(*trees) -> bool:
     """True when every leaf of ``trees`` is a concrete value, not a tracer.
 

@@ -19,7 +19,7 @@ import numpy as np
 from ._controller import Posture
 from ._filters import Filter, check_filter, first_order, ude_blocks
 from ._plant import Arm, Plant, forward_kinematics, inverse_kinematics, jacobian, reach, runs_in_kernel, table1_arm
-from ._pytree import as_float, is_concrete, is_plain_number, pytree_dataclass, static_field
+from ._pytree import as_float, check_finite_leaves, is_concrete, is_plain_number, pytree_dataclass, static_field
 from ._reference import Circle, circle
 from ._sampling import Sampling, check_sampling_structure, check_sampling_values
 from ._schedules import Schedule, sinusoid
@@ -575,20 +575,6 @@ def _check_start(s: Scenario, modes: np.ndarray | None = None) -> None:
         _check_rest_start(s, modes)
 
 
-def _short(values) -> str:
-    """An array's values for an error message, elided past a few entries."""
-    return np.array2string(np.asarray(values), threshold=8, precision=6, separator=", ")
-
-
-def _check_finite_leaves(obj, where: str) -> None:
-    """Refuse a non-finite floating leaf of ``obj``, naming it (``where``
-    plus its path, e.g. Scenario.Kd.frequency)."""
-    for path, leaf in jax.tree_util.tree_flatten_with_path(obj)[0]:
-        arr = np.asarray(leaf)
-        if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
-            raise ValueError(f"{where}{jax.tree_util.keystr(path)}: must be finite, got {_short(arr)}")
-
-
 def _check_resolved(where: str, period: float, s: Scenario) -> None:
     """Refuse a schedule or reference whose fastest period [s] spans fewer
     than MIN_STEPS_PER_PERIOD steps, and warn when it spans fewer than two
@@ -622,7 +608,7 @@ def _caller_level() -> int:
 def _check_schedule(name: str):
     def check(s: Scenario) -> None:
         schedule = getattr(s, name)
-        _check_finite_leaves(schedule, f"Scenario.{name}")
+        check_finite_leaves(schedule, f"Scenario.{name}")
         low, t_at = schedule.minimum(s.t_final)
         if not np.isfinite(low):
             raise ValueError(f"Scenario.{name}: the schedule is not finite: {low} at t = {t_at:.4g} s")
@@ -652,7 +638,7 @@ def _check_reference(s: Scenario, points: np.ndarray | None = None) -> None:
     The reach is the Arm's annulus; another Plant states no reach, and a
     reference beyond it shows as the rollout's tracking error instead.
     """
-    _check_finite_leaves(s.reference, "Scenario.reference")
+    check_finite_leaves(s.reference, "Scenario.reference")
     frequency = getattr(s.reference, "frequency", None)
     if frequency is not None:
         w = float(np.max(np.abs(np.asarray(frequency))))
