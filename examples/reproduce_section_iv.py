@@ -215,9 +215,14 @@ def robust_limits(series, pad=0.12, lo_q=1.0, hi_q=99.0, wild=10.0):
     return lo - margin, hi + margin
 
 
-def offscale_note(t, values, limits, unit, symbol=""):
+def offscale_note(t, values, limits, unit, symbol="", extreme=None):
     """``"<symbol> off scale, peak <value> at <t> s"`` if ``values`` leave
-    ``limits``, else ``""``."""
+    ``limits``, else ``""``.
+
+    ``values`` may be a window of a longer series whose largest magnitude
+    lies outside it (e1 at a wall exit, just before the free window):
+    ``extreme``, that series' ``(t, value)`` from ``series_extreme``, is
+    then reported instead, with the window it lies before or after."""
     ok = np.isfinite(values)
     if not ok.any():
         return ""
@@ -227,17 +232,36 @@ def offscale_note(t, values, limits, unit, symbol=""):
     if v.max() <= hi + margin and v.min() >= lo - margin:
         return ""
     k = np.argmax(np.abs(v))
-    return f"{symbol} off scale, peak {_fmt(v[k], unit)} at {t[ok][k]:.2f} s"
+    if extreme is None or abs(extreme[1]) <= abs(v[k]):
+        return f"{symbol} off scale, peak {_fmt(v[k], unit)} at {t[ok][k]:.2f} s"
+    te, ve = extreme
+    where = " (before this window)" if te < t[0] else " (after this window)" if te > t[-1] else ""
+    return f"{symbol} off scale, peak of the run {_fmt(ve, unit)} at {te:.3f} s{where}"
 
 
-def draw_series(ax, batch, t_list, values, unit, limits=None, note_values=None):
+def series_extreme(t, values):
+    """``(t, value)`` of the largest magnitude of ``values`` (NaN ignored),
+    None if none is finite. Of a periodic run's equal peaks (to 0.1 %, float
+    round-off), the first: not whichever the last digits favour."""
+    ok = np.flatnonzero(np.isfinite(values))
+    if not ok.size:
+        return None
+    size = np.abs(values[ok])
+    k = ok[np.argmax(size >= (1.0 - 1e-3) * size.max())]
+    return float(t[k]), float(values[k])
+
+
+def draw_series(ax, batch, t_list, values, unit, limits=None, note_values=None, extremes=None):
     """Plot one line per member, set robust y-limits (unless ``limits``) and
     label each member, with a note if it runs off the scale (judged on
-    ``note_values`` when given, e.g. only the contact samples)."""
+    ``note_values`` when given, e.g. only the contact samples). ``extremes``:
+    per member, the ``(t, value)`` of the whole series a window is cut from
+    (see ``offscale_note``), or None."""
     limits = limits or robust_limits(values)
     note_values = values if note_values is None else note_values
-    for i, (t, v, nv) in enumerate(zip(t_list, values, note_values)):
-        note = offscale_note(t, nv, limits, unit).strip()
+    extremes = extremes or [None] * len(values)
+    for i, (t, v, nv, ext) in enumerate(zip(t_list, values, note_values, extremes)):
+        note = offscale_note(t, nv, limits, unit, extreme=ext).strip()
         label = batch.label(i) + (f" [{note}]" if note else "")
         ax.plot(t, v, lw=1.3, color=COLORS[i % len(COLORS)], label=label)
     ax.set_ylim(*limits)
@@ -302,7 +326,13 @@ def panel_error(ax, batch, letter, free, axis, **_):
     """Zoomed tracking error e_i [mm] in the noncontact phase (contact masked)."""
     ts, vs = zip(*(_window(batch, i, free, "e", 1e3, axis, batch.contact[i])
                    for i in range(len(batch))))
-    draw_series(ax, batch, ts, vs, "mm")
+    # The largest free-motion error is where a member leaves the wall, which
+    # may be before the window (it starts when the last member leaves): the
+    # note reports the run's, outside every contact episode.
+    run = (batch.t[0, 0], batch.t[0, -1])
+    extremes = [series_extreme(*_window(batch, i, run, "e", 1e3, axis, episode_mask(batch, i)))
+                for i in range(len(batch))]
+    draw_series(ax, batch, ts, vs, "mm", extremes=extremes)
     ax.axhline(0.0, color="0.5", lw=0.6)
     ax.set(xlabel="t [s]", ylabel=f"$e_{axis + 1}$ [mm]",
            title=f"({letter}) zoomed $e_{axis + 1}$ in noncontact phase")
@@ -361,7 +391,10 @@ def panel_error_run(ax, batch, letter, axis, window, mask, title, **_):
     samples to hide (None: none)."""
     ts, vs = zip(*(_window(batch, i, window, "e", 1e3, axis, None if mask is None else mask(i))
                    for i in range(len(batch))))
-    draw_series(ax, batch, ts, vs, "mm")
+    run = (batch.t[0, 0], batch.t[0, -1])  # the note's peak: of the run, not of the window
+    extremes = [series_extreme(*_window(batch, i, run, "e", 1e3, axis, None if mask is None else mask(i)))
+                for i in range(len(batch))]
+    draw_series(ax, batch, ts, vs, "mm", extremes=extremes)
     ax.axhline(0.0, color="0.5", lw=0.6)
     ax.set(xlabel="t [s]", ylabel=f"$e_{axis + 1}$ [mm]", title=f"({letter}) {title}")
 
