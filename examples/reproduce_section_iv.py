@@ -7,7 +7,7 @@ For every case of ``udejax.section_iv_cases`` this simulates each batch with
 one ``udejax.simulate_batch`` call, draws ``DIR/<case>.png`` with the panels
 the paper's figure caption lists, and collects ``udejax.summary`` and the
 Theorem 1 verdict (``udejax.check_stability``) of every member into
-``DIR/metrics.csv`` and ``DIR/metrics.md``. The markdown table is printed at
+``DIR/metrics.csv`` and ``DIR/metrics.md``; its key columns are printed at
 the end. ``main(...)`` does the same from Python and returns the rows. DIR
 defaults to the repository's out/section_iv; ``--refresh-committed`` also
 copies the figures of B1, C1 and D to examples/figures/section_iv_<case>.png,
@@ -565,6 +565,37 @@ def _scaled(value, scale):
     return value
 
 
+# The printed table's columns: (row key, header, unit line). The tables
+# written to metrics.md and metrics.csv hold all of them (about 24), too
+# wide for a terminal.
+KEY_COLUMNS = (
+    ("rms_error_1", "e1 RMS", "[mm]"), ("rms_error_2", "e2 RMS", "[mm]"),
+    ("max_deformation", "deform", "[mm]"), ("peak_force", "peak f", "[N]"),
+    ("impacts_per_contact", "impacts", "/contact"), ("thm1_feasible", "Thm 1", ""),
+)
+
+
+def console_table(rows):
+    """The key columns of the rows (``KEY_COLUMNS``) as aligned text, in
+    the markdown table's units: under 80 characters a line for the cases'
+    labels (27 characters at most)."""
+    if not rows:
+        return "(no rows)\n"
+    label_w = max(5, *(len(row["label"]) for row in rows))
+    widths = [max(len(h), len(unit), 7) for _, h, unit in KEY_COLUMNS[:-1]] + [5]
+
+    def text(case, label, cells):
+        return " ".join([f"{case:<4}", f"{label:<{label_w}}"]
+                        + [f"{c:>{w}}" for c, w in zip(cells, widths)]).rstrip()
+
+    lines = [text("case", "label", [h for _, h, _ in KEY_COLUMNS]),
+             text("", "", [unit for *_, unit in KEY_COLUMNS])]
+    for row in rows:
+        cells = [_cell(_scaled(row.get(k, ""), _display(k)[0])) for k, *_ in KEY_COLUMNS]
+        lines.append(text(row["case"], row["label"], cells))
+    return "\n".join(lines) + "\n"
+
+
 UNITS_NOTE = (
     "Units as in each header (rms_error over the noncontact phase; the others: see "
     "udejax/_metrics.py); metrics.csv has the same columns in SI units (m, m/s, N, s). "
@@ -681,14 +712,18 @@ def main(cases=None, out=OUT, t_final=16.0, quiet=False, refresh_committed=False
             rows += member_rows
             timings["metrics"] += measured
             timings["plot"] += drawn
-    table = write_tables(rows, out)
+    write_tables(rows, out)
     timings["finish"] = time.perf_counter() - t1
     timings["total"] = time.perf_counter() - start_all
     if not bar.quiet:
         sys.stderr.write(f"{timings['finish']:5.1f} s\n")
     if not quiet:
-        print(table)
-        print(UNITS_NOTE)
+        print(console_table(rows))
+        columns = len({k for row in rows for k in row})
+        print("RMS errors over the noncontact phase; Thm 1: Theorem 1's conditions hold for\n"
+              f"some alpha. Every metric ({columns} columns, with their units) is in\n"
+              f"  {os.path.join(out, 'metrics.md')} (markdown; the units note too)\n"
+              f"  {os.path.join(out, 'metrics.csv')} (SI units)")
         print(f"\nwrote {len(figures)} figures, metrics.csv and metrics.md to {out} in "
               f"{timings['total']:.1f} s (simulation {timings['simulate']:.1f} s; metrics "
               f"{timings['metrics']:.1f} s and figures {timings['plot']:.1f} s alongside)")

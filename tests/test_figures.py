@@ -169,3 +169,27 @@ def test_section_iv_table_is_in_the_readmes_units():
     assert header == ("| case | label | rms_error_1 [mm] | rms_error_2 [mm] | max_deformation [mm] | "
                       "peak_force [N] | overshoot_entry_1 [m/s] | impacts_per_contact | thm1_feasible |")
     assert values == "| B1 | K_d = 10 | 0.764 | 0.0363 | 0.844 | 0.844 | 0.271 | 2 | yes |"
+
+
+def test_section_iv_printed_table_fits_a_terminal():
+    rep = _script("examples/reproduce_section_iv.py")
+    row = dict(case="C4", label="C_d4 = 0.1 sin(π/2 t) + 0.5", rms_error_1=0.0015, rms_error_2=9.82e-5,
+               max_deformation=0.000769, peak_force=0.793, overshoot_entry_1=0.271,
+               impacts_per_contact=4.0, thm1_feasible=True, alpha_max=999.5)
+    lines = rep.console_table([row]).splitlines()
+    assert max(len(line) for line in lines) < 80  # the longest label of Section IV's cases
+    assert lines[0].split()[:4] == ["case", "label", "e1", "RMS"]
+    assert lines[2].split()[-6:] == ["1.5", "0.0982", "0.769", "0.793", "4", "yes"]
+
+
+def test_section_iv_off_scale_note_gives_the_runs_peak_not_the_windows():
+    rep = _script("examples/reproduce_section_iv.py")
+    t = np.arange(0.0, 4.0, 1e-3)
+    e = -8.36 * np.exp(-(t % 2.0) / 0.05)  # the same exit dip at 0 s and 2 s
+    run = rep.series_extreme(t, e)
+    assert run == (0.0, -8.36)  # the first of equal peaks
+    window = (t > 0.03) & (t < 1.9)
+    note = rep.offscale_note(t[window], e[window], (-1.0, 0.1), "mm", extreme=run)
+    assert note.strip() == "off scale, peak of the run -8.36 mm at 0.000 s (before this window)"
+    assert rep.offscale_note(t, e, (-1.0, 0.1), "mm", extreme=run).strip() == \
+        "off scale, peak -8.36 mm at 0.00 s"
