@@ -84,27 +84,38 @@ def metrics(traj, s) -> dict:
 def figure(results: dict, path: str) -> None:
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(2, 2, figsize=(10, 7))
+    fig, ax = plt.subplots(2, 2, figsize=(10, 8), layout="constrained")
     (a, b), (c, d) = ax
     first = next(iter(results.values()))
     s0, tr0 = first
     xd = np.asarray(tr0.xd)
     a.plot(xd[:, 0], xd[:, 2], "k:", lw=1, label="x_d (28), x-z plane")
     a.axvline(float(s0.wall.offset), color="0.5", lw=2, label="surface")
-    for name, (s, tr) in results.items():
+    kds = [np.broadcast_to(np.asarray(s.Kd(tr.t)), np.shape(tr.t)) for s, tr in results.values()]
+    for i, (name, (s, tr)) in enumerate(results.items()):
         x = np.asarray(tr.x)
         t = np.asarray(tr.t)
-        a.plot(x[:, 0], x[:, 2], lw=1, label=name)
+        line, = a.plot(x[:, 0], x[:, 2], lw=1, label=name)
         b.plot(t, np.linalg.norm(np.asarray(tr.e), axis=1) * 1e3, lw=1)
         c.plot(t, np.abs(np.asarray(tr.f) @ np.asarray(s.wall.normal)), lw=1)
-        d.plot(t, np.broadcast_to(np.asarray(s.Kd(tr.t)), t.shape), lw=1)
+        # Three cases share the paper's K_d(t): drawn one over the other,
+        # wide to thin and the last dashed, so that each shows, not the last alone.
+        shared = [j for j, k in enumerate(kds) if np.allclose(k, kds[i])]
+        rank, n = shared.index(i), len(shared)
+        d.plot(t, kds[i], color=line.get_color(), lw=1.5 + 2.5 * (n - 1 - rank), zorder=2 + rank,
+               dashes=(4, 3) if n > 1 and rank == n - 1 else (None, None))
+        if rank == n - 1 and n > 1:
+            d.annotate(f"{n} cases share this K_d(t):\nwide to thin, the last dashed",
+                       (t[len(t) * 3 // 8], kds[i][len(t) * 3 // 8]), xytext=(0.62, 0.72),
+                       textcoords="axes fraction", fontsize=8,
+                       arrowprops=dict(arrowstyle="->", color="0.4", lw=0.8))
     a.set(xlabel="x [m]", ylabel="z [m]", title="(a) end-effector path", aspect="equal")
-    a.legend(fontsize=7, loc="lower left")
     b.set(xlabel="t [s]", ylabel="|e| [mm]", title="(b) tracking error")
     c.set(xlabel="t [s]", ylabel="f_n [N]", title="(c) contact force along the normal")
     d.set(xlabel="t [s]", ylabel="K_d [N/m]", title="(d) stiffness schedule")
+    # One legend for every panel, below them: inside (a) it covered the path.
+    fig.legend(*a.get_legend_handles_labels(), loc="outside lower center", ncol=3, fontsize=8)
     fig.suptitle("The paper's controller on a 7-DOF arm (panda MJCF)")
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
