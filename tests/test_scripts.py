@@ -144,3 +144,41 @@ def test_long_scripts_report_counts_and_elapsed_time(monkeypatch, capsys):
     quiet.start("B1")
     quiet.finish(1.0)
     assert capsys.readouterr().err == ""
+
+
+def test_tuning_progress_into_a_log_file_comes_as_whole_lines(monkeypatch):
+    import io
+
+    cli = _load("tuning/_cli.py", monkeypatch)
+    buf = io.StringIO()
+    log = cli.LogLines(buf, lines=5)
+    for it in range(1, 21):  # as udejax's bar redraws itself
+        log.write(f"\r[##..] it {it}/20 J=1.0 best 1.0  1s ")
+    log.write("\n")
+    log.write("done\n")
+    for it in range(1, 8):  # a run stopped early: its last redraw is still written
+        log.write(f"\r[#...] it {it}/20 J=1.0 best 1.0  1s ")
+    log.write("\n")
+    text = buf.getvalue()
+    assert "\r" not in text
+    counts = [line.split()[2] for line in text.splitlines() if line.startswith("[")]
+    assert counts == ["1/20", "4/20", "8/20", "12/20", "16/20", "20/20", "1/20", "4/20", "7/20"]
+    assert text.splitlines()[6] == "done" and "\n\n" not in text
+
+
+def test_tuning_convergence_axis_labels_the_costs_between_1_and_2(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cli = _load("tuning/_cli.py", monkeypatch)
+    fig, ax = plt.subplots()
+    ax.plot([12.0, 1.9, 1.6, 1.4, 1.3, 1.25, 1.2, 1.18, 1.17, 1.16])
+    ax.set_yscale("log")
+    cli.label_log_axis(ax)
+    fig.canvas.draw()
+    lo, hi = ax.get_ylim()
+    labels = [float(t.get_text()) for t in ax.get_yticklabels() if t.get_text() and lo <= float(t.get_text()) <= hi]
+    assert sum(1 < v < 2 for v in labels) >= 3 and 10 in labels
+    plt.close(fig)
