@@ -431,8 +431,8 @@ def _check_structure(s: Scenario) -> None:
             f"(so that s²G_f/(1 - G_f) is proper); this one has {s.filter.relative_degree}. "
             "Use butterworth(T1), for example"
         )
-    if not (isinstance(s.t_final, (int, float)) and s.t_final > 0):
-        raise ValueError(f"Scenario.t_final: must be a number > 0, got {s.t_final!r}")
+    if not (isinstance(s.t_final, (int, float)) and 0 < s.t_final < float("inf")):
+        raise ValueError(f"Scenario.t_final: must be a finite number > 0 [s], got {s.t_final!r}")
     if not (isinstance(s.dt, (int, float)) and 0 < s.dt <= s.t_final):
         raise ValueError(f"Scenario.dt: must be a number in (0, t_final], got {s.dt!r}")
     if abs(s.n_steps * s.dt - s.t_final) > 1e-9 * s.t_final:

@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, is_concrete
+from ._pytree import as_float, check_finite_leaves, is_concrete
 from ._schedules import Schedule, derivatives
 
 CONDITIONS = ("P1", "P2", "beta")
@@ -429,14 +429,16 @@ def check_stability(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     maximizes the worst relative margin (concave) by golden section.
 
     Raises ValueError for bad input: ``t_final <= 0``, wrong shapes, a
-    schedule that is not symmetric positive definite on the grid, or
-    non-concrete (traced) schedules.
+    non-finite schedule parameter, a schedule that is not symmetric
+    positive definite on the grid, or non-concrete (traced) schedules.
     """
     t_final = check_t_final(t_final)
     n, matrix = layout(Md, Cd, Kd)
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_stability needs concrete schedules; under jit, vmap or grad "
                          "use stability_penalty or alpha_interval")
+    for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
+        check_finite_leaves(schedule, name)  # before its period sizes the grid
     grid = stability_times(Md, Cd, Kd, t_final, points_per_period=points_per_period,
                            min_points=min_points)
 

@@ -1,0 +1,411 @@
+"""Property-based fuzzing of what a user can hand udejax.
+
+Random scenarios, a few of whose values are hostile (negative, zero, NaN,
+inf, 1e12, -1e-12), must each end one of three ways: a ValueError or
+TypeError whose message starts with the field it is about
+(``Scenario.Kd: ...``, ``first_order: T ...``); a finite Trajectory; or a
+Trajectory flagged ``diverged``, with a RuntimeWarning. Nothing else: no
+other exception, no unflagged NaN, no hang.
+
+Cost: a structure (filter type, feedback, controller, schedule types,
+sampling) is a compiled program, so the strategies draw one of a few fixed
+structures and spend their randomness on values, which reuse the program;
+every horizon is 0.05 s. The quick tier runs a fixed, derandomised budget
+(about 220 examples in all, about 15 s with its compiles);
+``UDEJAX_FUZZ=nightly`` runs twenty times as many, randomised
+(``pytest --hypothesis-seed=N`` repeats a draw). A failing example that a run finds is
+kept below as an ``@example`` of the test that found it.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import warnings
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, Phase, example, given, settings, strategies as st
+
+import udejax as u
+from udejax import controller as C, schedules as S
+
+NIGHTLY = os.environ.get("UDEJAX_FUZZ") == "nightly"
+
+
+# No shrinking in the quick tier: a failure there is reported as drawn (one
+# rollout shrunk can cost minutes); the nightly profile shrinks.
+PHASES = tuple(Phase) if NIGHTLY else (Phase.explicit, Phase.reuse, Phase.generate)
+
+
+def budget(examples: int, **kw):
+    """Hypothesis settings: ``examples`` derandomised in the quick tier,
+    twenty times as many, drawn afresh, in the nightly profile."""
+    common = dict(deadline=None, database=None, print_blob=True, phases=PHASES,
+                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    common.update(kw)
+    if NIGHTLY:
+        return settings(max_examples=20 * examples, derandomize=False, **common)
+    return settings(max_examples=examples, derandomize=True, **common)
+
+
+HOSTILE = (-1.0, 0.0, math.nan, math.inf, -math.inf, 1e12, -1e-12)
+T_FINAL = 0.05
+
+# What a refusal names first: a scenario field (Scenario.Kd, Scenario.wall.damping)
+# or a constructor and its argument (first_order: T, sampled_control: period),
+# or one of the analysis functions' arguments (Md must ..., steps: ...).
+NAMED = re.compile(r"^(Scenario(\.\w+)+|scenario \d+: Scenario(\.\w+)+|[a-z_]+: \w+|(Md|Cd|Kd)\b)")
+
+
+def values(low: float, high: float):
+    """Floats in [low, high] (log-spaced when both are > 0), and one time in
+    twenty a hostile value."""
+    if low > 0:
+        good = st.floats(math.log(low), math.log(high)).map(math.exp)
+    else:
+        good = st.floats(low, high, allow_nan=False)
+    return st.integers(0, 19).flatmap(lambda k: st.sampled_from(HOSTILE) if k == 0 else good)
+
+
+# ---------------------------------------------------------------- scenarios
+#
+# A spec is plain data (so that failing examples can be written down) and
+# ``build`` turns it into a Scenario; building may itself refuse.
+
+STRUCTURES = ("paper", "constant_kd", "output", "internal_model", "computed_torque", "sampled", "spline")
+
+
+@st.composite
+def specs(draw, structures=STRUCTURES, hostile: bool = True):
+    v = values if hostile else (lambda lo, hi: values(lo, hi).filter(lambda x: x not in HOSTILE))
+    structure = draw(st.sampled_from(structures))
+    spec = dict(
+        structure=structure,
+        filter_T=draw(v(2e-3, 0.05) if structure != "output" else v(2e-4, 3e-3)),
+        T2=draw(v(5.0, 20.0)),
+        Md=(draw(v(1e-5, 4e-4)), draw(v(0.1, 5.0)), draw(v(6e-4, 3e-3))),
+        Cd=(draw(v(1e-3, 0.5)), draw(v(0.1, 5.0)), draw(v(0.6, 3.0))),
+        Kd=(draw(v(0.1, 10.0)), draw(v(0.1, 50.0)), draw(v(12.0, 60.0))),
+        knots=(draw(v(10.0, 60.0)), draw(v(10.0, 60.0)), draw(v(10.0, 60.0))),
+        wall=(draw(v(1.1, 1.3)), draw(v(100.0, 5000.0)), draw(v(1e-3, 5.0)), draw(v(1e-3, 0.3))),
+        payload=draw(v(1e-3, 0.5)),
+        Mx0=(draw(v(0.05, 0.5)), draw(v(0.05, 0.5))),
+        x0=(draw(v(0.7, 0.95)), draw(v(0.85, 1.1))),
+        tau_d=draw(v(1e-5, 1e-3)),
+        noise_x=draw(v(1e-7, 1e-4)),
+        torque_limit=draw(v(5.0, 500.0)),
+        period=draw(st.integers(0, 19).map(lambda k: 1e-3 if k or not hostile else math.inf)),
+    )
+    return spec
+
+
+def build(spec: dict) -> u.Scenario:
+    """The scenario a spec describes (the paper's, with the spec's values)."""
+    st_ = spec["structure"]
+    change = dict(
+        t_final=T_FINAL,
+        Md=S.sinusoid(*spec["Md"]), Cd=S.sinusoid(*spec["Cd"]), Kd=S.sinusoid(*spec["Kd"]),
+        filter=C.first_order(spec["filter_T"]),
+        wall=u.paper_wall(position=spec["wall"][0], stiffness=spec["wall"][1],
+                          damping=spec["wall"][2], friction=spec["wall"][3]),
+        arm=u.table1_arm(payload=spec["payload"]),
+        Mx0=spec["Mx0"], x0=spec["x0"],
+    )
+    if st_ == "constant_kd":
+        change["Kd"] = S.constant(spec["Kd"][2])
+    elif st_ == "output":
+        change.update(filter=C.butterworth(spec["filter_T"]), feedback="output", tau_d=spec["tau_d"])
+    elif st_ == "internal_model":
+        change["filter"] = C.internal_model(spec["T2"], exact=True)
+    elif st_ == "computed_torque":
+        change["controller"] = "computed_torque"
+    elif st_ == "sampled":
+        change["sampling"] = C.sampled_control(period=spec["period"], noise_x=spec["noise_x"],
+                                               torque_limit=spec["torque_limit"])
+    elif st_ == "spline":
+        change["Kd"] = S.sampled([0.0, 0.5 * T_FINAL, T_FINAL], list(spec["knots"]))
+    return u.paper_scenario(**change)
+
+
+def assert_named(err: Exception):
+    assert isinstance(err, (ValueError, TypeError)), f"{type(err).__name__}: {err}"
+    assert NAMED.match(str(err)), f"the error names no field: {err}"
+
+
+def assert_trajectory_honest(traj, caught: list):
+    """Finite unless flagged; flagged only with a warning, NaN from then on."""
+    leaves = {k: np.asarray(getattr(traj, k)) for k in ("x", "xdot", "q", "qdot", "F", "tau", "f", "e")}
+    if bool(traj.diverged):
+        assert any(issubclass(w.category, RuntimeWarning) and "diverged" in str(w.message) for w in caught)
+        bad = ~np.isfinite(leaves["x"][:, 0])
+        first = int(np.argmax(bad))
+        assert bad.any() and bad[first:].all(), "a diverged rollout's samples are NaN from its failure on"
+    else:
+        for name, arr in leaves.items():
+            assert np.isfinite(arr).all(), f"Trajectory.{name} has NaN or inf, but diverged is False"
+
+
+def assert_metrics_defined(traj, wall):
+    """Each metric is finite, or undefined as its docstring says: NaN for a
+    diverged run, ``first_contact`` inf without contact, ``rms_error`` NaN
+    if the arm is never free."""
+    out = {k: np.asarray(v) for k, v in u.summary(traj, wall).items()}
+    if bool(traj.diverged):
+        assert all(np.isnan(v).all() for k, v in out.items() if k != "diverged")
+        return
+    free = ~np.any(np.asarray(traj.f) != 0, axis=-1)
+    for k, v in out.items():
+        if k == "first_contact" and free.all():
+            assert np.isposinf(v)
+        elif k == "rms_error" and not free.any():
+            assert np.isnan(v).all()
+        else:
+            assert np.isfinite(v).all(), f"summary[{k!r}] = {v} for a run that did not diverge"
+
+
+def outcome(spec: dict):
+    """Build and simulate ``spec``: ``(scenario, trajectory, warnings)``, or
+    the exception it raised (after checking that it names its field)."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            s = build(spec)
+            traj = u.simulate(s)
+        except Exception as err:  # noqa: BLE001 - the property is about which
+            assert_named(err)
+            return err
+    return s, traj, caught
+
+
+# The failures the first fuzzing runs found, kept as regression examples:
+# a schedule frequency of inf (refused inside a linear-algebra call before)
+# or of 1e12 rad/s (ran, aliased, without a word); a NaN filter constant
+# (named the constructor only), a NaN start (named q0, a field not given),
+# a NaN C_d (reported as "reaches nan"), an infinite sampling period
+# (OverflowError).
+_PAPER = dict(structure="paper", filter_T=0.01, T2=10.0, Md=(5e-4, math.pi / 2, 1e-3),
+              Cd=(0.5, math.pi / 2, 1.0), Kd=(10.0, math.pi / 2, 20.0), knots=(20.0, 25.0, 20.0),
+              wall=(1.16, 1000.0, 1.0, 0.0), payload=0.0, Mx0=(0.15, 0.15), x0=(0.8, 1.0),
+              tau_d=1e-4, noise_x=0.0, torque_limit=math.inf, period=1e-3)
+
+
+@budget(120)
+@given(specs())
+@example({**_PAPER, "Kd": (1.0, math.inf, 20.0)})
+@example({**_PAPER, "Kd": (1.0, 1e12, 20.0)})
+@example({**_PAPER, "filter_T": math.nan})
+@example({**_PAPER, "x0": (math.nan, 0.6)})
+@example({**_PAPER, "Cd": (math.nan, 1.0, 1.0)})
+@example({**_PAPER, "structure": "sampled", "period": math.inf})
+@example({**_PAPER, "wall": (1.16, 1000.0, -1.0, 0.0)})
+@example({**_PAPER, "wall": (1.16, 1000.0, 1.0, -0.1)})
+def test_simulate_names_the_field_or_returns_an_honest_trajectory(spec):
+    result = outcome(spec)
+    if isinstance(result, Exception):
+        return
+    s, traj, caught = result
+    assert_trajectory_honest(traj, caught)
+    assert_metrics_defined(traj, s.wall)
+
+
+@pytest.mark.parametrize("spec, field", [
+    ({**_PAPER, "Kd": (1.0, math.inf, 20.0)}, "sinusoid: frequency"),
+    ({**_PAPER, "Kd": (1.0, 1e12, 20.0)}, "Scenario.Kd: varies with a period"),
+    ({**_PAPER, "filter_T": math.nan}, "first_order: T must be finite and > 0"),
+    ({**_PAPER, "x0": (math.nan, 0.6)}, "Scenario.x0: must be finite"),
+    ({**_PAPER, "Cd": (math.nan, 1.0, 1.0)}, "sinusoid: amplitude must be finite"),
+    ({**_PAPER, "structure": "sampled", "period": math.inf}, "sampled_control: period must be"),
+    ({**_PAPER, "wall": (1.16, 1000.0, -1.0, 0.0)}, "Scenario.wall.damping"),
+    ({**_PAPER, "wall": (1.16, 1000.0, 1.0, -0.1)}, "Scenario.wall.friction"),
+])
+def test_the_fuzzers_findings_name_their_field(spec, field):
+    result = outcome(spec)
+    assert isinstance(result, ValueError) and str(result).startswith(field), result
+
+
+def test_a_hostile_field_set_directly_is_named_by_the_scenario_check():
+    """Past the constructors (a Sinusoid built by hand), the scenario's own
+    value check names the leaf."""
+    base = u.paper_scenario(t_final=T_FINAL)
+    f = jnp.asarray
+    for leaf, bad in (("frequency", math.inf), ("amplitude", math.nan), ("offset", -math.inf)):
+        fields = dict(amplitude=f(10.0), frequency=f(1.0), offset=f(20.0), phase=f(0.0)) | {leaf: f(bad)}
+        with pytest.raises(ValueError, match=rf"^Scenario\.Kd\.{leaf}: must be finite"):
+            u.simulate(base.replace(Kd=S.Sinusoid(**fields)))
+    with pytest.raises(ValueError, match=r"^Scenario\.reference\.radius: must be finite"):
+        u.simulate(base.replace(reference=u.circle(radius=0.2).replace(radius=f(math.nan))))
+
+
+def test_a_fast_schedule_below_the_record_rate_is_warned_about():
+    # 5000 rad/s: a period of 1.26 ms, 12.6 steps (resolved) but under two
+    # record intervals of 1 ms, so the samples alias it.
+    s = u.paper_scenario(t_final=T_FINAL, Kd=S.sinusoid(1.0, 5e3, 20.0))
+    with pytest.warns(RuntimeWarning, match=r"Scenario\.Kd: varies with a period of 0\.00126 s"):
+        u.check_scenario(s)
+    u.check_scenario(s.replace(record_every=1))  # sampled every step: no warning needed
+    with pytest.raises(ValueError, match=r"Scenario\.reference\.frequency: varies with a period"):
+        u.check_scenario(s.replace(Kd=S.constant(20.0), reference=u.circle(frequency=3e4)))
+
+
+# ----------------------------------------------------- the static settings
+
+HORIZONS = st.sampled_from((T_FINAL, 0.6, 16.0, 1e4, 0.0, -1.0, math.nan, math.inf))
+STEPS = st.sampled_from((1e-4, 2e-4, 1e-6, 1e-9, 1e-12, 0.0, -1e-4, math.nan, math.inf))
+STRIDES = st.sampled_from((1, 10, 7, 0, -1, 10**9))
+
+
+@budget(60, deadline=1000)
+@given(HORIZONS, STEPS, STRIDES)
+@example(0.6, 1e-12, 10)  # hung: 6e11 steps were neither refused nor bounded
+@example(math.inf, 1e-4, 1)  # OverflowError, counting the steps of an infinite horizon
+def test_static_settings_are_refused_or_bounded_at_once(t_final, dt, record_every):
+    """Horizon, step and record stride either give a scenario within the
+    stated limits or are refused, naming the field, in well under a second
+    (the deadline): nothing is traced before they are checked."""
+    try:
+        s = u.paper_scenario(t_final=t_final, dt=dt, record_every=record_every)
+    except Exception as err:  # noqa: BLE001
+        assert_named(err)
+        assert str(err).startswith(("Scenario.t_final", "Scenario.dt", "Scenario.record_every")), err
+        return
+    # The stated limits: 1e9 steps, and 4 GiB of record (a lower bound of 8
+    # bytes for each of t and the arm's 3 + 14 values per sample).
+    assert 1 <= s.n_steps <= 10**9
+    assert s.n_records * 8 * 18 <= 4 * 2**30
+
+
+def test_a_horizon_too_long_names_the_limit_and_its_memory():
+    with pytest.raises(ValueError, match=r"^Scenario\.dt: .* 6e\+11 RK4 steps, beyond the limit of 1e\+09 "
+                                         r"steps \(its record alone would take at least .* GB\)"):
+        u.paper_scenario(dt=1e-12, t_final=0.6)
+    with pytest.raises(ValueError, match=r"^Scenario\.record_every: .* beyond the limit of 4\.29 GB"):
+        u.paper_scenario(dt=1e-6, t_final=600.0, record_every=1)
+
+
+# ------------------------------------------------------------------ batches
+
+BATCHED = ("paper", "output", "computed_torque")
+
+
+@st.composite
+def batches(draw):
+    structure = draw(st.sampled_from(BATCHED))
+    return [draw(specs(structures=(structure,), hostile=False)) for _ in range(3)]
+
+
+def _members(specs_):
+    built = []
+    for spec in specs_:
+        try:
+            built.append(build(spec))
+        except ValueError:
+            return None  # a refused member is the next test's business
+    return built
+
+
+@budget(12)
+@given(batches())
+def test_batches_and_vmap_equal_member_by_member_rollouts(specs_):
+    members = _members(specs_)
+    if members is None:
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            alone = [u.simulate(m) for m in members]
+        except ValueError as err:
+            # Refused alone (the step size, say): the batch refuses it too, naming the member.
+            assert_named(err)
+            with pytest.raises(ValueError, match=r"^scenario \d: "):
+                u.simulate_batch(members)
+            return
+        batch = u.simulate_batch(members)
+        mapped = jax.vmap(u.simulate)(u.stack_scenarios(members))
+    # Equal to rounding: a batch shares what its members share (computed
+    # once, in another order), which moved F by 2e-12 of its size in one
+    # drawn computed-torque batch.
+    for i, one in enumerate(alone):
+        for name in ("x", "xdot", "F", "f", "tau"):
+            want = np.asarray(getattr(one, name))
+            tol = 1e-10 * max(1.0, float(np.nanmax(np.abs(want), initial=0.0)))
+            np.testing.assert_allclose(np.asarray(getattr(batch, name))[i], want, rtol=0, atol=tol,
+                                       err_msg=f"simulate_batch member {i}, {name}")
+            np.testing.assert_allclose(np.asarray(getattr(mapped, name))[i], want, rtol=0, atol=tol,
+                                       err_msg=f"vmap(simulate) member {i}, {name}")
+        assert bool(batch.diverged[i]) == bool(one.diverged)
+
+
+@budget(12)
+@given(batches(), st.integers(0, 2), st.sampled_from(("Mx0", "payload", "wall_damping", "Kd")),
+       st.sampled_from(HOSTILE))
+def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
+    """One hostile member: the batch refuses it naming the member and the
+    field, or (for a value the checks accept) runs and flags it alone."""
+    specs_ = [dict(s) for s in specs_]
+    if field == "Mx0":
+        specs_[bad]["Mx0"] = (value, 0.15)
+    elif field == "payload":
+        specs_[bad]["payload"] = value
+    elif field == "wall_damping":
+        specs_[bad]["wall"] = specs_[bad]["wall"][:2] + (value,) + specs_[bad]["wall"][3:]
+    else:
+        specs_[bad]["Kd"] = specs_[bad]["Kd"][:2] + (value,)
+    try:
+        members = [build(s) for s in specs_]
+    except ValueError as err:
+        assert_named(err)
+        return
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            batch = u.simulate_batch(members)
+        except ValueError as err:
+            assert re.match(r"^scenario \d: Scenario\.", str(err)), err
+            return
+    assert_trajectory_honest(u.unstack(batch)[bad], caught)
+
+
+def test_a_batch_of_mixed_structure_names_the_field_and_both_types():
+    a = u.paper_scenario(t_final=T_FINAL)
+    with pytest.raises(ValueError, match=r"Scenario\.Kd is a Sinusoid in scenario 0 and a Constant in scenario 2"):
+        u.simulate_batch([a, a, a.replace(Kd=S.constant(20.0))])
+    with pytest.raises(ValueError, match=r"Scenario\.filter\.den has shape \(3,\) in scenario 1 and \(2,\)"):
+        u.stack_scenarios([a, a.replace(filter=C.butterworth(1e-3))])
+
+
+# ---------------------------------------------------------------- analysis
+
+SCHEDULES = st.tuples(values(1e-5, 4e-4), values(0.1, 5.0), values(6e-4, 3e-3),
+                      values(1e-3, 0.5), values(0.1, 5.0), values(0.6, 3.0),
+                      values(0.1, 10.0), st.sampled_from((0.5, 1.0, 2.0, math.pi / 2)), values(12.0, 60.0))
+
+
+def _schedules(p):
+    f = jnp.asarray
+    # Built as dataclasses, past the constructors' own checks, so that the
+    # analysis functions meet the hostile values themselves.
+    zero = f(0.0)
+    return (S.Sinusoid(f(p[0]), f(p[1]), f(p[2]), zero), S.Sinusoid(f(p[3]), f(p[4]), f(p[5]), zero),
+            S.Sinusoid(f(p[6]), f(p[7]), f(p[8]), zero))
+
+
+@budget(30)
+@given(SCHEDULES)
+# Sized its grid by a period of 2π/inf = 0 s: ZeroDivisionError.
+@example((2e-4, math.nan, 7e-4, 0.14, -math.inf, 1.0, 10.0, math.pi / 2, 13.0))
+def test_check_stability_and_floquet_name_a_hostile_schedule(p):
+    Md, Cd, Kd = _schedules(p)
+    checks = ((lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
+              (lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"))
+    for check, verdict in checks:
+        try:
+            report = check()
+        except ValueError as err:
+            assert_named(err)
+            continue
+        assert isinstance(report.feasible, bool)
+        assert np.isfinite(getattr(report, verdict)), f"{verdict} = {getattr(report, verdict)}"
