@@ -83,7 +83,8 @@ def cost(repeats: int) -> dict:
 
 def main(argv=None) -> dict:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--out", default="out/convergence.json", help="JSON file to write")
+    p.add_argument("--out", default="out/convergence.json",
+                   help="JSON file to write (default: %(default)s, from the working folder)")
     p.add_argument("--repeats", type=int, default=9, help="timed runs of each variant (default 9)")
     args = p.parse_args(argv)
     t0 = time.perf_counter()

@@ -129,8 +129,9 @@ def _steps_per_s(batch, horizon, seconds):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--out", default=DEFAULT_JSON)
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs of each (default: %(default)s)")
+    parser.add_argument("--out", default=DEFAULT_JSON,
+                        help="where to write the results (default: the repository's out/benchmarks/engine.json)")
     parser.add_argument("--refresh-committed", action="store_true",
                         help="write benchmarks/results/engine.json, which docs/performance.md quotes")
     args = parser.parse_args(argv)

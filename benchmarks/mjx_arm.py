@@ -159,10 +159,14 @@ def main(horizon: float = 0.05, batches=(64, 256), repeats: int = 3, backends=("
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--horizon", type=float, default=0.05, help="seconds simulated per member")
-    parser.add_argument("--batches", type=int, nargs="+", default=[64, 256])
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--backends", nargs="+", default=["tree", "mjx"], choices=["tree", "mjx"])
-    parser.add_argument("--json", default=DEFAULT_JSON)
+    parser.add_argument("--horizon", type=float, default=0.05,
+                        help="seconds simulated per member (default: %(default)s)")
+    parser.add_argument("--batches", type=int, nargs="+", default=[64, 256],
+                        help="batch sizes B to time (default: 64 256)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed runs of each (default: %(default)s)")
+    parser.add_argument("--backends", nargs="+", default=["tree", "mjx"], choices=["tree", "mjx"],
+                        help="mjcf_arm backends to time: tree (udejax's scalar passes), mjx (default: both)")
+    parser.add_argument("--json", default=DEFAULT_JSON,
+                        help="where to write the results (default: the repository's out/benchmarks/mjx_arm.json)")
     args = parser.parse_args()
     main(args.horizon, tuple(args.batches), args.repeats, tuple(args.backends), args.json)

@@ -35,7 +35,9 @@ DURATION = re.compile(r"^\s*([0-9.]+)s\s+(setup|call|teardown)\s+(\S+)")
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=DEFAULT_JSON, help="where to write the table as JSON")
+    parser.add_argument("--out", default=DEFAULT_JSON,
+                        help="where to write the table as JSON (default: the repository's "
+                             "out/benchmarks/test_costs.json)")
     parser.add_argument("--refresh-committed", dest="out", action="store_const", const=COMMITTED_JSON,
                         help="write benchmarks/results/test_costs.json, which docs/architecture.md quotes")
     parser.add_argument("pytest_args", nargs="*", help="more arguments for pytest (after --)")
