@@ -70,6 +70,11 @@ BAD = [
     (dict(Mx0=jnp.array([0.15, -0.1])), r"Scenario\.Mx0.*> 0"),
     (dict(wall=u.paper_wall(stiffness=-5.0)), r"Scenario\.wall\.stiffness"),
     (dict(wall=u.paper_wall(slip_velocity=0.0)), r"Scenario\.wall\.slip_velocity"),
+    # A damper or friction of the wrong sign feeds energy in at contact; an
+    # infinite friction coefficient passes ">= 0" but not "finite".
+    (dict(wall=u.paper_wall(damping=-1.0)), r"Scenario\.wall\.damping"),
+    (dict(wall=u.paper_wall(friction=-0.1)), r"Scenario\.wall\.friction"),
+    (dict(wall=u.paper_wall(friction=np.inf)), r"Scenario\.wall\.friction"),
     (dict(arm=u.table1_arm(m1=0.0)), r"Scenario\.arm\.m1"),
     (dict(arm=u.table1_arm(I2=-1.0)), r"Scenario\.arm\.I2"),
     (dict(arm=u.table1_arm(payload=-0.1)), r"Scenario\.arm\.payload"),
