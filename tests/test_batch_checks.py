@@ -159,6 +159,7 @@ BAD = {
     "reference out of reach": lambda s: s.replace(reference=u.circle(center=(2.0, 1.0))),
     "unstable filter": lambda s: s.replace(filter=s.filter.replace(den=s.filter.den * np.array([1.0, -1.0]))),
     "nominal inertia": lambda s: s.replace(Mx0=np.array([0.15, -0.1])),
+    "wall damping below zero": lambda s: s.replace(wall=s.wall.replace(damping=-1.0)),
 }
 
 
@@ -185,6 +186,19 @@ def test_bad_sampled_data_and_computed_torque_members_are_named():
     ct = _base(controller="computed_torque")
     members = [ct.replace(model=u.table1_arm(m2=m)) for m in (0.85, 0.9, 0.8, -0.5)]
     assert _batch_error(members) == f"scenario 3: {_single_error(members[3])}"
+
+
+def test_a_bad_tau_d_in_one_member_is_named_with_its_own_error():
+    """Output feedback's τ_d must be > 0. The members differ in τ_d alone, so
+    the batch must check τ_d per member: checked once for all, member 0's
+    good value would stand for member 2's."""
+    out = _base(feedback="output", filter=u.butterworth(0.01))
+    members = [out.replace(tau_d=t) for t in (1e-4, 2e-4, -1e-4, 3e-4)]
+    for s in members[:2] + members[3:]:
+        u.check_scenario(s)
+    alone = _single_error(members[2])
+    assert "Scenario.tau_d" in alone
+    assert _batch_error(members) == f"scenario 2: {alone}"
 
 
 @pytest.mark.slow
