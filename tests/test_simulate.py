@@ -163,6 +163,25 @@ def test_vmap_matches_a_python_loop():
     assert np.abs(np.asarray(batched[0] - batched[2])).max() > 1e-3  # members differ
 
 
+def test_a_batch_in_chunks_of_two_reassembles_its_members_in_order():
+    """Chunks of 2 for five members: three chunks, the last padded with a
+    repeat of member 4, which must not show. The chunks are the JAX path's
+    (the native kernel takes a batch in one call); each member is held to
+    its own native rollout, to rounding (measured: 2e-16 m in x, 2e-12 N in
+    F, whose 1/T gain lifts the rounding)."""
+    base = u.paper_scenario(t_final=0.05, x0=(1.1, 1.0))
+    scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)) for k in (12.0, 15.0, 20.0, 30.0, 40.0)]
+    batch, batched = u.batch.share_scenarios(scs)
+    with H.batch_chunk(2):  # read while tracing, so the jit is traced inside
+        traj = jax.jit(lambda b: H.jax_path_batch(b, batched))(batch)
+    assert traj.x.shape == (5, base.n_records, 2) and traj.diverged.shape == (5,)
+    for i, s in enumerate(scs):
+        one = u.simulate(s)
+        np.testing.assert_allclose(traj.x[i], one.x, rtol=0, atol=1e-14, err_msg=f"member {i}")
+        np.testing.assert_allclose(traj.F[i], one.F, rtol=0, atol=1e-10, err_msg=f"member {i}")
+    assert np.abs(np.asarray(traj.x[0] - traj.x[4])).max() > 0.1  # members differ
+
+
 # About 6 s, nearly all compiling the chunked batch and the single rollout.
 @pytest.mark.slow
 def test_a_batch_of_several_chunks_matches_its_members():
@@ -200,6 +219,52 @@ def test_gradients_match_central_finite_differences():
     np.testing.assert_allclose(rev, fd, rtol=1e-4)
     # Forward mode (jax.jacfwd) is checked against the same differences by
     # tests/test_gradient.py, through forward_gradient.
+
+
+def _vector_leaf_cost(mx0, k, t_final=0.3):
+    """A cost of the per-axis nominal inertia M_x0 (2,) and K_d's offset,
+    from x(0) off the reference near the wall, so that both axes move."""
+    s = u.paper_scenario(Mx0=mx0, Kd=u.sinusoid(10.0, np.pi / 2, k), t_final=t_final, x0=jnp.array([1.1, 1.0]))
+    tr = u.simulate(s)
+    return jnp.sum(tr.x[-1] ** 2) + 1e-2 * jnp.max(jnp.abs(tr.f[:, 0]))
+
+
+def test_the_gradient_with_respect_to_a_vector_leaf_matches_central_differences():
+    """jax.grad through the jvp rule with a (2,) leaf before a scalar one:
+    three Jacobian columns, each seeded with its own unit direction, the
+    vector's two entries first. Measured: within 3e-6 of the differences
+    (h = 1e-5, relative), and the three derivatives differ by up to 80x."""
+    mx0, k = jnp.array([0.15, 0.2]), 20.0
+    g_mx0, g_k = jax.jit(jax.grad(_vector_leaf_cost, argnums=(0, 1)))(mx0, k)
+    assert g_mx0.shape == (2,)
+    cost = jax.jit(_vector_leaf_cost)
+    h = 1e-5
+    fd_mx0 = np.array([(cost(mx0 + h * e, k) - cost(mx0 - h * e, k)) / (2 * h) for e in np.eye(2)])
+    fd_k = (cost(mx0, k + h) - cost(mx0, k - h)) / (2 * h)
+    assert np.all(np.abs(fd_mx0) > 1e-5) and abs(fd_k) > 1e-5  # every entry matters
+    np.testing.assert_allclose(np.asarray(g_mx0), fd_mx0, rtol=1e-4)
+    np.testing.assert_allclose(float(g_k), fd_k, rtol=1e-4)
+
+
+def test_beyond_its_forward_columns_the_jvp_rule_takes_the_scans_jvp():
+    """The quick version of the test below: 17 perturbed scalars (the arm's
+    10, the wall's 5 and M_x0's 2), one more than FORWARD_COLUMNS, over 50 ms,
+    so the rule returns the JAX path's own jvp; it must match differences
+    (measured: within 4e-8, relative, at h = 1e-5)."""
+    base = u.paper_scenario(t_final=0.05, x0=jnp.array([1.1, 1.0]))
+    leaves = (base.arm, base.wall, base.Mx0)
+
+    def end(arm, wall, mx0):
+        return u.simulate(base.replace(arm=arm, wall=wall, Mx0=mx0)).x[-1]
+
+    assert sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves)) == H.FORWARD_COLUMNS + 1
+    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)  # relative: zeros stay zero
+    _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
+    h = 1e-5
+    shift = lambda c: jax.tree_util.tree_map(lambda v, d: v + c * d, leaves, direction)  # noqa: E731
+    fd = (end(*shift(h)) - end(*shift(-h))) / (2 * h)
+    assert np.abs(np.asarray(fd)).min() > 1e-3
+    np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=1e-6)
 
 
 @pytest.mark.slow
