@@ -139,6 +139,25 @@ def test_sweep_shares_what_members_agree_on():
     assert shared.shape == (5, 12) and per_member.shape == (5, 2, 3)
 
 
+def test_sweep_stacks_a_leaf_unless_every_member_agrees_on_it():
+    base = u.paper_scenario(t_final=0.5)
+    # Members 0 and 1 hold the same array, member 2 another: the identity
+    # shortcut must not take K_d's offset for shared, and member 2 keeps its own.
+    batch, batched = u.batch.share_scenarios([base, base, base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 25.0))])
+    assert batched.Kd.offset and not batched.Kd.amplitude and not batched.Mx0
+    np.testing.assert_array_equal(batch.Kd.offset, [20.0, 20.0, 25.0])
+    # Built apart from NumPy numbers, every member holds an array of its own:
+    # then values decide, those of every member.
+    apart = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, np.float64(k))) for k in (20.0, 20.0, 25.0)]
+    assert apart[0].Kd.offset is not apart[1].Kd.offset
+    batch, batched = u.batch.share_scenarios(apart)
+    assert batched.Kd.offset
+    np.testing.assert_array_equal(batch.Kd.offset, [20.0, 20.0, 25.0])
+    same = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, np.float64(20.0))) for _ in range(3)]
+    batch, batched = u.batch.share_scenarios(same)
+    assert not any(jax.tree_util.tree_leaves(batched)) and float(batch.Kd.offset) == 20.0
+
+
 @pytest.mark.slow
 def test_batch_members_match_single_rollouts():
     base = u.paper_scenario(t_final=2.0)
@@ -238,6 +257,39 @@ def test_sharded_sweep_matches_unsharded_on_four_host_devices():
         # shard, both of which move the last digits only.
         assert res[n]["max_dx"] < 1e-14
         assert res[n]["max_rel"] < 1e-11
+
+
+# Three members over two devices: padded to four, then trimmed back to three.
+_SHARDED_QUICK = textwrap.dedent(
+    """
+    import json, jax, numpy as np
+    import udejax as u
+    u.enable_compilation_cache()  # the suite's folder (UDEJAX_CACHE_DIR, tests/conftest.py)
+    base = u.paper_scenario(t_final=0.05, x0=(1.1, 1.0))
+    scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, 12.0 + 5 * i)) for i in range(3)]
+    one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
+    sharded = u.simulate_batch(scs, check=False)  # over every local device: 2 here
+    plain = u.simulate_batch(scs, check=False, mesh=one)
+    (sx, sF), (px, pF) = ((np.asarray(t.x), np.asarray(t.F)) for t in (sharded, plain))
+    print(json.dumps(dict(
+        devices=len(jax.local_devices()), shape=list(sx.shape),
+        max_dx=np.abs(sx - px).max(axis=(1, 2)).tolist(), max_dF=np.abs(sF - pF).max(axis=(1, 2)).tolist(),
+        spread=float(np.abs(px[0] - px[2]).max()))))
+    """
+)
+
+
+def test_an_uneven_sharded_sweep_reassembles_its_members_in_order():
+    """The quick version of the test above, in 2-3 s: each member of
+    the padded, sharded batch is the unsharded batch's, to rounding."""
+    out = subprocess.run([sys.executable, "-c", _SHARDED_QUICK], capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+                                  JAX_PLATFORMS="cpu"))
+    assert out.returncode == 0, out.stderr[-3000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["devices"] == 2 and res["shape"] == [3, 51, 2]
+    assert res["spread"] > 0.01  # the members differ
+    assert max(res["max_dx"]) < 1e-14 and max(res["max_dF"]) < 1e-10, res
 
 
 @pytest.mark.slow
