@@ -8,6 +8,7 @@ import json
 import os
 import sys
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -203,3 +204,73 @@ def test_history_says_which_iterates_were_certified(runs):
         assert certified.shape == np.array(r.history["costs"]).shape == (r.iterations, STARTS)
         assert certified.dtype == bool
     np.testing.assert_array_equal(runs["resumed"].history["certified"], runs["straight"].history["certified"])
+
+
+# The best-iterate rule, on scripted iterates: (J, Theorem 1 penalty) per
+# iteration and start. A zero penalty certifies; J = NaN marks a start
+# whose rollout failed.
+SCRIPT = [
+    [(1.0, 0.3), (np.nan, 0.0)],  # uncertified; certified, but not finite
+    [(2.0, 0.0), (0.5, 0.2)],  # the first certified, dearer than what came before; a cheaper uncertified
+    [(0.4, 0.1), (3.0, 0.0)],  # the cheapest of all, uncertified; a dearer certified
+    [(5.0, 0.2), (1.5, 0.0)],  # a cheaper certified one: the best
+]
+
+
+def test_a_certified_iterate_beats_every_cheaper_uncertified_one(monkeypatch):
+    """tune_schedule keeps the lowest J among the certified iterates once
+    one is certified, and the lowest J of all before that; a J that is not
+    finite is never kept. J and its gradient are scripted in place of the
+    rollouts (the rule reads nothing else), and Adam steps on the scripted
+    gradient, so each iterate is a θ of its own."""
+    seen = []
+
+    def scripted(thetas, problem, mode):
+        it = len(seen)
+        seen.append(np.asarray(thetas))
+        j, stab = (jnp.asarray(v) for v in zip(*SCRIPT[it]))
+        grad = jnp.ones_like(thetas) * jnp.array([[1.0], [-1.0]]) * (it + 1)
+        return j, grad, dict(track=j / 2, force=j / 4, stab=stab, bad=jnp.isnan(j))
+
+    # The module's own global, the one tune_schedule calls.
+    monkeypatch.setitem(u.tune.tune_schedule.__globals__, "batched_cost_and_grad", scripted)
+    r = u.tune.tune_schedule(PROBLEM, steps=len(SCRIPT), starts=2, progress=False)
+    assert len(seen) == len(SCRIPT) and not np.allclose(seen[3][1], seen[0][1])
+    assert r.history["best"] == [1.0, 2.0, 2.0, 1.5]
+    np.testing.assert_array_equal(r.history["certified"],
+                                  [[False, True], [True, False], [False, True], [False, True]])
+    assert r.final_cost == 1.5 and r.initial_cost == 1.0
+    assert r.cost_terms == dict(track=0.75, force=0.375, stab=0.0, J=1.5)
+    schedule, _ = H.decode(jnp.asarray(seen[3][1]))  # iteration 3's start 1
+    assert r.params == pytest.approx(H.schedule_params(schedule), rel=1e-12)
+
+
+GRID = u.tune.TuningProblem(target="Kd", tune=("offset", "phase"), horizon=0.3)
+
+
+def test_grid_search_over_several_chunks_finds_the_least_cost_of_all_points():
+    """A 3 x 3 grid (offsets 10, 20, 40; phases 0, 2π/3, 4π/3) in chunks of
+    2: five chunks, the last padded. The least J is at point 7 (offset 40,
+    phase 2π/3), the second point of the fourth chunk, and the last chunk's
+    is higher. Each point's J is computed apart: its own rollout's terms
+    through the public API, plus the least Theorem 1 penalty over the
+    grid's 25 α from 1 to 1e5 1/s."""
+    g = u.tune.grid_search(GRID, 3, batch=2, progress=False)
+    assert g.rollouts == 9
+    alphas = jnp.log(jnp.logspace(0.0, 5.0, 25))
+    least_penalty = jax.jit(jax.vmap(lambda th, a: H.penalty_term(th.at[GRID.alpha_index].set(a), GRID),
+                                     in_axes=(None, 0)))
+    w = GRID.weights
+    js = []
+    for offset in (10.0, 20.0, 40.0):
+        for phase in (0.0, 2 * np.pi / 3, 4 * np.pi / 3):
+            kd = u.sinusoid(offset / 2, np.pi / 2, offset, phase)  # amplitude at the paper's ratio, 1/2
+            tr = u.simulate(u.paper_scenario(t_final=GRID.horizon, Kd=kd))
+            track = float(np.sum(np.asarray(u.noncontact_rms_error(tr)) ** 2))
+            force = float(u.peak_contact_force(tr)) ** 2
+            stab = float(jnp.min(least_penalty(H.encode(kd, 1.0), alphas)))
+            js.append(w.track * track + w.force * force + w.stab * stab)
+    assert int(np.argmin(js)) == 7 and js[8] > js[7]
+    assert g.cost == pytest.approx(min(js), rel=1e-10)
+    assert g.params == pytest.approx(dict(amplitude=20.0, frequency=np.pi / 2, offset=40.0, phase=2 * np.pi / 3),
+                                     rel=1e-12)
