@@ -244,7 +244,7 @@ def test_map_rejects_bad_axes_and_values(base):
         u.analysis.map_scenarios(base, "Q", [1.0], "kw", [1.0])
     with pytest.raises(ValueError, match="both 'kw'"):
         u.analysis.map_scenarios(base, "kw", [1.0], "kw", [1.0])
-    with pytest.raises(ValueError, match=r"T = -0.01.*stable"):
+    with pytest.raises(ValueError, match=r"T = -0.01: first_order: T must be finite and > 0"):
         u.analysis.map_scenarios(base, "T", [-0.01], "kw", [1000.0])
     members = u.analysis.map_scenarios(base, "Md", [0.002], "mismatch", [0.5])
     pose = u.analysis.contact_pose(base, u.analysis.contact_times(base)[0])
