@@ -251,6 +251,29 @@ def test_a_fast_schedule_below_the_record_rate_is_warned_about():
         u.check_scenario(s.replace(Kd=S.constant(20.0), reference=u.circle(frequency=3e4)))
 
 
+# ------------------------------------------------------ values of the wrong kind
+
+JUNK = (None, "text", (1.0, 2.0, 3.0), np.zeros((3, 3)), object(), True)
+FIELDS = ("Md", "Cd", "Kd", "filter", "wall", "reference", "arm", "model", "Mx0", "q0", "qdot0",
+          "x0", "xdot0", "tau_d", "sampling", "posture", "feedback", "controller", "start",
+          "t_final", "dt", "record_every")
+OPTIONAL = ("x0", "xdot0", "sampling", "posture")  # None means "not given" for these
+
+
+@pytest.mark.parametrize("field", FIELDS)
+def test_a_value_of_the_wrong_kind_is_refused_naming_its_field(field):
+    """None, a string, a wrong shape, an object or a bool where numbers, a
+    schedule, a plant or a mode belong: a ValueError or TypeError that names
+    the field, raised before anything compiles."""
+    for junk in JUNK:
+        if junk is None and field in OPTIONAL:
+            continue
+        with pytest.raises((ValueError, TypeError)) as info:
+            u.simulate(u.paper_scenario(**{"t_final": T_FINAL, field: junk}))
+        assert_named(info.value)
+        assert field in str(info.value).split(":")[0] or str(info.value).startswith(field), info.value
+
+
 # ----------------------------------------------------- the static settings
 
 HORIZONS = st.sampled_from((T_FINAL, 0.6, 16.0, 1e4, 0.0, -1.0, math.nan, math.inf))

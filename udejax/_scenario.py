@@ -153,9 +153,11 @@ class Scenario:
         }
         new = dataclasses.replace(self, **changes)
         if x0 is not None:
-            new = dataclasses.replace(new, q0=_initial_joints(new.arm, as_float(x0), new.q0))
+            new = dataclasses.replace(new, q0=_initial_joints(new.arm, _as_numbers(x0, "Scenario.x0"), new.q0))
         if xdot0 is not None:
-            xdot0 = as_float(xdot0)
+            xdot0 = _as_numbers(xdot0, "Scenario.xdot0")
+            if xdot0.shape != (new.arm.task_dim,):
+                raise ValueError(f"Scenario.xdot0: expected shape ({new.arm.task_dim},), got {xdot0.shape}")
             if is_concrete(xdot0) and not np.all(np.isfinite(np.asarray(xdot0))):
                 raise ValueError(f"Scenario.xdot0: must be finite, got {np.asarray(xdot0).tolist()}")
             J = jacobian(new.arm, new.q0)
@@ -249,6 +251,25 @@ def paper_scenario(**overrides) -> Scenario:
 
 def _shape_of(leaf):
     return tuple(jnp.shape(leaf))
+
+
+def _check_numbers(value, where: str) -> None:
+    """Refuse a field that should hold numbers but holds None, a string or
+    another object (a tracer is numbers)."""
+    if isinstance(value, jax.core.Tracer):
+        return
+    if value is None or isinstance(value, (str, bytes)) or not np.issubdtype(np.asarray(value).dtype, np.number):
+        raise ValueError(f"{where}: expected numbers, got {value!r:.60}")
+
+
+def _as_numbers(value, where: str):
+    """``value`` as a float array, or a ValueError naming ``where``."""
+    if isinstance(value, (str, bytes)) or value is None:
+        raise ValueError(f"{where}: expected numbers, got {value!r:.60}")
+    try:
+        return as_float(value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{where}: expected numbers, got {value!r:.60}") from err
 
 
 def check_scenario(s: Scenario, numeric: bool = True) -> None:
@@ -379,6 +400,14 @@ def _check_structure(s: Scenario) -> None:
                 f"Scenario.{name}: the simulation takes scalar or per-axis ({m},) schedules, got "
                 f"values of shape {shape}"
             )
+    for name in ("Mx0", "q0", "qdot0", "tau_d"):
+        _check_numbers(getattr(s, name), f"Scenario.{name}")
+    for name in ("feedback", "controller", "start"):
+        if not isinstance(getattr(s, name), str):
+            raise ValueError(f"Scenario.{name}: expected a string, got {type(getattr(s, name)).__name__}")
+    if not callable(s.reference):
+        raise ValueError("Scenario.reference: expected a callable x_d(t) (udejax.schedules.circle(...), "
+                         f"say), got {type(s.reference).__name__}")
     joints = (s.arm.n_joints,)
     for name in ("q0", "qdot0"):
         if _shape_of(getattr(s, name)) != joints:
@@ -431,15 +460,15 @@ def _check_structure(s: Scenario) -> None:
             f"(so that s²G_f/(1 - G_f) is proper); this one has {s.filter.relative_degree}. "
             "Use butterworth(T1), for example"
         )
-    if not (isinstance(s.t_final, (int, float)) and 0 < s.t_final < float("inf")):
+    if isinstance(s.t_final, bool) or not (isinstance(s.t_final, (int, float)) and 0 < s.t_final < float("inf")):
         raise ValueError(f"Scenario.t_final: must be a finite number > 0 [s], got {s.t_final!r}")
-    if not (isinstance(s.dt, (int, float)) and 0 < s.dt <= s.t_final):
+    if isinstance(s.dt, bool) or not (isinstance(s.dt, (int, float)) and 0 < s.dt <= s.t_final):
         raise ValueError(f"Scenario.dt: must be a number in (0, t_final], got {s.dt!r}")
     if abs(s.n_steps * s.dt - s.t_final) > 1e-9 * s.t_final:
         raise ValueError(
             f"Scenario.dt: t_final = {s.t_final} is not a whole number of steps dt = {s.dt}"
         )
-    if not (isinstance(s.record_every, int) and s.record_every >= 1):
+    if isinstance(s.record_every, bool) or not (isinstance(s.record_every, int) and s.record_every >= 1):
         raise ValueError(f"Scenario.record_every: must be an int >= 1, got {s.record_every!r}")
     if s.n_steps % s.record_every:
         raise ValueError(
