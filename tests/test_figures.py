@@ -193,3 +193,129 @@ def test_section_iv_off_scale_note_gives_the_runs_peak_not_the_windows():
     assert note.strip() == "off scale, peak of the run -8.36 mm at 0.000 s (before this window)"
     assert rep.offscale_note(t, e, (-1.0, 0.1), "mm", extreme=run).strip() == \
         "off scale, peak -8.36 mm at 0.00 s"
+
+
+def _wall_run(exits=(-8e-3, -8e-3), t_final=4.0):
+    """A made-up rollout against a wall at x1 = 1.16 m, sampled every 1 ms:
+    x_d goes round a circle every 2 s, beyond the wall from 0.8 to 1.2 s in
+    each lap; contact phases on [0.85, 1.15) and [2.85, 3.15) s, each with
+    a 3 ms flight after its impact (f = 0, e1 = -3 mm); at each exit e1 is
+    ``exits[i]`` [m] and decays in 50 ms."""
+    from types import SimpleNamespace
+
+    t = np.arange(0.0, t_final, 1e-3)
+    xd = np.stack([1.0 - 0.2 * np.cos(np.pi * t), 1.0 + 0.2 * np.sin(np.pi * t)], axis=-1)
+    e = np.stack([1e-5 * np.sin(t), 1e-5 * np.cos(t)], axis=-1)
+    touching = np.zeros(t.size, bool)
+    for (start, end), dip in zip(((0.85, 1.15), (2.85, 3.15)), exits):
+        phase = (t >= start - 1e-9) & (t < end - 1e-9)
+        e[phase, 0] = -3e-3
+        touching |= phase & ~((t >= start + 0.010 - 1e-9) & (t < start + 0.013 - 1e-9))
+        after = t >= end - 1e-9
+        e[after, 0] = np.where(t[after] < end + 1.0, dip * np.exp(-(t[after] - end) / 0.05), e[after, 0])
+    f = np.zeros_like(e)
+    f[touching, 0] = -0.5
+    traj = SimpleNamespace(t=t, x=xd + e, xd=xd, e=e, f=f, F=np.zeros_like(e), tau=np.zeros_like(e),
+                           diverged=np.array(False))
+    return traj, SimpleNamespace(wall=SimpleNamespace(position=1.16))
+
+
+def test_trajectory_error_panel_hides_whole_contact_phases():
+    import udejax as u
+    from udejax.plotting import plot_trajectory
+
+    traj, scenario = _wall_run()
+    a = plot_trajectory(traj, scenario).axes[2]
+    inside = np.asarray(u.metrics.contact_phase(traj)[0])
+    flights = inside & ~np.asarray(u.metrics.in_contact(traj))
+    assert flights.sum() == 6  # off the wall (f = 0) but within a phase: two flights of 3 ms
+    lines = [ln for ln in a.get_lines() if ln.get_label().startswith("$e_")]
+    assert len(lines) == 2
+    rms = 1e3 * np.asarray(u.metrics.free_rms_error(traj))
+    for i, line in enumerate(lines):
+        v = np.asarray(line.get_ydata(), float)
+        assert np.isnan(v[inside]).all()  # the flights' -3 mm are not drawn as tracking error
+        assert np.isfinite(v[~inside]).all()
+        # What is drawn is what free_rms_error measures, and the legend says so.
+        np.testing.assert_allclose(np.sqrt(np.mean(v[~inside] ** 2)), rms[i], rtol=1e-12)
+        assert line.get_label() == f"$e_{i + 1}$ (RMS {rms[i]:.2f} mm)"
+    spans = sorted((p.get_x(), p.get_x() + p.get_width()) for p in a.patches)
+    np.testing.assert_allclose(spans, [(0.85, 1.15), (2.85, 3.15)], atol=1e-9)
+    assert "contact phase (hidden)" in [t.get_text() for t in a.get_legend().get_texts()]
+    assert "outside contact phases" in a.get_title()
+
+
+def test_trajectory_draws_the_references_dashed_above_the_arm_and_one_lap_of_the_path():
+    from udejax.plotting import plot_trajectory
+
+    traj, scenario = _wall_run()
+    fig = plot_trajectory(traj, scenario)
+    for a in fig.axes[:2]:
+        lines = [ln for ln in a.get_lines() if ln.get_label().startswith("$x")]
+        refs = [ln for ln in lines if ln.get_label().startswith(("$x_d", "$x_{d"))]
+        arm = [ln for ln in lines if ln not in refs]
+        assert len(refs) == len(arm) == (1 if a is fig.axes[0] else 2)
+        assert all(ln.get_linestyle() == "--" for ln in refs)
+        assert all(ln.get_linestyle() == "-" for ln in arm)
+        assert min(ln.get_zorder() for ln in refs) > max(ln.get_zorder() for ln in arm)
+        assert max(ln.get_linewidth() for ln in refs) < min(ln.get_linewidth() for ln in arm)
+    xd = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == "$x_d$")
+    x, y = np.asarray(xd.get_xdata()), np.asarray(xd.get_ydata())
+    assert x.size == 2001  # 2 s of the 4 s, up to the sample back at the start
+    np.testing.assert_allclose((x[-1], y[-1]), (x[0], y[0]), atol=1e-12)
+
+
+def test_trajectory_annotates_the_first_exits_error():
+    import udejax as u
+    from udejax.plotting import _first_exit, plot_trajectory
+
+    quickstart = _script("examples/quickstart.py")
+    traj, scenario = _wall_run()
+    fig = plot_trajectory(traj, scenario)
+    a = fig.axes[2]
+    (note,) = a.texts
+    # The note lies within the panel and hides neither the exit nor the legend.
+    fig.canvas.draw()
+    box, panel = note.get_bbox_patch().get_window_extent(), a.get_window_extent()
+    assert panel.x0 <= box.x0 and box.x1 <= panel.x1 and panel.y0 <= box.y0 and box.y1 <= panel.y1
+    assert not box.contains(*a.transData.transform(note.xy))
+    assert not box.overlaps(a.get_legend().get_window_extent())
+    leave = np.asarray(u.metrics.contact_events(traj)[1])
+    k = int(np.argmax(leave))
+    np.testing.assert_allclose(note.xy, (traj.t[k], 1e3 * traj.e[k, 0]), rtol=1e-12)
+    assert note.xy[1] == pytest.approx(-8.0)
+    text = note.get_text()
+    assert "t = 1.150 s" in text and "$e_1$ = -8.00 mm" in text and "(alike at all 2 exits)" in text
+    assert f"$x_{{d1}}$ {1e3 * (traj.xd[k, 0] - 1.16):.2f} mm beyond it" in text
+    settled = 1.15 + 0.05 * np.log(80.0)  # -8 mm e^(-s / 50 ms) = -0.1 mm
+    assert f"under 0.1 mm from {settled:.2f} s" in text
+    # The quickstart prints the numbers the figure annotates.
+    mine = quickstart.first_exit(traj)
+    drawn = _first_exit(traj)
+    assert (mine["t"], mine["e1"], mine["settled"]) == (drawn["t"], 1e3 * drawn["e1"], drawn["settled"])
+    assert mine["settled"] == pytest.approx(settled, abs=1e-3)
+
+
+def test_trajectory_exit_note_says_when_exits_differ_or_the_error_does_not_settle():
+    from udejax.plotting import _first_exit, plot_trajectory
+
+    quickstart = _script("examples/quickstart.py")
+    traj, scenario = _wall_run(exits=(-8e-3, -5e-3))
+    scenario.wall.position = 1.19  # x_d1 is 12 mm short of the wall at the exit
+    text = plot_trajectory(traj, scenario).axes[2].texts[0].get_text()
+    assert "($e_1$ from -8.00 to -5.00 mm over 2 exits)" in text and "beyond" not in text
+    traj.e[1150:2850, 0] = -1e-3  # stays at 1 mm up to the next contact
+    traj.x = traj.xd + traj.e
+    assert _first_exit(traj)["settled"] is None and quickstart.first_exit(traj)["settled"] is None
+    assert "not under 0.1 mm before the next contact" in plot_trajectory(traj, scenario).axes[2].texts[0].get_text()
+
+
+def test_trajectory_without_a_wall_exit_has_no_note_and_no_shading():
+    from udejax.plotting import plot_trajectory
+
+    traj, scenario = _wall_run()
+    traj.f[:] = 0.0  # never touches
+    a = plot_trajectory(traj, scenario).axes[2]
+    assert len(a.texts) == len(a.patches) == 0
+    assert all(np.isfinite(np.asarray(ln.get_ydata(), float)).all()
+               for ln in a.get_lines() if ln.get_label().startswith("$e_"))

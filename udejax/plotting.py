@@ -6,31 +6,48 @@ import jax
 import numpy as np
 
 from ._filter_maps import AXES
-from ._metrics import in_contact
+from ._metrics import contact_events, contact_phase, free_rms_error, in_contact
 from ._simulate import simulate
 from ._tuning_names import PARAMETERS
 from ._wall import HalfSpace
 
 
 def plot_trajectory(traj, scenario, title: str | None = None):
-    """A 2×3 overview of one rollout; returns the matplotlib Figure.
+    """A 2×3 overview of one rollout against the paper's wall; returns the
+    matplotlib Figure.
 
-    Panels: the path in the plane against the wall and x_d; x1 and x2 against
-    x_d; the tracking error in the noncontact phase; the contact force; the
-    Cartesian control F; the joint torques τ.
+    ``traj``: a Trajectory of one rollout (no batch axes), of which are read
+    ``t (N,)`` [s], ``x, xd, e (N, 2)`` [m], ``f, F (N, 2)`` [N], ``tau
+    (N, 2)`` [N m] and ``diverged``. ``scenario``: the Scenario it ran, of
+    which only ``wall.position`` [m] is read.
+
+    Panels: (a) the path in the plane against the wall and x_d (one lap of
+    it); (b) x1 and x2 against x_d; (c) the tracking error e [mm] over free
+    motion, outside every contact phase (``udejax.metrics.contact_phase``),
+    with the phases shaded, its RMS that of ``free_rms_error`` and the
+    first wall exit's e1 annotated; (d) the contact force; (e) the
+    Cartesian control F; (f) the joint torques τ. The references x_d are
+    drawn thin and dashed above the arm's wider, paler curves.
     """
     import matplotlib.pyplot as plt
 
     t = np.asarray(traj.t)
-    x, xd, e = np.asarray(traj.x), np.asarray(traj.xd), np.asarray(traj.e)
+    x, xd = np.asarray(traj.x), np.asarray(traj.xd)
     f, F, tau = np.asarray(traj.f), np.asarray(traj.F), np.asarray(traj.tau)
-    free = ~np.asarray(in_contact(traj))
     xw = float(scenario.wall.position)
+
+    # The arm tracks x_d to a fraction of a millimetre off the wall: drawn
+    # under the arm's curve, x_d would vanish (x_d2 under x_2). So x_d goes
+    # on top, thin and dashed, and the arm's curve below it, wide and pale.
+    arm = dict(lw=3.0, alpha=0.45, zorder=2)
+    ref = dict(lw=1.4, ls="--", dashes=(5, 3), zorder=3)
 
     fig, ax = plt.subplots(2, 3, figsize=(15, 8), constrained_layout=True)
     a = ax[0, 0]
-    a.plot(xd[:, 0], xd[:, 1], "k--", lw=1, label="$x_d$")
-    a.plot(x[:, 0], x[:, 1], lw=1.5, label="$x$")
+    # x_d goes round its path once per period; drawn lap over lap, the
+    # dashes of one lap fall into the gaps of the next and it looks solid.
+    a.plot(*_one_lap(xd[:, 0], xd[:, 1]), color="k", label="$x_d$", **ref)
+    a.plot(x[:, 0], x[:, 1], color="tab:blue", label="$x$", **arm)
     a.axvline(xw, color="tab:red", lw=2, label="wall")
     a.axvspan(xw, max(xw, xd[:, 0].max()) + 0.02, color="tab:red", alpha=0.1)
     a.set(xlabel="$x_1$ [m]", ylabel="$x_2$ [m]", title="(a) path", aspect="equal")
@@ -38,18 +55,15 @@ def plot_trajectory(traj, scenario, title: str | None = None):
 
     a = ax[0, 1]
     for i, c in enumerate(("tab:blue", "tab:orange")):
-        a.plot(t, xd[:, i], "--", color=c, lw=1, label=f"$x_{{d{i + 1}}}$")
-        a.plot(t, x[:, i], color=c, lw=1.5, label=f"$x_{i + 1}$")
+        a.plot(t, xd[:, i], color=_darker(c), label=f"$x_{{d{i + 1}}}$", **ref)
+        a.plot(t, x[:, i], color=c, label=f"$x_{i + 1}$", **arm)
     a.axhline(xw, color="tab:red", lw=0.8, ls=":")
     a.set(xlabel="t [s]", ylabel="position [m]", title="(b) positions")
-    a.legend(ncol=2)
+    lo, hi = a.get_ylim()
+    a.set_ylim(lo, hi + 0.3 * (hi - lo))  # room for the legend above the curves
+    a.legend(ncol=4, loc="upper center", fontsize=9)
 
-    a = ax[0, 2]
-    masked = np.where(free[:, None], e, np.nan)
-    a.plot(t, masked[:, 0] * 1e3, label="$e_1$")
-    a.plot(t, masked[:, 1] * 1e3, label="$e_2$")
-    a.set(xlabel="t [s]", ylabel="error [mm]", title="(c) tracking error, noncontact phase")
-    a.legend()
+    _draw_free_error(ax[0, 2], traj, xw)
 
     a = ax[1, 0]
     a.plot(t, f[:, 0], label="$f_1$ (normal)")
@@ -74,6 +88,129 @@ def plot_trajectory(traj, scenario, title: str | None = None):
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _draw_free_error(a, traj, xw: float, settled: float = 1e-4):
+    """Panel (c) of ``plot_trajectory`` on the axes ``a``: e [mm] outside
+    every contact phase, the phases shaded, the first exit annotated.
+
+    Masking only the samples with f ≠ 0 would leave the millisecond flights
+    of an impact's bounces drawn: strokes of a few millimetres where the arm
+    is off the wall while x_d1 is still beyond it, which read as tracking
+    error. Whole contact phases are hidden instead, the samples that
+    ``free_rms_error`` leaves out; what remains is free motion, whose
+    largest error is the one the arm carries out of the wall at an exit.
+    ``xw`` [m]: the wall's position. ``settled`` [m]: the |e1| the
+    annotation says the error falls under after the exit."""
+    t, e = np.asarray(traj.t), 1e3 * np.asarray(traj.e)
+    inside, phases = _contact_phases(traj)
+    rms = 1e3 * np.asarray(free_rms_error(traj))
+    for i, c in enumerate(("tab:blue", "tab:orange")):
+        a.plot(t, np.where(inside, np.nan, e[:, i]), color=c, lw=1.3,
+               label=f"$e_{i + 1}$ (RMS {rms[i]:.2f} mm)")
+    for j, (start, end) in enumerate(phases):
+        a.axvspan(start, end, color="tab:red", alpha=0.12, lw=0,
+                  label="contact phase (hidden)" if j == 0 else None)
+    exit_ = _first_exit(traj, settled)
+    if exit_ is not None:
+        k, t_exit, e1 = exit_["index"], exit_["t"], 1e3 * exit_["e1"]
+        beyond = 1e3 * (float(np.asarray(traj.xd)[k, 0]) - xw)
+        lines = [f"wall exit, t = {t_exit:.3f} s: the arm leaves",
+                 f"the wall with $x_{{d1}}$ {beyond:.2f} mm beyond it," if beyond > 0 else "the wall with",
+                 f"$e_1$ = {e1:.2f} mm; " + (f"under {1e3 * settled:g} mm from {exit_['settled']:.2f} s"
+                                            if exit_["settled"] is not None else
+                                            f"not under {1e3 * settled:g} mm before the next contact")]
+        others = 1e3 * exit_["all_e1"]
+        if others.size > 1:
+            # Alike when every exit's e1 rounds to the first's, as printed.
+            lines.append(f"(alike at all {others.size} exits)" if np.all(np.round(others, 2) == round(e1, 2))
+                         else f"($e_1$ from {others.min():.2f} to {others.max():.2f} mm over "
+                              f"{others.size} exits)")
+        a.plot([t_exit], [e1], "o", color="tab:blue", ms=5)
+        # The note on the side of the exit with more room and the legend in
+        # the lower corner on that side, so that neither hides the exit. The
+        # note is about half the panel wide: its centre stays within the
+        # middle half, so that it does not run off the panel.
+        lo, hi = a.get_xlim()
+        where = (t_exit - lo) / (hi - lo)
+        right = where < 0.5
+        centre = float(np.clip(where + (0.32 if right else -0.32), 0.27, 0.73))
+        a.annotate("\n".join(lines), (t_exit, e1), xytext=(centre, 0.3), textcoords="axes fraction",
+                   ha="center", multialignment="left",
+                   fontsize=8.5, arrowprops=dict(arrowstyle="->", color="0.3", lw=0.8),
+                   bbox=dict(boxstyle="round,pad=0.3", fc="white", ec="0.7"))
+        corner = "lower right" if right else "lower left"
+    else:
+        corner = "lower right"
+    a.axhline(0.0, color="0.5", lw=0.6)
+    a.set(xlabel="t [s]", ylabel="error $e = x - x_d$ [mm]",
+          title="(c) tracking error outside contact phases")
+    a.legend(loc=corner, fontsize=9)
+
+
+def _contact_phases(traj):
+    """``(inside, phases)``: ``inside (N,)`` bool, the samples within a
+    contact phase (the wall pushes, or the arm is in one of an impact's
+    millisecond flights), the samples ``free_rms_error`` leaves out; and
+    ``phases``, each phase's ``(entry, exit)`` times [s]."""
+    inside = np.asarray(contact_phase(traj)[0]) | np.asarray(in_contact(traj))
+    entry, leave = (np.asarray(v) for v in contact_events(traj))
+    t = np.asarray(traj.t)
+    starts, ends = list(t[entry]), list(t[leave])
+    ends += [t[-1]] * (len(starts) - len(ends))  # a phase still open at the end of the run
+    return inside, list(zip(starts, ends))
+
+
+def _first_exit(traj, settled: float = 1e-4):
+    """The first wall exit (``contact_events``), or None if the arm never
+    leaves the wall: a dict of its sample ``index``, its time ``t`` [s], e1
+    there ``e1`` [m], the time ``settled`` [s] from which |e1| stays under
+    ``settled`` [m] up to the next contact phase (None if it does not get
+    there before it) and ``all_e1`` ``(n_exits,)`` [m], e1 at every exit."""
+    t, e1 = np.asarray(traj.t), np.asarray(traj.e)[:, 0]
+    entry, leave = (np.asarray(v) for v in contact_events(traj))
+    if not leave.any():
+        return None
+    k = int(np.argmax(leave))
+    # Up to the next entry: there x_d1 is beyond the wall again, and the
+    # error is the wall's doing, not the exit's.
+    later = np.flatnonzero(entry[k:])
+    stop = k + int(later[0]) if later.size else len(t)
+    big = np.flatnonzero(np.abs(e1[k:stop]) >= settled)
+    last = k + (int(big[-1]) + 1 if big.size else 0)
+    return dict(index=k, t=float(t[k]), e1=float(e1[k]), settled=float(t[last]) if last < stop else None,
+                all_e1=e1[leave])
+
+
+def _one_lap(x, y):
+    """``(x, y)``, each ``(N,)``, cut after the sample where the path first
+    comes back to its start once it has been away (all of it if it never
+    does).
+
+    "Back" is within a millimetre's fraction of the path's size, or within
+    a step and a half of the path's sampling, whichever is wider, so that a
+    coarsely sampled lap is not missed; then up to the nearest sample."""
+    d = np.hypot(x - x[0], y - y[0])
+    span = float(np.nanmax(d)) if d.size and np.isfinite(d).any() else 0.0
+    if span == 0.0:
+        return x, y
+    step = float(np.nanmax(np.hypot(np.diff(x), np.diff(y)))) if d.size > 1 else 0.0
+    near = d <= max(1e-3 * span, 1.5 * step)
+    away = np.flatnonzero(d > 0.5 * span)  # it must have gone round, not just started
+    back = np.flatnonzero(near[away[0]:]) if away.size else np.array([], int)
+    if not back.size:
+        return x, y
+    k = int(away[0] + back[0])
+    while k + 1 < d.size and d[k + 1] < d[k]:  # on to the sample nearest the start
+        k += 1
+    return x[:k + 1], y[:k + 1]
+
+
+def _darker(color, by: float = 0.55):
+    """``color`` (any matplotlib colour) as an RGB tuple scaled by ``by``."""
+    from matplotlib.colors import to_rgb
+
+    return tuple(by * c for c in to_rgb(color))
 
 
 # ------------------------------------------------------------ tuning
