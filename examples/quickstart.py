@@ -40,11 +40,11 @@ def main(out: str = OUT, t_final: float = 16.0) -> str:
     print(f"noncontact RMS error (every sample with f = 0) e1 = {rms[0]:.3f} mm, e2 = {rms[1]:.3f} mm")
     print(f"free-motion RMS error (outside contact phases, as drawn) e1 = {free_rms[0]:.3f} mm, "
           f"e2 = {free_rms[1]:.3f} mm")
-    exit_ = first_exit(traj)
+    exit_ = u.plotting.wall_exit(traj)
     if exit_ is not None:
         settled = ("not under 0.1 mm before the next contact" if exit_["settled"] is None
                    else f"|e1| < 0.1 mm from t = {exit_['settled']:.3f} s")
-        print(f"first wall exit at t = {exit_['t']:.3f} s with e1 = {exit_['e1']:.3f} mm; {settled}")
+        print(f"first wall exit at t = {exit_['t']:.3f} s with e1 = {1e3 * exit_['e1']:.3f} mm; {settled}")
     if bool(traj.diverged):
         print("the rollout DIVERGED")
 
@@ -54,24 +54,6 @@ def main(out: str = OUT, t_final: float = 16.0) -> str:
     fig.savefig(path, dpi=110)
     print(f"wrote {path}")
     return path
-
-
-def first_exit(traj, settled=1e-4):
-    """The first wall exit, as the figure's panel (c) annotates it: its time
-    ``t`` [s], e1 there ``e1`` [mm] and the time ``settled`` [s] from which
-    |e1| stays under ``settled`` [m] up to the next contact phase (None if
-    it does not get there before it); None if the arm never leaves the wall."""
-    t, e1 = np.asarray(traj.t), np.asarray(traj.e)[:, 0]
-    entry, leave = (np.asarray(v) for v in u.metrics.contact_events(traj))
-    if not leave.any():
-        return None
-    k = int(np.argmax(leave))
-    # Up to the next entry: there x_d1 is beyond the wall again.
-    later = np.flatnonzero(entry[k:])
-    stop = k + int(later[0]) if later.size else len(t)
-    big = np.flatnonzero(np.abs(e1[k:stop]) >= settled)
-    last = k + (int(big[-1]) + 1 if big.size else 0)
-    return dict(t=float(t[k]), e1=1e3 * float(e1[k]), settled=float(t[last]) if last < stop else None)
 
 
 def build_parser() -> argparse.ArgumentParser:

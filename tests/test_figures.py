@@ -267,9 +267,8 @@ def test_trajectory_draws_the_references_dashed_above_the_arm_and_one_lap_of_the
 
 def test_trajectory_annotates_the_first_exits_error():
     import udejax as u
-    from udejax.plotting import _first_exit, plot_trajectory
+    from udejax.plotting import plot_trajectory, wall_exit
 
-    quickstart = _script("examples/quickstart.py")
     traj, scenario = _wall_run()
     fig = plot_trajectory(traj, scenario)
     a = fig.axes[2]
@@ -289,24 +288,21 @@ def test_trajectory_annotates_the_first_exits_error():
     assert f"$x_{{d1}}$ {1e3 * (traj.xd[k, 0] - 1.16):.2f} mm beyond it" in text
     settled = 1.15 + 0.05 * np.log(80.0)  # -8 mm e^(-s / 50 ms) = -0.1 mm
     assert f"under 0.1 mm from {settled:.2f} s" in text
-    # The quickstart prints the numbers the figure annotates.
-    mine = quickstart.first_exit(traj)
-    drawn = _first_exit(traj)
-    assert (mine["t"], mine["e1"], mine["settled"]) == (drawn["t"], 1e3 * drawn["e1"], drawn["settled"])
-    assert mine["settled"] == pytest.approx(settled, abs=1e-3)
+    exit_ = wall_exit(traj)
+    assert (exit_["index"], exit_["t"]) == (k, traj.t[k]) and exit_["e1"] == pytest.approx(-8e-3)
+    assert exit_["settled"] == pytest.approx(settled, abs=1e-3)
 
 
 def test_trajectory_exit_note_says_when_exits_differ_or_the_error_does_not_settle():
-    from udejax.plotting import _first_exit, plot_trajectory
+    from udejax.plotting import plot_trajectory, wall_exit
 
-    quickstart = _script("examples/quickstart.py")
     traj, scenario = _wall_run(exits=(-8e-3, -5e-3))
     scenario.wall.position = 1.19  # x_d1 is 12 mm short of the wall at the exit
     text = plot_trajectory(traj, scenario).axes[2].texts[0].get_text()
     assert "($e_1$ from -8.00 to -5.00 mm over 2 exits)" in text and "beyond" not in text
     traj.e[1150:2850, 0] = -1e-3  # stays at 1 mm up to the next contact
     traj.x = traj.xd + traj.e
-    assert _first_exit(traj)["settled"] is None and quickstart.first_exit(traj)["settled"] is None
+    assert wall_exit(traj)["settled"] is None
     assert "not under 0.1 mm before the next contact" in plot_trajectory(traj, scenario).axes[2].texts[0].get_text()
 
 

@@ -111,7 +111,7 @@ def _draw_free_error(a, traj, xw: float, settled: float = 1e-4):
     for j, (start, end) in enumerate(phases):
         a.axvspan(start, end, color="tab:red", alpha=0.12, lw=0,
                   label="contact phase (hidden)" if j == 0 else None)
-    exit_ = _first_exit(traj, settled)
+    exit_ = wall_exit(traj, settled)
     if exit_ is not None:
         k, t_exit, e1 = exit_["index"], exit_["t"], 1e3 * exit_["e1"]
         beyond = 1e3 * (float(np.asarray(traj.xd)[k, 0]) - xw)
@@ -161,12 +161,19 @@ def _contact_phases(traj):
     return inside, list(zip(starts, ends))
 
 
-def _first_exit(traj, settled: float = 1e-4):
-    """The first wall exit (``contact_events``), or None if the arm never
-    leaves the wall: a dict of its sample ``index``, its time ``t`` [s], e1
-    there ``e1`` [m], the time ``settled`` [s] from which |e1| stays under
-    ``settled`` [m] up to the next contact phase (None if it does not get
-    there before it) and ``all_e1`` ``(n_exits,)`` [m], e1 at every exit."""
+def wall_exit(traj, settled: float = 1e-4) -> dict | None:
+    """The first wall exit (``contact_events``) of one concrete trajectory,
+    or None if the arm never leaves the wall.
+
+    A dict of its sample ``index``, its time ``t`` [s], e1 there ``e1`` [m],
+    the time ``settled`` [s] from which |e1| stays under ``settled`` [m] up
+    to the next contact phase (None if it does not get there before it) and
+    ``all_e1`` ``(n_exits,)`` [m], e1 at every exit. The arm leaves the wall
+    while x_d1 is still beyond it, so the exit carries the largest error of
+    free motion (the paper's scenario: -8.36 mm at t = 2.363 s); this says
+    how large and how long. What ``plot_trajectory``'s panel (c) annotates, for a report to print
+    beside it. NumPy, not traced, one trajectory (no batch axes).
+    """
     t, e1 = np.asarray(traj.t), np.asarray(traj.e)[:, 0]
     entry, leave = (np.asarray(v) for v in contact_events(traj))
     if not leave.any():
