@@ -182,15 +182,17 @@ def test_a_batch_in_chunks_of_two_reassembles_its_members_in_order():
     assert np.abs(np.asarray(traj.x[0] - traj.x[4])).max() > 0.1  # members differ
 
 
-# About 6 s, nearly all compiling the chunked batch and the single rollout.
+# A few seconds, nearly all compiling the chunked batch and the single rollout.
 @pytest.mark.slow
 def test_a_batch_of_several_chunks_matches_its_members():
     # Chunks of 2 for five members: three chunks, the last padded with a
-    # repeat of member 4, which must not show in the result.
+    # repeat of member 4, which must not show in the result. Through
+    # jax.vmap of simulate, on the JAX path: the native kernel takes the
+    # batch in one call, and no chunk edge would be crossed.
     base = u.paper_scenario(t_final=0.3)
     offsets = jnp.array([12.0, 15.0, 20.0, 30.0, 40.0])
     run = lambda k: u.simulate(base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)))  # noqa: E731
-    with H.batch_chunk(2):
+    with H.batch_chunk(2), H.on_the_jax_path():
         batched = jax.jit(jax.vmap(run))(offsets)
     assert batched.x.shape[0] == 5 and batched.diverged.shape == (5,)
     for i in range(5):
