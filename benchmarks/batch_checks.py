@@ -16,10 +16,7 @@ import argparse
 import statistics
 import time
 
-import numpy as np
-
-import udejax as u
-from udejax import _testing as H
+import udejax as u  # imports JAX only when first used: --help answers at once
 
 
 def _seconds(fn) -> float:
@@ -38,6 +35,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main() -> None:
     args = build_parser().parse_args()
+    import numpy as np
+
+    from udejax import _testing as H
 
     base = u.paper_scenario(t_final=args.horizon)
     members = [base.replace(Kd=base.Kd.replace(offset=base.Kd.offset + d))

@@ -27,25 +27,32 @@ import os
 import sys
 import time
 
-import jax
-import numpy as np
+import udejax as u  # imports JAX only when first used: --help answers at once
 
-import udejax as u
-from udejax import _testing as H
-
+# For tests/reference_model.py (NumPy/SciPy), which the functions below
+# import when they run, so that --help answers without it.
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
-import reference_model as R  # noqa: E402
 
 STEPS = (1e-4, 5e-5, 2.5e-5)  # s
-CASES = {
-    "paper": (dict(), dict()),
-    "chatter": (dict(filter=u.butterworth(0.001), t_final=3.0), dict(filter=R.butterworth(0.001))),
-}
+CASES = ("paper", "chatter")
+
+
+def case(name: str) -> tuple[dict, dict]:
+    """``(paper_scenario overrides, ReferenceLoop keywords)`` of the case ``name``."""
+    import reference_model as R
+
+    return {
+        "paper": (dict(), dict()),
+        "chatter": (dict(filter=u.butterworth(0.001), t_final=3.0), dict(filter=R.butterworth(0.001))),
+    }[name]
 
 
 def errors(name: str) -> dict:
     """max |x - x_ref| [m] over the 1 ms grid, for each dt."""
-    overrides, loop_kw = CASES[name]
+    import numpy as np
+    import reference_model as R
+
+    overrides, loop_kw = case(name)
     t_final = overrides.get("t_final", 16.0)
     t0 = time.perf_counter()
     ref = R.ReferenceLoop(**loop_kw).simulate(np.arange(int(round(t_final * 1000)) + 1) * 1e-3)
@@ -60,6 +67,11 @@ def errors(name: str) -> dict:
 
 def cost(repeats: int) -> dict:
     """Median wall time [s] of the paper rollout, with and without the switch handling."""
+    import jax
+    import numpy as np
+
+    from udejax import _testing as H
+
     s = u.paper_scenario()
     runs = {
         "events": jax.jit(H.fast_rollout),

@@ -38,17 +38,15 @@ import os
 import sys
 import time
 
-import jax
-import jax.numpy as jnp
-import numpy as np
-
+# JAX, NumPy and the baselines are imported in the functions that use them,
+# after the arguments are parsed, so that --help answers at once. udejax
+# (which imports JAX only when first used) comes before run, as it did: it
+# sets XLA_FLAGS, so run's default device count does not apply here.
 import udejax as u
-from udejax import _testing as H
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
-import native_baseline  # noqa: E402
 from run import interleaved, paper_members, stiffness_offsets  # noqa: E402
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "engine.json")  # ignored by git
@@ -64,6 +62,8 @@ def time_rounds(fns: dict, repeats: int) -> dict:
     """``{name: dict(median_s, runs_s, first_s)}``: run.py's ``interleaved``
     rounds (a first call each, compile included, then ``repeats`` rounds
     that time every function in turn), each call waited for."""
+    import jax
+
     timed = interleaved({name: (lambda fn=fn: jax.block_until_ready(fn())) for name, fn in fns.items()}, repeats)
     return {name: dict(median_s=m, runs_s=runs, first_s=first) for name, (m, runs, first) in timed.items()}
 
@@ -72,6 +72,12 @@ def batch_workload(batch, horizon, repeats):
     """``run_batch`` as a user calls it, the JAX path's
     batch (``rollout_batch`` with the native kernel off: the program
     ``run_batch`` compiled before it) and the C loop."""
+    import jax
+    import native_baseline
+    import numpy as np
+
+    from udejax import _testing as H
+
     one = jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
     batch_s, batched = u.batch.share_scenarios(paper_members(batch, horizon))
     native = jax.jit(lambda s: u.batch.run_batch(s, batched, one))
@@ -83,6 +89,12 @@ def batch_workload(batch, horizon, repeats):
 def single_workload(horizon, repeats):
     """``simulate`` (checks off, jitted), the JAX path's rollout (the
     program ``simulate`` compiled before the native kernel) and the C loop."""
+    import jax
+    import native_baseline
+    import numpy as np
+
+    from udejax import _testing as H
+
     s = u.paper_scenario(t_final=horizon)
     native = jax.jit(lambda s: u.simulate(s, check=False))
     xla = jax.jit(H.jax_path_rollout)
@@ -95,6 +107,8 @@ def single_workload(horizon, repeats):
 
 def readme_cost(amplitude, frequency, horizon=GRAD_HORIZON):
     """The README's cost: noncontact tracking error plus peak contact force."""
+    import jax.numpy as jnp
+
     s = u.paper_scenario(Kd=u.sinusoid(amplitude, frequency, 20.0), t_final=horizon)
     traj = u.simulate(s)
     return 1e6 * jnp.sum(u.noncontact_rms_error(traj) ** 2) + u.peak_contact_force(traj) ** 2
@@ -106,6 +120,11 @@ def gradient_workload(repeats):
     once on the JAX path (each after clearing JAX's caches, since the
     programs inside ``simulate`` are cached by function, not by path: these
     two phases run one after the other, not interleaved)."""
+    import jax
+    import numpy as np
+
+    from udejax import _testing as H
+
     point = (10.0, np.pi / 2)
     out = {}
     for path in ("xla", "udejax"):
@@ -120,6 +139,8 @@ def gradient_workload(repeats):
 
 def native_lanes() -> int:
     """Members per vector of the built native kernel (8 with AVX-512, else 4)."""
+    from udejax import _testing as H
+
     return int(H.native_library().udejax_native_lanes())
 
 
@@ -135,6 +156,10 @@ def main(argv=None):
     parser.add_argument("--refresh-committed", action="store_true",
                         help="write benchmarks/results/engine.json, which docs/performance.md quotes")
     args = parser.parse_args(argv)
+    import native_baseline
+
+    from udejax import _testing as H
+
     if not H.native_available():
         raise SystemExit("the native kernel is not built (pip install -e . with g++ on the PATH)")
     cpu, cc = native_baseline.cpu_model(), native_baseline.compiler_info()

@@ -36,24 +36,29 @@ import json
 import os
 import statistics
 import time
+from typing import TYPE_CHECKING
 
-import jax
-import jax.numpy as jnp
-import mujoco
-import numpy as np
+# JAX, MuJoCo and NumPy are imported in the functions that use them, after
+# the arguments are parsed, so that --help answers at once.
+import udejax as u  # imports JAX and MuJoCo only when first used
 
-import udejax as u
+if TYPE_CHECKING:
+    import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFAULT_JSON = os.path.join(os.path.dirname(HERE), "out", "benchmarks", "mjx_arm.json")  # ignored by git
 
 
 def panda_scenario(horizon: float, offset: float = 20.0, backend: str = "tree") -> u.Scenario:
+    import numpy as np
+
     return u.models.scenario("panda", backend=backend, t_final=horizon, Kd=u.sinusoid(10.0, np.pi / 2, offset))
 
 
 def _timed(fn, repeats: int) -> tuple[float, float]:
     """``(first call [s], median of the later calls [s])``."""
+    import jax
+
     t = time.perf_counter()
     jax.block_until_ready(fn())
     first = time.perf_counter() - t
@@ -68,6 +73,9 @@ def _timed(fn, repeats: int) -> tuple[float, float]:
 def mj_step_loop(s: u.Scenario, offsets) -> np.ndarray:
     """The loop a user would write: final positions ``(B, 3)`` of the
     members, one after another."""
+    import mujoco
+    import numpy as np
+
     model = copy.copy(s.arm.model.mj)  # the compiled arm's own MjModel is shared; set dt on a copy
     model.opt.timestep = s.dt
     site = s.arm.model.site
@@ -114,6 +122,11 @@ def mj_step_loop(s: u.Scenario, offsets) -> np.ndarray:
 
 def main(horizon: float = 0.05, batches=(64, 256), repeats: int = 3, backends=("tree", "mjx"),
          json_path: str = DEFAULT_JSON) -> dict:
+    import jax
+    import jax.numpy as jnp
+    import mujoco
+    import numpy as np
+
     scenarios = {b: panda_scenario(horizon, backend=b) for b in backends}
     s = next(iter(scenarios.values()))
     steps = s.n_steps

@@ -8,9 +8,7 @@ README's own ``cost``.
 
 from __future__ import annotations
 
-import jax.numpy as jnp
-
-import udejax as u
+import udejax as u  # imports JAX only when first used: importing this module loads none
 
 
 def scenario(amplitude, frequency, horizon: float):
@@ -21,6 +19,8 @@ def scenario(amplitude, frequency, horizon: float):
 
 def metric(traj):
     """The README's cost of a trajectory: 1e6 · Σ rms² [m²] + peak force² [N²]."""
+    import jax.numpy as jnp
+
     tracking = jnp.sum(u.noncontact_rms_error(traj) ** 2)  # [m²]
     return 1e6 * tracking + u.peak_contact_force(traj) ** 2
 

@@ -59,20 +59,13 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import scipy  # noqa: E402
-
-import udejax as u  # noqa: E402
-from udejax import _testing as H  # noqa: E402
+# JAX, NumPy, SciPy and the baselines are imported in the functions that use
+# them, after the arguments are parsed, so that --help answers at once.
+import udejax as u  # noqa: E402  (imports JAX only when first used)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
-sys.path.insert(0, HERE)
-import baselines  # noqa: E402
-import native_baseline  # noqa: E402
-import readme_example  # noqa: E402
+sys.path.insert(0, HERE)  # baselines, native_baseline, readme_example
 
 DEFAULT_JSON = os.path.join(ROOT, "out", "benchmarks", "run.json")  # ignored by git
 COMMITTED_JSON = os.path.join(HERE, "results", "run.json")  # what docs/performance.md quotes
@@ -120,16 +113,26 @@ def _median_time(fn, repeats):
 
 def stiffness_offsets(batch):
     """``(B,)`` stiffness offsets [N/m], evenly spread over [0, OFFSET_SPAN]."""
+    import numpy as np
+
     return np.linspace(0.0, OFFSET_SPAN, batch)
 
 
-def paper_members(batch, horizon, dtype=jnp.float64):
+def paper_members(batch, horizon, dtype=None):
+    """``batch`` paper scenarios over ``horizon`` [s] at ``stiffness_offsets``,
+    cast to ``dtype`` (None: float64)."""
+    import jax.numpy as jnp
+
+    dtype = jnp.float64 if dtype is None else dtype
     base = u.paper_scenario(t_final=horizon)
     kd = base.Kd
     return [base.replace(Kd=kd.replace(offset=kd.offset + d)).astype(dtype) for d in stiffness_offsets(batch)]
 
 
 def one_device_mesh():
+    import jax
+    import numpy as np
+
     return jax.sharding.Mesh(np.array(jax.local_devices()[:1]), (u.batch.BATCH_AXIS,))
 
 
@@ -181,6 +184,11 @@ def time_paths(batch, horizon, repeats, mesh_all, numpy_horizon):
     shorter ``numpy_horizon`` (its rate per env-step does not depend on the
     horizon, and a long one would take minutes).
     """
+    import baselines
+    import jax
+    import jax.numpy as jnp
+    import native_baseline
+
     jax.clear_caches()
     one = one_device_mesh()
     members = paper_members(batch, horizon)
@@ -222,6 +230,10 @@ def time_single(horizon, dtype, repeats):
     their rate over the one-member native run, ``run_batch``'s over the
     SMALL_BATCH one (``over_native``).
     """
+    import jax
+    import jax.numpy as jnp
+    import native_baseline
+
     jax.clear_caches()
     s = u.paper_scenario(t_final=horizon).astype(dtype)
     fns = {check: (lambda c=check: u.simulate(s, check=c).x.block_until_ready()) for check in (True, False)}
@@ -245,6 +257,9 @@ def time_single(horizon, dtype, repeats):
 
 def time_batch(batch, horizon, dtype, repeats, mesh):
     """``batch`` members through ``udejax.batch.run_batch`` over ``mesh``."""
+    import jax
+    import jax.numpy as jnp
+
     jax.clear_caches()
     batch_s, batched = u.batch.share_scenarios(paper_members(batch, horizon, dtype))
     median, times, first = _median_time(
@@ -255,6 +270,9 @@ def time_batch(batch, horizon, dtype, repeats, mesh):
 
 def time_solve_ivp(horizon, repeats, method="RK45"):
     """One solve_ivp rollout; its rate in RK4-equivalent steps (dt = 1e-4 s) per second."""
+    import baselines
+    import numpy as np
+
     t_eval = np.arange(int(round(horizon / 1e-3)) + 1) * 1e-3
     median, times, _ = _median_time(lambda: baselines.solve_ivp_single(0.0, t_eval, method=method),
                                     repeats)
@@ -275,6 +293,10 @@ def check_native(t, records, ref_x, fast):
     difference from the fast path (in its unit); raises if x differs from
     either by more than NATIVE_TOL.
     """
+    import baselines
+    import native_baseline
+    import numpy as np
+
     before = t < BEFORE_CONTACT_S
     if np.any(ref_x[:, before, 0] > baselines.WALL_X):
         raise AssertionError(f"a member touches the wall before {BEFORE_CONTACT_S} s")
@@ -297,6 +319,13 @@ def check_native(t, records, ref_x, fast):
 def check_agreement(horizon, batch):
     """Max end-effector differences [m] from udejax's reference path (float64),
     and the native baseline's before contact (``check_native``, as ``native``)."""
+    import baselines
+    import jax.numpy as jnp
+    import native_baseline
+    import numpy as np
+
+    from udejax import _testing as H
+
     members = paper_members(batch, horizon)
     ref = np.stack([np.asarray(H.compiled_reference_rollout(s).x) for s in members])
     fast_traj = u.simulate_batch(members, check=False, mesh=one_device_mesh())
@@ -334,6 +363,13 @@ def _grad_fn(mode, horizon):
     scan itself in reverse mode (``H.fast_rollout``, no jvp rule): what
     ``jax.grad`` does beyond ``H.FORWARD_COLUMNS`` parameters.
     """
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import readme_example
+
+    from udejax import _testing as H
+
     cost = readme_example.cost(horizon)
     point = (10.0, np.pi / 2)
 
@@ -563,6 +599,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
+    import baselines
+    import jax
+    import jax.numpy as jnp
+    import native_baseline
+    import numpy as np
+    import scipy
+
+    from udejax import _testing as H
+
     mode = "quick" if args.quick else "full" if args.full else "default"
     cfg = MODES[mode]
     started = time.perf_counter()
