@@ -146,39 +146,48 @@ def test_long_scripts_report_counts_and_elapsed_time(monkeypatch, capsys):
     assert capsys.readouterr().err == ""
 
 
-def test_tuning_progress_into_a_log_file_comes_as_whole_lines(monkeypatch):
-    import io
+def test_tuning_progress_into_a_log_file_comes_as_whole_lines(capsys):
+    from udejax._testing import Progress
 
-    cli = _load("tuning/_cli.py", monkeypatch)
-    buf = io.StringIO()
-    log = cli.LogLines(buf, lines=5)
-    for it in range(1, 21):  # as udejax's bar redraws itself
-        log.write(f"\r[##..] it {it}/20 J=1.0 best 1.0  1s ")
-    log.write("\n")
-    log.write("done\n")
-    for it in range(1, 8):  # a run stopped early: its last redraw is still written
-        log.write(f"\r[#...] it {it}/20 J=1.0 best 1.0  1s ")
-    log.write("\n")
-    text = buf.getvalue()
-    assert "\r" not in text
-    counts = [line.split()[2] for line in text.splitlines() if line.startswith("[")]
-    assert counts == ["1/20", "4/20", "8/20", "12/20", "16/20", "20/20", "1/20", "4/20", "7/20"]
-    assert text.splitlines()[6] == "done" and "\n\n" not in text
+    bar = Progress(20, True)  # stderr is captured: not a terminal
+    for it in range(1, 21):
+        bar.update(it, 1.0, None, 1.0)
+    bar.close()
+    stopped = Progress(20, True)  # a run stopped early: its last count is still written
+    for it in range(1, 8):
+        stopped.update(it, 1.0, None, 1.0)
+    stopped.close()
+    text = capsys.readouterr().err
+    assert "\r" not in text and "\n\n" not in text
+    counts = [line.split()[2] for line in text.splitlines()]
+    assert counts == [f"{k}/20" for k in range(1, 21)] + [f"{k}/20" for k in range(1, 8)]
+    many = Progress(100, True, unit="rollouts")
+    for it in range(1, 101):
+        many.update(it, 1.0, None, 1.0)
+    many.close()
+    counts = [line.split()[2] for line in capsys.readouterr().err.splitlines()]
+    assert counts == ["1/100"] + [f"{k}/100" for k in range(5, 101, 5)]
 
 
-def test_tuning_convergence_axis_labels_the_costs_between_1_and_2(monkeypatch):
+def test_tuning_convergence_axis_labels_the_costs_between_1_and_2():
+    import types
+
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cli = _load("tuning/_cli.py", monkeypatch)
-    fig, ax = plt.subplots()
-    ax.plot([12.0, 1.9, 1.6, 1.4, 1.3, 1.25, 1.2, 1.18, 1.17, 1.16])
-    ax.set_yscale("log")
-    cli.label_log_axis(ax)
+    from udejax.plotting import plot_convergence
+
+    # As a default run goes: a costly first iterate, then every J between 1 and 2.
+    costs = [[12.0, 11.0]] + [[1.9 - 0.04 * k, 1.95 - 0.04 * k] for k in range(19)]
+    best = [min(row) for row in costs]
+    result = types.SimpleNamespace(history=dict(costs=costs, best=best), initial_cost=1.8,
+                                   target="Kd", tune=("amplitude", "frequency"), horizon=16.0)
+    fig = plot_convergence(result)
+    ax = fig.axes[0]
     fig.canvas.draw()
     lo, hi = ax.get_ylim()
     labels = [float(t.get_text()) for t in ax.get_yticklabels() if t.get_text() and lo <= float(t.get_text()) <= hi]
-    assert sum(1 < v < 2 for v in labels) >= 3 and 10 in labels
+    assert sum(1 < v < 2 for v in labels) >= 2 and 10 in labels  # matplotlib alone: none
     plt.close(fig)

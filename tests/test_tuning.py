@@ -178,6 +178,7 @@ def test_frequency_step_shrinks_with_the_horizon():
 def test_progress_line_counts_and_leaves_out_unknown_terms(capsys):
     bar = H.Progress(81, True, unit="rollouts")
     bar.update(8, 1.5, None, 1.4)
+    bar.close()  # captured stderr is a log: a count between logged ones is written at the end
     line = capsys.readouterr().err
     assert "rollouts 8/81" in line and "J=1.5" in line and "best 1.4" in line
     assert "nan" not in line and "track" not in line

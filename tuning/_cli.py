@@ -8,13 +8,10 @@ this module only parses, prints and writes files.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import dataclasses
 import math
 import os
-import re
 import shutil
-import sys
 
 # The names the parser needs import no JAX, so that --help answers at once;
 # the rest is reached through ``tuning`` when a run needs it.
@@ -168,120 +165,6 @@ def build_parser(target: str):
     return p
 
 
-# Tick series per decade, coarse to fine, for ``label_log_axis``.
-TICK_SERIES = ((1.0, 2.0, 5.0), (1.0, 1.5, 2.0, 3.0, 5.0, 7.0),
-               (1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0),
-               tuple(1.0 + 0.1 * k for k in range(90)))
-
-
-def label_log_axis(ax, least=3, room=1 / 20):
-    """Label the logarithmic y axis of ``ax`` with plain numbers where its
-    lines lie.
-
-    Left to matplotlib, a J axis from 0.9 to 12 labels 1 and 10 alone, or
-    2 x 10^0-style minor labels: nothing between 1 and 2, where the costs
-    lie. Here the 1-2-5 ticks label the whole axis, and the coarsest series
-    of ``TICK_SERIES`` that puts ``least`` ticks in the lines' bulk (10th to
-    90th percentile) adds its ticks there, each at least ``room`` of the
-    axis' (log) length from the others."""
-    import numpy as np
-    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
-
-    lo, hi = sorted(ax.get_ylim())
-    values = np.concatenate([np.asarray(line.get_ydata(), float).ravel() for line in ax.get_lines()] + [[]])
-    values = values[np.isfinite(values) & (values > 0)]
-    if lo <= 0 or not values.size:
-        return
-    bulk = np.percentile(values, [10, 90])
-
-    def ticks(subs, a, b):
-        return [m * 10.0**d for d in range(math.floor(math.log10(a)), math.ceil(math.log10(b)) + 1)
-                for m in subs if a <= m * 10.0**d <= b]
-
-    level = next((k for k, subs in enumerate(TICK_SERIES) if len(ticks(subs, *bulk)) >= least),
-                 len(TICK_SERIES) - 1)
-    kept, gap = [], room * math.log10(hi / lo)
-    for k in sorted({0, level}):  # coarse ticks first, then finer ones in the bulk
-        for v in ticks(TICK_SERIES[k], *((lo, hi) if k == 0 else bulk)):
-            if all(abs(math.log10(v / w)) >= gap for w in kept):
-                kept.append(v)
-    if len(kept) < 2:  # a sliver of a decade: matplotlib's own linear ticks label it
-        return
-    ax.yaxis.set_major_locator(FixedLocator(sorted(kept)))
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
-    ax.yaxis.set_minor_formatter(NullFormatter())
-
-
-class LogLines:
-    """``sys.stderr`` for a run whose stderr is a file or a pipe, not a terminal.
-
-    udejax's progress bar redraws one line in place with ``\\r``; in a log
-    file every redraw lands on that same line, one ever longer line. This
-    writes each redraw as a whole line instead, only one in every
-    ``1/lines`` of the count (``it 7/20``, ``rollouts 8/81``; the first and
-    the last always), so that a log of a long run is not flooded either.
-    Anything else passes through unchanged."""
-
-    COUNT = re.compile(r" (\d+)/(\d+) ")
-
-    def __init__(self, stream, lines: int = 20):
-        self.stream, self.lines = stream, lines
-        self.pending = None  # the latest redraw not written yet
-        self.in_bar = False  # the latest text written was a redraw
-
-    def write(self, text: str) -> int:
-        head, *redraws = text.split("\r")
-        if head:
-            if self.in_bar:
-                self._end_bar()
-                head = head.removeprefix("\n")  # the bar's own line end: already written
-            self.stream.write(head)
-        for line in redraws:
-            if not line.strip():
-                continue
-            self.in_bar = True
-            m = self.COUNT.search(line)
-            if m is None or self._due(int(m[1]), int(m[2])):
-                self.stream.write(line.rstrip() + "\n")
-                self.pending = None
-            else:
-                self.pending = line
-        return len(text)
-
-    def _due(self, done: int, total: int) -> bool:
-        every = max(1, math.ceil(total / self.lines))
-        return done <= 1 or done >= total or done % every == 0
-
-    def _end_bar(self):
-        if self.pending is not None:
-            self.stream.write(self.pending.rstrip() + "\n")
-        self.pending, self.in_bar = None, False
-
-    def close_bar(self):
-        """Write the last redraw if it is still held back."""
-        self._end_bar()
-        self.stream.flush()
-
-    def __getattr__(self, name):  # flush, fileno, encoding, isatty ...
-        return getattr(self.stream, name)
-
-
-@contextlib.contextmanager
-def whole_progress_lines(enabled: bool = True):
-    """While inside, progress redrawn with ``\\r`` on stderr comes out as
-    whole lines (``LogLines``) if stderr is not a terminal; else as it is."""
-    if not enabled or sys.stderr.isatty():
-        yield
-        return
-    stream = sys.stderr
-    sys.stderr = LogLines(stream)
-    try:
-        yield
-    finally:
-        sys.stderr.close_bar()
-        sys.stderr = stream
-
-
 def _flat(params: dict) -> dict:
     """A result's parameters, one level: {"Kd": {"amplitude": ...}} as {"Kd.amplitude": ...}."""
     out = {}
@@ -344,21 +227,19 @@ def run_script(target: str, argv=None) -> tuning.TuningResult:
                                   (args.schedule != "sinusoid", "_" + args.schedule.replace(":", "")),
                                   (args.tune_filter, "_filter"), (args.certificate != "theorem1", "_floquet"),
                                   (bool(args.robust), "_robust")) if on)
-    # A log file or pipe gets whole progress lines, not one line of redraws.
-    with whole_progress_lines(not args.no_progress):
-        return script_main(target, out=args.out or args.resume or default_out, resume=args.resume,
-                           steps=args.steps, arm=args.arm, robust=args.robust, cvar=args.cvar,
-                           held_out=args.held_out or (32 if args.robust else 0), nominal=args.nominal,
-                           plant_seed=args.plant_seed, schedule=args.schedule, tune_filter=args.tune_filter,
-                           zeta_margin=args.zeta_margin, certificate=args.certificate,
-                           min_decay_rate=args.min_decay_rate,
-                           starts=args.starts or (1 if args.robust else 4), horizon=args.horizon or HORIZON[args.arm],
-                           tune=DEFAULT_TUNE + tuple(n for n in args.tune if n not in DEFAULT_TUNE),
-                           w_track=args.w_track, w_force=args.w_force, w_stab=args.w_stab,
-                           force_metric=args.force_metric, learning_rate=args.learning_rate,
-                           gradient_mode=args.gradient_mode, grid=args.grid,
-                           measure_gradients=args.measure_gradients, progress=not args.no_progress,
-                           refresh_committed=getattr(args, "refresh_committed", False))
+    return script_main(target, out=args.out or args.resume or default_out, resume=args.resume,
+                       steps=args.steps, arm=args.arm, robust=args.robust, cvar=args.cvar,
+                       held_out=args.held_out or (32 if args.robust else 0), nominal=args.nominal,
+                       plant_seed=args.plant_seed, schedule=args.schedule, tune_filter=args.tune_filter,
+                       zeta_margin=args.zeta_margin, certificate=args.certificate,
+                       min_decay_rate=args.min_decay_rate,
+                       starts=args.starts or (1 if args.robust else 4), horizon=args.horizon or HORIZON[args.arm],
+                       tune=DEFAULT_TUNE + tuple(n for n in args.tune if n not in DEFAULT_TUNE),
+                       w_track=args.w_track, w_force=args.w_force, w_stab=args.w_stab,
+                       force_metric=args.force_metric, learning_rate=args.learning_rate,
+                       gradient_mode=args.gradient_mode, grid=args.grid,
+                       measure_gradients=args.measure_gradients, progress=not args.no_progress,
+                       refresh_committed=getattr(args, "refresh_committed", False))
 
 
 def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horizon=16.0, arm="table1",
@@ -459,7 +340,6 @@ def script_main(target: str, *, out=None, resume=None, steps=20, starts=4, horiz
             extra["gradient_timings"] = timings
         result.save(os.path.join(out, "result.json"), **extra)
         fig = udejax.plotting.plot_convergence(result, grid_res.cost if grid_res else None)
-        label_log_axis(fig.axes[0])
         fig.savefig(os.path.join(out, "convergence.png"), dpi=110)
         plt.close(fig)
         fig = udejax.plotting.plot_before_after(result)

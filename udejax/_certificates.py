@@ -41,13 +41,12 @@ import dataclasses
 import fractions
 import functools
 import math
-import sys
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._progress import Progress
 from ._pytree import check_finite_leaves, is_concrete
 from ._schedules import Constant, Sinusoid
 from ._stability import (
@@ -485,7 +484,7 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
     t1 = np.zeros((amplitudes.size, frequencies.size), bool)
     logs = np.zeros(t1.shape)
     periods = np.zeros(frequencies.size)
-    t0 = time.perf_counter()
+    bar = Progress(frequencies.size, progress)
 
     def member(a, w):
         return {**schedules, target: Sinusoid(a, w, offset, phase)}
@@ -511,10 +510,6 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
                     t1[i, j] = check_stability(c["Md"], c["Cd"], c["Kd"], period).feasible
             except ValueError:  # not positive definite somewhere: Theorem 1 does not apply
                 t1[i, j] = False
-        if progress:
-            sys.stderr.write(f"\rcertificate map: frequency {j + 1}/{frequencies.size}  "
-                             f"{time.perf_counter() - t0:.0f}s ")
-            sys.stderr.flush()
-    if progress:
-        sys.stderr.write("\n")
+        bar.show(j + 1, f"certificate map: frequency {j + 1}/{frequencies.size}  {bar.elapsed:.0f}s ")
+    bar.close()
     return CertificateMap(target, amplitudes, frequencies, offset, phase, t1, logs, periods)

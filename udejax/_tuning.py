@@ -17,7 +17,6 @@ import functools
 import json
 import math
 import os
-import sys
 import time
 
 import jax
@@ -26,6 +25,7 @@ import numpy as np
 import optax
 
 from ._filters import first_order
+from ._progress import Progress as _Progress
 from ._stability import check_stability
 from ._tuning_cost import (
     batched_cost,
@@ -230,30 +230,21 @@ def _jsonable(v):
     raise TypeError(type(v).__name__)
 
 
-class Progress:
-    """A one-line progress bar on stderr: count (``unit``: iterations, or a
-    grid's rollouts), cost, its terms where known, best cost, elapsed time."""
+class Progress(_Progress):
+    """Tuning's progress line: count (``unit``: iterations, or a grid's
+    rollouts), cost, its terms where known, best cost, elapsed time."""
 
     def __init__(self, total: int, enabled: bool, unit: str = "it"):
-        self.total, self.enabled, self.unit, self.t0 = total, enabled, unit, time.perf_counter()
+        super().__init__(total, enabled)
+        self.unit = unit
 
     def update(self, it: int, j: float, terms: dict | None, best: float):
-        if not self.enabled:
-            return
         n = 24
         done = int(n * it / max(self.total, 1))
-        el = time.perf_counter() - self.t0
         parts = "" if terms is None else (
             f"(track {terms['track']:.3g} force {terms['force']:.3g} stab {terms['stab']:.3g}) ")
-        sys.stderr.write(
-            f"\r[{'#' * done}{'.' * (n - done)}] {self.unit} {it}/{self.total} J={j:.4g} "
-            f"{parts}best {best:.4g}  {el:.0f}s ")
-        sys.stderr.flush()
-
-    def close(self):
-        if self.enabled:
-            sys.stderr.write("\n")
-            sys.stderr.flush()
+        self.show(it, f"[{'#' * done}{'.' * (n - done)}] {self.unit} {it}/{self.total} J={j:.4g} "
+                      f"{parts}best {best:.4g}  {self.elapsed:.0f}s ")
 
 
 def _config(problem: TuningProblem, starts, learning_rate, mode) -> dict:

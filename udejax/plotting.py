@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import jax
 import numpy as np
 
@@ -252,8 +254,52 @@ def plot_convergence(result, grid_cost: float | None = None):
     ax.set(xlabel="iteration", ylabel="J", yscale="log",
            title=f"Tuning {result.target}: {', '.join(result.tune)} (T = {result.horizon:g} s)")
     ax.grid(alpha=0.3, which="both")
+    _label_log_axis(ax)
     ax.legend(fontsize=8)
     return fig
+
+
+# Tick series per decade, coarse to fine, for ``_label_log_axis``.
+TICK_SERIES = ((1.0, 2.0, 5.0), (1.0, 1.5, 2.0, 3.0, 5.0, 7.0),
+               (1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0),
+               tuple(1.0 + 0.1 * k for k in range(90)))
+
+
+def _label_log_axis(ax, least: int = 3, room: float = 1 / 20) -> None:
+    """Label the logarithmic y axis of ``ax`` with plain numbers where its
+    lines lie.
+
+    Left to matplotlib, a J axis from 0.9 to 12 labels 1 and 10 alone, or
+    2 x 10^0-style minor labels: nothing between 1 and 2, where the costs
+    lie. Here the 1-2-5 ticks label the whole axis, and the coarsest series
+    of ``TICK_SERIES`` that puts ``least`` ticks in the lines' bulk (10th to
+    90th percentile) adds its ticks there, each at least ``room`` of the
+    axis' (log) length from the others."""
+    from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
+
+    lo, hi = sorted(ax.get_ylim())
+    values = np.concatenate([np.asarray(line.get_ydata(), float).ravel() for line in ax.get_lines()] + [[]])
+    values = values[np.isfinite(values) & (values > 0)]
+    if lo <= 0 or not values.size:
+        return
+    bulk = np.percentile(values, [10, 90])
+
+    def ticks(subs, a, b):
+        return [m * 10.0**d for d in range(math.floor(math.log10(a)), math.ceil(math.log10(b)) + 1)
+                for m in subs if a <= m * 10.0**d <= b]
+
+    level = next((k for k, subs in enumerate(TICK_SERIES) if len(ticks(subs, *bulk)) >= least),
+                 len(TICK_SERIES) - 1)
+    kept, gap = [], room * math.log10(hi / lo)
+    for k in sorted({0, level}):  # coarse ticks first, then finer ones in the bulk
+        for v in ticks(TICK_SERIES[k], *((lo, hi) if k == 0 else bulk)):
+            if all(abs(math.log10(v / w)) >= gap for w in kept):
+                kept.append(v)
+    if len(kept) < 2:  # a sliver of a decade: matplotlib's own linear ticks label it
+        return
+    ax.yaxis.set_major_locator(FixedLocator(sorted(kept)))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.3g}"))
+    ax.yaxis.set_minor_formatter(NullFormatter())
 
 
 _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
