@@ -29,7 +29,7 @@ BLOCK_BUDGET = 240.0
 DEPRECATED_IS_ERROR = "error:udejax.:DeprecationWarning"
 
 # The public submodules; plotting is imported on first use.
-SUBMODULES = ("analysis", "batch", "controller", "metrics", "models", "plant", "schedules", "tune")
+SUBMODULES = ("analysis", "batch", "controller", "export", "metrics", "models", "plant", "schedules", "tune")
 
 # The flat namespace of the release before the submodules, by the private
 # module each name came from ("private:flat" where it was renamed on export).
@@ -80,7 +80,8 @@ ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_m
          "contact_damping": "_tuning_cost", "evaluate_held_out": "_tuning_cost", "held_out_seed": "_tuning_cost",
          "horizon_log_multiplier": "_tuning_cost", "risk_weights": "_tuning_cost", "rollout_cost": "_tuning_cost",
          "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty",
-         "enable_compilation_cache": "_cache"}
+         "enable_compilation_cache": "_cache", "export_c": "_export", "Export": "_export",
+         "ExportError": "_export", "PRESETS": "_export", "sampled_scenario": "_export"}
 
 
 def _old_names() -> dict:

@@ -12,6 +12,7 @@ The rest lives in public submodules, by purpose:
 - ``udejax.metrics``: metrics of a rollout.
 - ``udejax.analysis``: the linearised contact model, filter maps, Theorem 1.
 - ``udejax.tune``: tuning an impedance schedule.
+- ``udejax.export``: the UDE controller as real-time C.
 - ``udejax.batch``: the batch path, on one device or a mesh.
 - ``udejax.plotting``: matplotlib figures.
 
@@ -52,7 +53,8 @@ _lazy_getattr, _lazy_dir = _exports(__name__, {
     "._stability": ("StabilityReport", "check_stability", "stability_penalty"),
     "._sweep": ("simulate_batch", "stack_scenarios", "unstack"),
     "._wall": ("Wall", "paper_wall"),
-}, submodules=("analysis", "batch", "controller", "metrics", "models", "plant", "schedules", "tune", "plotting"))
+}, submodules=("analysis", "batch", "controller", "export", "metrics", "models", "plant", "schedules", "tune",
+               "plotting"))
 
 __version__ = "0.1.0"
 
@@ -73,7 +75,7 @@ __all__ = [
     # compiled programs kept between processes
     "enable_compilation_cache",
     # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
-    "analysis", "batch", "controller", "metrics", "models", "plant", "schedules", "tune",
+    "analysis", "batch", "controller", "export", "metrics", "models", "plant", "schedules", "tune",
 ]
 
 # Where each flat name of earlier releases lives now, as submodule: names

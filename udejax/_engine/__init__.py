@@ -31,6 +31,7 @@ from .loop import (
 )
 from .reference import reference_rollout as reference_rollout
 from .rules import FORWARD_COLUMNS as FORWARD_COLUMNS, rollout as rollout, rollout_members as rollout_members
+from .sampled import zoh as zoh
 from .step_size import (
     check_step_size as check_step_size,
     first_step_size_failure as first_step_size_failure,

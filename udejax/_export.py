@@ -1,0 +1,589 @@
+"""The UDE controller of a scenario as real-time C: ``export_c``.
+
+The exported controller is the sampled-data path's (``_engine.sampled``),
+operation for operation, at the export's rate: every period it reads the
+measured x, ẋ and f, evaluates the schedules and the reference in closed
+form at t = k · period, forms the law's inputs (16) or (17), outputs
+F = M_x0 M_d⁻¹ (C z + D u) and steps its filter state by the exact-ZOH map
+z ← Φ z + Γ u, with (Φ, Γ) computed here by ``zoh``. τ = Jᵀ F is clipped to
+the torque limit and, from the second sample on, held within the
+torque-rate limit of the last command. What the C computes is therefore
+what ``simulate`` computes for the same scenario with
+``sampling=sampled_control(period=1/rate)``; the tests hold the two to
+1e-12 of the torque, sample by sample, and close the loop in C.
+
+Before writing, the export simulates that sampled-data rollout and refuses
+(``ExportError``) if a joint's torque or torque rate would exceed its
+limit, naming the joint, the time and the excess; ``force=True`` writes it
+anyway and records the violation in the JSON.
+
+Covered: the UDE laws (16) and (17), any filter, constant, sinusoidal and
+spline schedules (scalar or per axis), the circle (28) in the plane or in a
+plane of a 3-D task space, ``start="zero"`` and ``start="rest"`` (the rest
+state taken from the first measurement: a bumpless start). Table I's arm
+has its Jacobian built in (``<name>_step``); for any other arm the host
+passes J(q) from its own model (``<name>_torque``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+
+import numpy as np
+
+from . import __version__ as VERSION
+from ._certificates import check_floquet
+from ._engine import controller_blocks, zoh
+from ._plant import Arm
+from ._reference import Circle, PlaneCircle
+from ._sampling import sampled_control
+from ._scenario import Scenario, check_scenario
+from ._schedules import Constant, Sampled, Sinusoid
+from ._simulate import simulate
+from ._stability import check_stability
+from ._tuning import TuningResult
+
+# Published joint limits, for ``limits=PRESETS[name]``.
+# Franka Emika Panda (Franka Control Interface documentation, "Robot and
+# interface specifications"): torque 87 N m on joints 1-4 and 12 N m on
+# joints 5-7, torque rate 1000 N m/s on every joint.
+PRESETS = {
+    "panda": dict(torque=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), torque_rate=(1000.0,) * 7),
+}
+
+
+class ExportError(ValueError):
+    """An export refused: a limit the simulated controller exceeds, or a
+    scenario the exporter does not cover. The message names the field, or
+    the limit, the joint and the time."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Export:
+    """What ``export_c`` wrote: the paths of ``header``, ``source``,
+    ``manifest`` (JSON) and ``readme``; ``margins``: per joint, the
+    simulated peak torque [N m] and torque rate [N m/s] against the limits;
+    ``violations``: the limits exceeded (empty unless ``force=True``);
+    ``certificate``: what the manifest records of Theorem 1 and the
+    Floquet test."""
+
+    header: str
+    source: str
+    manifest: str
+    readme: str
+    margins: dict
+    violations: list
+    certificate: dict
+
+
+# ------------------------------------------------------------------ source
+
+
+def _scenario_of(source) -> tuple[Scenario, dict]:
+    """``(scenario, origin)`` from a Scenario, a TuningResult, or a result.json path."""
+    if isinstance(source, (str, os.PathLike)):
+        path = os.fspath(source)
+        if os.path.isdir(path):
+            path = os.path.join(path, "result.json")
+        if not os.path.exists(path):
+            raise ExportError(f"export_c: source: no such file {os.path.basename(path)!r}")
+        source = TuningResult.load(path)
+    if isinstance(source, TuningResult):
+        return source.scenario(), dict(kind="tuning result", target=source.target,
+                                       tune=list(source.tune), final_cost=source.final_cost,
+                                       stability=source.stability)
+    if isinstance(source, Scenario):
+        return source, dict(kind="scenario")
+    raise ExportError(f"export_c: source: expected a Scenario, a TuningResult or a result.json path, "
+                      f"got {type(source).__name__}")
+
+
+def _check_covered(s: Scenario) -> None:
+    if s.controller != "ude":
+        raise ExportError(f"export_c: Scenario.controller: only the UDE law exports, got {s.controller!r}")
+    if s.posture is not None:
+        raise ExportError("export_c: Scenario.posture: a redundant arm's posture torque is not exported")
+    for name in ("Md", "Cd", "Kd"):
+        if not isinstance(getattr(s, name), (Constant, Sinusoid, Sampled)):
+            raise ExportError(f"export_c: Scenario.{name}: constant, sinusoid and sampled schedules export, "
+                              f"got {type(getattr(s, name)).__name__}")
+    if not isinstance(s.reference, (Circle, PlaneCircle)):
+        raise ExportError(f"export_c: Scenario.reference: the circle exports, got {type(s.reference).__name__}")
+
+
+# ------------------------------------------------------------------------ C
+
+
+def _c(v) -> str:
+    """A double as C source, exactly (the shortest repr that round-trips)."""
+    v = float(v)
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    if math.isnan(v):
+        raise ExportError("export_c: a parameter is NaN")
+    return repr(v)
+
+
+def _array(values) -> str:
+    """A C initializer, braced per row for a 2-D array."""
+    values = np.asarray(values, dtype=float)
+    if values.ndim == 2:
+        return "{" + ", ".join(_array(row) for row in values) + "}"
+    return "{" + ", ".join(_c(v) for v in values.reshape(-1)) + "}"
+
+
+def _per_axis(values, m: int) -> np.ndarray:
+    return np.broadcast_to(np.asarray(values, dtype=float), (m,))
+
+
+def _schedule_c(name: str, fn: str, sched, m: int) -> str:
+    """A C function ``static void fn(double t, double out[m])`` evaluating
+    the schedule as ``_schedules`` does (the same operations, in order)."""
+    if isinstance(sched, Constant):
+        v = _per_axis(sched.value, m)
+        return (f"static void {fn}(double t, double out[{m}])\n{{\n    static const double v[{m}] = {_array(v)};\n"
+                f"    (void)t;\n    for (int a = 0; a < {m}; a++) out[a] = v[a];\n}}\n")
+    if isinstance(sched, Sinusoid):
+        a, w, b, p = (_per_axis(getattr(sched, k), m) for k in ("amplitude", "frequency", "offset", "phase"))
+        return (f"static void {fn}(double t, double out[{m}])\n{{\n"
+                f"    static const double A[{m}] = {_array(a)}, W[{m}] = {_array(w)};\n"
+                f"    static const double B[{m}] = {_array(b)}, P[{m}] = {_array(p)};\n"
+                f"    for (int a = 0; a < {m}; a++) out[a] = A[a] * sin(W[a] * t + P[a]) + B[a];\n}}\n")
+    ts = np.asarray(sched.times, float)
+    ys, ms = np.asarray(sched.values, float), np.asarray(sched.curvature, float)
+    k = ts.size
+    per_axis = ys.ndim == 2
+    cols = ys.shape[1] if per_axis else 1
+    idx = "[i][a]" if per_axis else "[i]"
+    idx1 = "[i + 1][a]" if per_axis else "[i + 1]"
+    shape = f"[{k}][{cols}]" if per_axis else f"[{k}]"
+    return f"""static void {fn}(double t, double out[{m}])
+{{
+    /* {name}: the natural cubic spline through {k} knots, held at its ends. */
+    static const double ts[{k}] = {_array(ts)};
+    static const double ys{shape} = {_array(ys)};
+    static const double ms{shape} = {_array(ms)};
+    double tc = t < ts[0] ? ts[0] : (t > ts[{k - 1}] ? ts[{k - 1}] : t);
+    int i = 0;
+    while (i < {k - 2} && ts[i + 1] <= tc) i++;
+    double h = ts[i + 1] - ts[i], l = ts[i + 1] - tc, r = tc - ts[i];
+    for (int a = 0; a < {m}; a++) {{
+        double y0 = ys{idx}, y1 = ys{idx1}, m0 = ms{idx}, m1 = ms{idx1};
+        out[a] = (m0 * (l * l * l) + m1 * (r * r * r)) / (6 * h) + (y0 / h - m0 * h / 6) * l
+                 + (y1 / h - m1 * h / 6) * r;
+    }}
+}}
+"""
+
+
+def _reference_c(ref, m: int) -> str:
+    """x_d, ẋ_d, ẍ_d of the circle (28) at t, as ``reference_derivatives``."""
+    c, r, w = _per_axis(ref.center, m), float(ref.radius), float(ref.frequency)
+    if isinstance(ref, Circle):
+        u, v = np.array([1.0, 0.0]), np.array([0.0, 1.0])
+    else:
+        u, v = np.asarray(ref.u, float), np.asarray(ref.v, float)
+    return f"""static void reference(double t, double xd[{m}], double vd[{m}], double ad[{m}])
+{{
+    static const double c[{m}] = {_array(c)}, u[{m}] = {_array(u)}, v[{m}] = {_array(v)};
+    const double r = {_c(r)}, w = {_c(w)};
+    double s = sin(w * t), co = cos(w * t);
+    for (int a = 0; a < {m}; a++) {{
+        xd[a] = c[a] + r * (-co * u[a] + s * v[a]);
+        vd[a] = r * (s * w * u[a] + co * w * v[a]);
+        ad[a] = r * (co * w * w * u[a] - s * w * w * v[a]);
+    }}
+}}
+"""
+
+
+def _sources(s: Scenario, name: str, rate: float, torque, torque_rate, version: str) -> tuple[str, str]:
+    m, n_joints = int(s.arm.task_dim), int(s.arm.n_joints)
+    period = 1.0 / rate
+    blocks = controller_blocks(s)
+    nz, nu = blocks.B.shape
+    phi, gamma = (np.asarray(v, float) for v in zoh(blocks, period)) if nz else (np.zeros((0, 0)), np.zeros((0, nu)))
+    C, D = np.asarray(blocks.C, float), np.asarray(blocks.D, float)
+    rest = None
+    if s.start == "rest" and nz > blocks.n_integrators:
+        k = nz - blocks.n_integrators
+        A, B = np.asarray(blocks.A, float), np.asarray(blocks.B, float)
+        rest = -np.linalg.solve(A[:k, :k], B[:k])  # (k, nu): z1 = rest · u0 at the first sample
+    N, NZ = name.upper(), max(nz, 1)
+    table1 = isinstance(s.arm, Arm) and m == 2 and n_joints == 2
+    header = f"""/* {name}.h: the UDE variable impedance controller, exported by udejax {version}.
+
+   C99, libm only; no allocation, no globals beyond constant tables.
+   Call {name}_init once, then once every {_c(period)} s ({rate:g} Hz):
+   {name}_force with the measured x, xdot, f, and {name}_torque with J(q)
+   (or {name}_step, which computes J for Table I's arm).
+   Units: m, m/s, N, N m, s. See README.md beside this file. */
+#ifndef {N}_H
+#define {N}_H
+
+#define {N}_AXES {m}
+#define {N}_JOINTS {n_joints}
+#define {N}_STATES {nz}
+#define {N}_RATE_HZ {_c(rate)}
+
+typedef struct {{
+    double z[{m}][{NZ}];      /* filter state per task axis */
+    double tau_prev[{n_joints}];  /* the last torque command [N m] */
+    long k;                   /* samples taken: t = k / {N}_RATE_HZ */
+    int started;              /* 0 before the first sample */
+}} {name}_state;
+
+/* What a call reports, or-ed: a torque clipped to its limit, a torque held
+   to the rate limit, a non-finite input (then F = 0 and the state holds). */
+enum {{ {N}_OK = 0, {N}_TORQUE_LIMITED = 1, {N}_RATE_LIMITED = 2, {N}_BAD_INPUT = 4 }};
+
+void {name}_init({name}_state *s);
+/* One sample of the law: F [N] from x [m], xdot [m/s] (unused by output
+   feedback) and the contact force f [N] on the arm, each of {N}_AXES. */
+int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], const double f[{m}],
+                 double F[{m}]);
+/* tau = J^T F [N m] with J ({N}_AXES x {N}_JOINTS, row-major) [m/rad],
+   clipped to the torque limit and held within the torque-rate limit. */
+int {name}_torque({name}_state *s, const double J[{m * n_joints}], const double F[{m}],
+                  double tau[{n_joints}]);
+"""
+    if table1:
+        header += f"""/* Table I's arm (l1 = {_c(s.arm.l1)} m, l2 = {_c(s.arm.l2)} m): its Jacobian at q [rad],
+   and force then torque in one call. */
+void {name}_jacobian(const double q[2], double J[4]);
+int {name}_step({name}_state *s, const double q[2], const double x[2], const double xdot[2],
+                const double f[2], double F[2], double tau[2]);
+"""
+    header += f"\n#endif /* {N}_H */\n"
+
+    schedules = "".join(_schedule_c(k, f"schedule_{k}", getattr(s, k), m) for k in ("Md", "Cd", "Kd"))
+    if s.feedback == "full":
+        inputs = ("        u[a][0] = f[a] + md[a] * ad[a] - cd[a] * (xdot[a] - vd[a]) - kd[a] * e;\n"
+                  "        u[a][1] = md[a] * xdot[a];  /* (16) */\n")
+    else:
+        inputs = ("        u[a][0] = f[a] + md[a] * ad[a] - kd[a] * e;\n"
+                  "        u[a][1] = cd[a] * e;\n        u[a][2] = md[a] * x[a];  /* (17) */\n")
+    unused = "    (void)xdot;  /* (17) measures no velocity */\n" if s.feedback != "full" else ""
+    rest_c = ""
+    if rest is not None:
+        rest_c = f"""    if (!s->started) {{  /* bumpless start: the rest state of the first measurement */
+        static const double R[{rest.shape[0]}][{nu}] = {_array(rest)};
+        for (int a = 0; a < {m}; a++)
+            for (int i = 0; i < {rest.shape[0]}; i++) {{
+                double acc = 0.0;
+                for (int j = 0; j < {nu}; j++) acc += R[i][j] * u[a][j];
+                s->z[a][i] = acc;
+            }}
+    }}
+"""
+    step = ""
+    if nz:
+        step = f"""        double zn[{nz}];
+        for (int i = 0; i < {nz}; i++) {{
+            double acc = 0.0;
+            for (int j = 0; j < {nz}; j++) acc += s->z[a][j] * PHI[i][j];
+            for (int j = 0; j < {nu}; j++) acc += u[a][j] * GAMMA[i][j];
+            zn[i] = acc;
+        }}
+        for (int i = 0; i < {nz}; i++) s->z[a][i] = zn[i];
+"""
+    tables = f"static const double MX0[{m}] = {_array(_per_axis(s.Mx0, m))};\n"
+    tables += f"static const double TAU_MAX[{n_joints}] = {_array(torque)};\n"
+    tables += f"static const double TAU_RATE_MAX[{n_joints}] = {_array(torque_rate)};\n"
+    if nz:
+        tables += (f"static const double PHI[{nz}][{nz}] = {_array(phi)};\n"
+                   f"static const double GAMMA[{nz}][{nu}] = {_array(gamma)};\n"
+                   f"static const double CZ[{nz}] = {_array(C)};\n")
+    tables += f"static const double DU[{nu}] = {_array(D)};\n"
+    ycz = "            for (int j = 0; j < %d; j++) y += s->z[a][j] * CZ[j];\n" % nz if nz else ""
+    source = f"""/* {name}.c: exported by udejax {version}; see {name}.h and README.md. */
+#include <math.h>
+#include "{name}.h"
+
+#define PERIOD {_c(period)}
+
+{tables}
+{schedules}
+{_reference_c(s.reference, m)}
+void {name}_init({name}_state *s)
+{{
+    for (int a = 0; a < {m}; a++)
+        for (int i = 0; i < {NZ}; i++) s->z[a][i] = 0.0;
+    for (int j = 0; j < {n_joints}; j++) s->tau_prev[j] = 0.0;
+    s->k = 0;
+    s->started = 0;
+}}
+
+int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], const double f[{m}],
+                 double F[{m}])
+{{
+    for (int a = 0; a < {m}; a++)
+        if (!isfinite(x[a]) || !isfinite(f[a]){" || !isfinite(xdot[a])" if s.feedback == "full" else ""}) {{
+            for (int b = 0; b < {m}; b++) F[b] = 0.0;
+            return {N}_BAD_INPUT;
+        }}
+{unused}    double t = (double)s->k * PERIOD;
+    double md[{m}], cd[{m}], kd[{m}], xd[{m}], vd[{m}], ad[{m}], u[{m}][{nu}];
+    schedule_Md(t, md);
+    schedule_Cd(t, cd);
+    schedule_Kd(t, kd);
+    reference(t, xd, vd, ad);
+    for (int a = 0; a < {m}; a++) {{
+        double e = x[a] - xd[a];
+{inputs}    }}
+{rest_c}    for (int a = 0; a < {m}; a++) {{
+        double y = 0.0;
+{ycz}        for (int j = 0; j < {nu}; j++) y += u[a][j] * DU[j];
+        F[a] = MX0[a] / md[a] * y;
+{step}    }}
+    s->k++;
+    s->started = 1;
+    return {N}_OK;
+}}
+
+int {name}_torque({name}_state *s, const double J[{m * n_joints}], const double F[{m}],
+                  double tau[{n_joints}])
+{{
+    int status = {N}_OK;
+    for (int j = 0; j < {n_joints}; j++) {{
+        double acc = 0.0;
+        for (int a = 0; a < {m}; a++) acc += J[a * {n_joints} + j] * F[a];
+        if (!isfinite(acc)) {{ acc = s->tau_prev[j]; status |= {N}_BAD_INPUT; }}
+        if (acc > TAU_MAX[j]) {{ acc = TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
+        if (acc < -TAU_MAX[j]) {{ acc = -TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
+        if (s->k > 1) {{  /* from the second sample on: at most TAU_RATE_MAX * PERIOD a sample */
+            double step = TAU_RATE_MAX[j] * PERIOD;
+            if (acc > s->tau_prev[j] + step) {{ acc = s->tau_prev[j] + step; status |= {N}_RATE_LIMITED; }}
+            if (acc < s->tau_prev[j] - step) {{ acc = s->tau_prev[j] - step; status |= {N}_RATE_LIMITED; }}
+        }}
+        tau[j] = acc;
+        s->tau_prev[j] = acc;
+    }}
+    return status;
+}}
+"""
+    if table1:
+        source += f"""
+void {name}_jacobian(const double q[2], double J[4])
+{{
+    const double l1 = {_c(s.arm.l1)}, l2 = {_c(s.arm.l2)};
+    double s1 = sin(q[0]), c1 = cos(q[0]), s12 = sin(q[0] + q[1]), c12 = cos(q[0] + q[1]);
+    J[0] = -l1 * s1 - l2 * s12;
+    J[1] = -l2 * s12;
+    J[2] = l1 * c1 + l2 * c12;
+    J[3] = l2 * c12;
+}}
+
+int {name}_step({name}_state *s, const double q[2], const double x[2], const double xdot[2],
+                const double f[2], double F[2], double tau[2])
+{{
+    double J[4];
+    int status = {name}_force(s, x, xdot, f, F);
+    {name}_jacobian(q, J);
+    return status | {name}_torque(s, J, F, tau);
+}}
+"""
+    return header, source
+
+
+# --------------------------------------------------------------- the export
+
+
+def _limits(limits, n_joints: int) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """``(torque (n,), torque_rate (n,), preset name)`` from ``limits``: a
+    preset's name, or a dict of ``torque`` and ``torque_rate`` (a number, or
+    one per joint; inf: none)."""
+    preset = None
+    if isinstance(limits, str):
+        if limits not in PRESETS:
+            raise ExportError(f"export_c: limits: unknown preset {limits!r}; presets are {sorted(PRESETS)}")
+        preset, limits = limits, PRESETS[limits]
+    limits = dict(limits or {})
+    unknown = set(limits) - {"torque", "torque_rate"}
+    if unknown:
+        raise ExportError(f"export_c: limits: unknown key(s) {sorted(unknown)}; give torque and torque_rate")
+    out = []
+    for key in ("torque", "torque_rate"):
+        v = np.asarray(limits.get(key, math.inf), dtype=float)
+        if v.shape not in ((), (n_joints,)):
+            raise ExportError(f"export_c: limits[{key!r}]: expected one value or {n_joints} (one per joint), "
+                              f"got shape {v.shape}")
+        if not np.all(v > 0):
+            raise ExportError(f"export_c: limits[{key!r}]: must be > 0 (inf: none), got {v.tolist()}")
+        out.append(np.broadcast_to(v, (n_joints,)).copy())
+    return out[0], out[1], preset
+
+
+def sampled_scenario(scenario: Scenario, rate: float) -> Scenario:
+    """``scenario`` as the export runs it: sampled at ``rate`` [Hz] by
+    ``sampled_control`` (no noise, no delay, no saturation), recorded at
+    every sample. Its rollout's ``tau`` is what the exported C commands,
+    sample by sample, when fed the rollout's own x, ẋ and f."""
+    period = 1.0 / rate
+    steps = period / scenario.dt
+    if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
+        raise ExportError(f"export_c: rate: the period 1/rate = {period:g} s is not a whole number of the "
+                          f"scenario's steps dt = {scenario.dt:g} s")
+    return scenario.replace(sampling=sampled_control(period=period), record_every=int(round(steps)))
+
+
+def _margins(traj, period: float, torque, torque_rate) -> tuple[dict, list]:
+    """Per joint, the simulated peak |τ| and |Δτ| / period against the
+    limits; the violations, each naming the joint, the time and the excess."""
+    t, tau = np.asarray(traj.t), np.asarray(traj.tau)
+    rate = np.abs(np.diff(tau, axis=0)) / period
+    margins, violations = {}, []
+    for j in range(tau.shape[1]):
+        i, r = int(np.argmax(np.abs(tau[:, j]))), int(np.argmax(rate[:, j]))
+        peak, peak_rate = float(abs(tau[i, j])), float(rate[r, j])
+        margins[f"joint {j + 1}"] = dict(torque=peak, torque_limit=float(torque[j]), torque_at=float(t[i]),
+                                         torque_rate=peak_rate, torque_rate_limit=float(torque_rate[j]),
+                                         torque_rate_at=float(t[r + 1]))
+        if peak > torque[j]:
+            violations.append(f"joint {j + 1}: torque {peak:.4g} N m at t = {t[i]:.4f} s exceeds its limit "
+                              f"{torque[j]:.4g} N m by {peak - torque[j]:.4g} N m")
+        if peak_rate > torque_rate[j]:
+            violations.append(f"joint {j + 1}: torque rate {peak_rate:.4g} N m/s at t = {t[r + 1]:.4f} s exceeds "
+                              f"its limit {torque_rate[j]:.4g} N m/s by {peak_rate - torque_rate[j]:.4g} N m/s")
+    return margins, violations
+
+
+def _certificate(s: Scenario) -> dict:
+    """Theorem 1 over the horizon, and the Floquet test when the schedules
+    are periodic, for the manifest."""
+    report = check_stability(s.Md, s.Cd, s.Kd, s.t_final)
+    out = dict(theorem1=dict(feasible=report.feasible, alpha_min=report.alpha_min, alpha_max=report.alpha_max,
+                             alpha_best=report.alpha_best, margin=report.margin, t_final=s.t_final))
+    try:
+        floquet = check_floquet(s.Md, s.Cd, s.Kd)
+        out["floquet"] = dict(feasible=floquet.feasible, max_multiplier=floquet.max_multiplier,
+                              decay_rate=floquet.decay_rate, period=floquet.period)
+    except ValueError as err:  # aperiodic (a spline) or incommensurate: no Floquet test
+        out["floquet"] = dict(skipped=str(err))
+    return out
+
+
+def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_controller", limits=None,
+             force: bool = False) -> Export:
+    """Write the controller of ``source`` as real-time C99 into ``out_dir``.
+
+    ``source``: a ``Scenario``, a ``TuningResult``, or a tuning run's
+    ``result.json`` (or its folder). ``rate`` [Hz]: the controller's rate,
+    whose period must be a whole number of the scenario's dt. ``name``: a
+    C identifier, the prefix of every file and symbol. ``limits``: a
+    preset's name (``PRESETS``: "panda") or ``dict(torque=..., torque_rate=...)``
+    [N m, N m/s], one value or one per joint (default: none). ``force``:
+    write even if the simulated controller exceeds a limit (the manifest
+    then lists the violations).
+
+    Writes ``<name>.h``, ``<name>.c``, ``<name>.json`` (parameters,
+    certificate, margins, udejax's version; no absolute paths) and
+    ``README.md``. Raises ``ExportError`` for a scenario it does not cover,
+    naming the field, or for a limit exceeded, naming the joint, the time
+    and the excess. Returns an ``Export``.
+    """
+    if not (isinstance(name, str) and name.isidentifier() and name.isascii()):
+        raise ExportError(f"export_c: name: must be a C identifier, got {name!r}")
+    if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
+        raise ExportError(f"export_c: rate: must be a finite number > 0 [Hz], got {rate!r}")
+    scenario, origin = _scenario_of(source)
+    check_scenario(scenario)
+    _check_covered(scenario)
+    torque, torque_rate, preset = _limits(limits, int(scenario.arm.n_joints))
+    sampled = sampled_scenario(scenario, float(rate))
+    traj = simulate(sampled)
+    if bool(traj.diverged):
+        raise ExportError("export_c: the controller's sampled-data rollout diverged at this rate; "
+                          "raise the rate or change the scenario")
+    margins, violations = _margins(traj, 1.0 / rate, torque, torque_rate)
+    if violations and not force:
+        raise ExportError("export_c: refused, the simulated controller exceeds its limits: "
+                          + "; ".join(violations) + " (force=True writes it anyway)")
+    header, source_c = _sources(scenario, name, float(rate), torque, torque_rate, VERSION)
+    certificate = _certificate(scenario)
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {ext: os.path.join(out_dir, f"{name}{ext}") for ext in (".h", ".c", ".json")}
+    with open(paths[".h"], "w") as fh:
+        fh.write(header)
+    with open(paths[".c"], "w") as fh:
+        fh.write(source_c)
+    manifest = dict(
+        udejax=VERSION, name=name, rate_hz=float(rate), period_s=1.0 / rate, origin=origin,
+        scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
+                                                  torque_rate=torque_rate.tolist()),
+        margins=margins, violations=violations, forced=bool(violations), certificate=certificate,
+    )
+    with open(paths[".json"], "w") as fh:
+        json.dump(manifest, fh, indent=2, default=_jsonable)
+    readme = os.path.join(out_dir, "README.md")
+    with open(readme, "w") as fh:
+        fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
+    return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate)
+
+
+def _jsonable(v):
+    if isinstance(v, (np.generic, np.ndarray)):
+        return np.asarray(v).tolist()
+    if hasattr(v, "__array__"):
+        return np.asarray(v).tolist()
+    raise TypeError(type(v).__name__)
+
+
+def _describe(s: Scenario) -> dict:
+    """The scenario's parameters that the C embeds, for the manifest."""
+    def schedule(sched):
+        return {"type": type(sched).__name__,
+                **{f.name: np.asarray(getattr(sched, f.name)).tolist() for f in dataclasses.fields(sched)}}
+
+    return dict(
+        feedback=s.feedback, start=s.start, dt=s.dt, t_final=s.t_final,
+        filter=dict(num=np.asarray(s.filter.num).tolist(), den=np.asarray(s.filter.den).tolist()),
+        tau_d=float(s.tau_d), Mx0=np.asarray(s.Mx0).tolist(),
+        Md=schedule(s.Md), Cd=schedule(s.Cd), Kd=schedule(s.Kd),
+        reference={"type": type(s.reference).__name__,
+                   **{f.name: np.asarray(getattr(s.reference, f.name)).tolist()
+                      for f in dataclasses.fields(s.reference)}},
+        arm=type(s.arm).__name__, n_joints=int(s.arm.n_joints), task_dim=int(s.arm.task_dim),
+    )
+
+
+def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list, certificate: dict) -> str:
+    t1 = certificate["theorem1"]
+    fl = certificate["floquet"]
+    lines = [
+        f"# {name}: an exported UDE variable impedance controller",
+        "",
+        f"Generated by udejax. C99 and libm only: `cc -O2 -c {name}.c` (link with `-lm`).",
+        "",
+        f"- **Rate:** {rate:g} Hz. Call `{name}_force` (and `{name}_torque`) exactly once per period;",
+        f"  the schedules and the reference run on the sample count (t = k / {rate:g} s).",
+        f"- **Law:** ({16 if s.feedback == 'full' else 17}), {s.feedback} feedback; start \"{s.start}\""
+        + (" (the filter state is set from the first measurement)." if s.start == "rest" else "."),
+        "- **Inputs:** x [m] and ẋ [m/s] of the end effector, and f [N], the contact force on the arm,",
+        f"  on {int(s.arm.task_dim)} task axes; for the torque, J(q) [m/rad] row-major"
+        + (f", or q [rad] with `{name}_step` (Table I's arm)." if isinstance(s.arm, Arm) else "."),
+        "- **Safety:** the torque is clipped to its limit, and from the second sample on held within",
+        "  the torque-rate limit of the last command; the return value says when either acted, or",
+        "  when an input was not finite (then F = 0 and the filter state holds).",
+        f"- **Certificate:** Theorem 1 {'holds' if t1['feasible'] else 'does NOT hold'} over {t1['t_final']:g} s"
+        + (f"; Floquet: {'stable' if fl['feasible'] else 'NOT stable'}, largest multiplier"
+           f" {fl['max_multiplier']:.4g} over {fl['period']:g} s." if "feasible" in fl else
+           "; the Floquet test does not apply (the schedules are not periodic)."),
+        "",
+        "Peak torque and torque rate of the simulated controller, per joint:",
+        "",
+        "| joint | torque [N m] | limit | torque rate [N m/s] | limit |",
+        "|---|---|---|---|---|",
+    ]
+    for joint, m in margins.items():
+        lines.append(f"| {joint.split()[1]} | {m['torque']:.4g} | {m['torque_limit']:.4g} | "
+                     f"{m['torque_rate']:.4g} | {m['torque_rate_limit']:.4g} |")
+    if violations:
+        lines += ["", "**Written with force=True although the simulated controller exceeds its limits:**", ""]
+        lines += [f"- {v}" for v in violations]
+    lines += ["", "Not covered: the robot's own reflexes, loss of communication, and a plant further from",
+              "the nominal one than the scenario's.", ""]
+    return "\n".join(lines)
