@@ -81,7 +81,9 @@ ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_m
          "horizon_log_multiplier": "_tuning_cost", "risk_weights": "_tuning_cost", "rollout_cost": "_tuning_cost",
          "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty",
          "enable_compilation_cache": "_cache", "export_c": "_export", "Export": "_export",
-         "ExportError": "_export", "PRESETS": "_export", "sampled_scenario": "_export"}
+         "ExportError": "_export", "PRESETS": "_export", "sampled_scenario": "_export", "BLEND_TIMES": "_export",
+         "blended_scenario": "_export", "smallest_certified_blend": "_export",
+         "Blend": "_schedules", "blend": "_schedules"}
 
 
 def _old_names() -> dict:

@@ -32,6 +32,7 @@ import json
 import math
 import os
 
+import jax
 import numpy as np
 
 from . import __version__ as VERSION
@@ -40,8 +41,8 @@ from ._engine import controller_blocks, zoh
 from ._plant import Arm
 from ._reference import Circle, PlaneCircle
 from ._sampling import sampled_control
-from ._scenario import Scenario, check_scenario
-from ._schedules import Constant, Sampled, Sinusoid
+from ._scenario import Scenario, check_scenario, paper_scenario
+from ._schedules import Blend, Constant, Sampled, Sinusoid, blend
 from ._simulate import simulate
 from ._stability import check_stability
 from ._tuning import TuningResult
@@ -107,9 +108,11 @@ def _check_covered(s: Scenario) -> None:
     if s.posture is not None:
         raise ExportError("export_c: Scenario.posture: a redundant arm's posture torque is not exported")
     for name in ("Md", "Cd", "Kd"):
-        if not isinstance(getattr(s, name), (Constant, Sinusoid, Sampled)):
-            raise ExportError(f"export_c: Scenario.{name}: constant, sinusoid and sampled schedules export, "
-                              f"got {type(getattr(s, name)).__name__}")
+        sched = getattr(s, name)
+        parts = (sched.before, sched.after) if isinstance(sched, Blend) else (sched,)
+        if not all(isinstance(p, (Constant, Sinusoid, Sampled)) for p in parts):
+            raise ExportError(f"export_c: Scenario.{name}: constant, sinusoid and sampled schedules export "
+                              f"(and a blend of two of them), got {type(sched).__name__}")
     if not isinstance(s.reference, (Circle, PlaneCircle)):
         raise ExportError(f"export_c: Scenario.reference: the circle exports, got {type(s.reference).__name__}")
 
@@ -142,6 +145,21 @@ def _per_axis(values, m: int) -> np.ndarray:
 def _schedule_c(name: str, fn: str, sched, m: int) -> str:
     """A C function ``static void fn(double t, double out[m])`` evaluating
     the schedule as ``_schedules`` does (the same operations, in order)."""
+    if isinstance(sched, Blend):
+        parts = _schedule_c(name, f"{fn}_before", sched.before, m) + _schedule_c(name, f"{fn}_after", sched.after, m)
+        return parts + f"""static void {fn}(double t, double out[{m}])
+{{
+    /* {name}: the C² switch from one schedule to the other over T_b = {_c(sched.duration)} s,
+       from t = {_c(sched.start)} s (the quintic smoothstep 10τ³ - 15τ⁴ + 6τ⁵). */
+    double lo[{m}], hi[{m}];
+    double tau = (t - {_c(sched.start)}) / {_c(sched.duration)};
+    tau = tau < 0 ? 0.0 : (tau > 1 ? 1.0 : tau);
+    double b = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau));
+    {fn}_before(t, lo);
+    {fn}_after(t, hi);
+    for (int a = 0; a < {m}; a++) out[a] = lo[a] + b * (hi[a] - lo[a]);
+}}
+"""
     if isinstance(sched, Constant):
         v = _per_axis(sched.value, m)
         return (f"static void {fn}(double t, double out[{m}])\n{{\n    static const double v[{m}] = {_array(v)};\n"
@@ -451,6 +469,15 @@ def _margins(traj, period: float, torque, torque_rate) -> tuple[dict, list]:
     return margins, violations
 
 
+def _window_margins(traj, period: float, start: float, end: float) -> dict:
+    """Per joint, the peak torque rate [N m/s] over the switch [start, end] s."""
+    t, tau = np.asarray(traj.t), np.asarray(traj.tau)
+    rate = np.abs(np.diff(tau, axis=0)) / period
+    inside = (t[1:] >= start) & (t[1:] <= end + period)
+    return {f"joint {j + 1}": dict(torque_rate=float(rate[inside, j].max()), from_s=start, to_s=end)
+            for j in range(tau.shape[1])}
+
+
 def _certificate(s: Scenario) -> dict:
     """Theorem 1 over the horizon, and the Floquet test when the schedules
     are periodic, for the manifest."""
@@ -466,7 +493,61 @@ def _certificate(s: Scenario) -> dict:
     return out
 
 
+# The blend times tried, shortest first, for the smallest certified one [s].
+BLEND_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+# Fields two scenarios must share for one exported controller to switch
+# between their schedules: everything but M_d, C_d and K_d.
+_SHARED = ("filter", "feedback", "Mx0", "tau_d", "start", "reference", "dt")
+
+
+def _same(a, b) -> bool:
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    return ta == tb and all(np.array_equal(np.asarray(x), np.asarray(y)) for x, y in zip(la, lb))
+
+
+def blended_scenario(before: Scenario, after: Scenario, start: float, duration: float) -> Scenario:
+    """``after`` with each schedule that differs from ``before``'s replaced
+    by the C² ``blend`` from ``before``'s to ``after``'s, from ``start`` [s]
+    over ``duration`` [s]. The two must share everything else
+    (``_SHARED``: one filter, one law, one reference)."""
+    for field in _SHARED:
+        if not _same(getattr(before, field), getattr(after, field)):
+            raise ExportError(f"export_c: blend_from: Scenario.{field} differs between the two controllers; "
+                              "a switch blends the schedules M_d, C_d and K_d only")
+    if not (0 <= start and start + duration <= after.t_final):
+        raise ExportError(f"export_c: blend_start: the switch [{start:g}, {start + duration:g}] s must lie in "
+                          f"the horizon [0, {after.t_final:g}] s")
+    changes = {name: blend(getattr(before, name), getattr(after, name), start, duration)
+               for name in ("Md", "Cd", "Kd") if not _same(getattr(before, name), getattr(after, name))}
+    if not changes:
+        raise ExportError("export_c: blend_from: the two controllers have the same schedules; nothing to switch")
+    return after.replace(**changes)
+
+
+def smallest_certified_blend(before: Scenario, after: Scenario, start: float,
+                             times=BLEND_TIMES) -> tuple[float | None, dict]:
+    """The shortest blend time of ``times`` [s] for which Theorem 1
+    certifies the switch from ``before``'s schedules to ``after``'s at
+    ``start`` [s], over ``after``'s horizon; and each time's verdict
+    ``{T_b: feasible}`` up to it. None if none of them is certified."""
+    verdicts = {}
+    for duration in sorted(times):
+        if start + duration > after.t_final:
+            break
+        s = blended_scenario(before, after, start, duration)
+        try:
+            ok = check_stability(s.Md, s.Cd, s.Kd, s.t_final).feasible
+        except ValueError:  # not positive definite through the switch
+            ok = False
+        verdicts[duration] = bool(ok)
+        if ok:
+            return duration, verdicts
+    return None, verdicts
+
+
 def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_controller", limits=None,
+             blend_from=None, blend_start: float | None = None, blend_time: float | None = None,
              force: bool = False) -> Export:
     """Write the controller of ``source`` as real-time C99 into ``out_dir``.
 
@@ -478,6 +559,14 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     [N m, N m/s], one value or one per joint (default: none). ``force``:
     write even if the simulated controller exceeds a limit (the manifest
     then lists the violations).
+
+    ``blend_from``: another controller (the same kinds of source, or
+    "paper") to start from and switch away from, at ``blend_start`` [s]
+    (t = k / rate), over ``blend_time`` [s] (default: the smallest of
+    ``BLEND_TIMES`` that Theorem 1 certifies), by a C² blend of each
+    schedule that differs. A blend time shorter than the smallest certified
+    one is refused, naming it. The torque and torque-rate limits are
+    checked on the rollout through the switch.
 
     Writes ``<name>.h``, ``<name>.c``, ``<name>.json`` (parameters,
     certificate, margins, udejax's version; no absolute paths) and
@@ -493,6 +582,30 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     check_scenario(scenario)
     _check_covered(scenario)
     torque, torque_rate, preset = _limits(limits, int(scenario.arm.n_joints))
+    switch = None
+    if blend_from is not None:
+        if blend_start is None:
+            raise ExportError("export_c: blend_start: give the time [s] at which the switch begins")
+        if isinstance(blend_from, str) and blend_from == "paper":  # schedules (29)-(31)
+            paper = paper_scenario()
+            before, before_origin = scenario.replace(Md=paper.Md, Cd=paper.Cd, Kd=paper.Kd), dict(kind="paper")
+        else:
+            before, before_origin = _scenario_of(blend_from)
+        smallest, verdicts = smallest_certified_blend(before, scenario, float(blend_start))
+        if smallest is None:
+            raise ExportError(f"export_c: blend_time: no blend time of {sorted(verdicts)} s is certified by "
+                              f"Theorem 1 for the switch at t = {blend_start:g} s")
+        duration = smallest if blend_time is None else float(blend_time)
+        if duration < smallest:
+            raise ExportError(f"export_c: blend_time: {duration:g} s is shorter than the smallest certified "
+                              f"blend time, {smallest:g} s (Theorem 1 over the switch at t = {blend_start:g} s)")
+        scenario = blended_scenario(before, scenario, float(blend_start), duration)
+        report = check_stability(scenario.Md, scenario.Cd, scenario.Kd, scenario.t_final)
+        if not report.feasible:
+            raise ExportError(f"export_c: blend_time: {duration:g} s is not certified by Theorem 1 "
+                              f"(margin {report.margin:.3g}); the smallest certified is {smallest:g} s")
+        switch = dict(origin=before_origin, start=float(blend_start), blend_time=duration,
+                      smallest_certified=smallest, verdicts={f"{k:g}": v for k, v in verdicts.items()})
     sampled = sampled_scenario(scenario, float(rate))
     traj = simulate(sampled)
     if bool(traj.diverged):
@@ -515,7 +628,12 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
                                                   torque_rate=torque_rate.tolist()),
         margins=margins, violations=violations, forced=bool(violations), certificate=certificate,
+        switch=switch,
     )
+    if switch is not None:
+        window = _window_margins(traj, 1.0 / rate, switch["start"], switch["start"] + switch["blend_time"])
+        manifest["switch"]["margins"] = window
+        certificate["switch"] = switch
     with open(paths[".json"], "w") as fh:
         json.dump(manifest, fh, indent=2, default=_jsonable)
     readme = os.path.join(out_dir, "README.md")
@@ -535,8 +653,10 @@ def _jsonable(v):
 def _describe(s: Scenario) -> dict:
     """The scenario's parameters that the C embeds, for the manifest."""
     def schedule(sched):
+        fields = {f.name: getattr(sched, f.name) for f in dataclasses.fields(sched)}
         return {"type": type(sched).__name__,
-                **{f.name: np.asarray(getattr(sched, f.name)).tolist() for f in dataclasses.fields(sched)}}
+                **{k: schedule(v) if dataclasses.is_dataclass(v) else np.asarray(v).tolist()
+                   for k, v in fields.items()}}
 
     return dict(
         feedback=s.feedback, start=s.start, dt=s.dt, t_final=s.t_final,

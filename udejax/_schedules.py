@@ -201,6 +201,55 @@ class FromFunction(Schedule):
         return float(self.period)
 
 
+def smoothstep(tau):
+    """The quintic 10τ³ - 15τ⁴ + 6τ⁵ on τ clipped to [0, 1]: 0 before, 1
+    after, and its first and second derivatives 0 at both ends, so a blend
+    through it is C²."""
+    tau = jnp.where(tau < 0, 0.0, jnp.where(tau > 1, 1.0, tau))
+    return tau**3 * (10.0 + tau * (-15.0 + 6.0 * tau))
+
+
+@pytree_dataclass
+class Blend(Schedule):
+    """A C² switch from one schedule to another:
+    ``s(t) = before(t) + b((t - start) / duration) · (after(t) - before(t))``
+    with ``b`` the quintic ``smoothstep``.
+
+    ``before``, ``after``: schedules of one value shape. ``start`` [s]: when
+    the switch begins; ``duration`` [s]: the blend time T_b, > 0. Before
+    ``start`` it is ``before``, after ``start + duration`` it is ``after``,
+    and Ṁ_d, M̈_d stay continuous through the switch, as Theorem 1 needs.
+    """
+
+    before: Schedule
+    after: Schedule
+    start: jax.Array
+    duration: jax.Array
+
+    def __call__(self, t):
+        b = smoothstep((t - self.start) / self.duration)
+        lo, hi = self.before(t), self.after(t)
+        return lo + b * (hi - lo)
+
+    def fastest_period(self):
+        # The blend varies over T_b: a check's grid takes its points per
+        # "period" across the switch.
+        return min(self.before.fastest_period(), self.after.fastest_period(), float(self.duration))
+
+
+def blend(before, after, start, duration) -> Blend:
+    """The C² switch ``Blend`` from ``before`` to ``after``, beginning at
+    ``start`` [s] and lasting ``duration`` [s] (> 0)."""
+    start, duration = as_float(start), as_float(duration)
+    _finite("blend", start=start, duration=duration)
+    if not isinstance(duration, jax.core.Tracer) and not float(duration) > 0:
+        raise ValueError(f"blend: duration must be > 0 [s], got {float(duration)}")
+    if not (isinstance(before, Schedule) and isinstance(after, Schedule)):
+        raise ValueError(f"blend: before and after must be schedules, got {type(before).__name__} and "
+                         f"{type(after).__name__}")
+    return Blend(before, after, start, duration)
+
+
 def _finite(where: str, **arrays) -> None:
     """Refuse a concrete argument with a non-finite entry, naming it."""
     for name, value in arrays.items():

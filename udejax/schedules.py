@@ -13,11 +13,13 @@ from ._reference import (
     reference_derivatives as reference_derivatives,
 )
 from ._schedules import (
+    Blend as Blend,
     Constant as Constant,
     FromFunction as FromFunction,
     Sampled as Sampled,
     Schedule as Schedule,
     Sinusoid as Sinusoid,
+    blend as blend,
     constant as constant,
     derivatives as derivatives,
     from_function as from_function,
@@ -35,6 +37,8 @@ __all__ = [
     "sinusoid",
     "sampled",
     "from_function",
+    "Blend",
+    "blend",
     "derivatives",
     "Circle",
     "FunctionReference",
