@@ -105,8 +105,8 @@ def report(export, out: str) -> None:
               f"largest multiplier {fl['max_multiplier']:.3g}, decay rate {fl['decay_rate']:.4g} 1/s")
     for joint, m in export.margins.items():
         print(f"  {joint}: torque {m['torque']:.4g} N m at t = {m['torque_at']:.3f} s "
-              f"({_margin(m['torque'], m['torque_limit'], 'N m')}); "
-              f"torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
+              f"({_margin(m['torque'], m['torque_limit'], 'N m')})\n"
+              f"  {' ' * len(joint)}  torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
               f"({_margin(m['torque_rate'], m['torque_rate_limit'], 'N m/s')})")
     for v in export.violations:
         print(f"  WRITTEN ANYWAY (--force): {v}")
