@@ -18,11 +18,14 @@ limit, naming the joint, the time and the excess; ``force=True`` writes it
 anyway and records the violation in the JSON.
 
 Covered: the UDE laws (16) and (17), any filter, constant, sinusoidal and
-spline schedules (scalar or per axis), the circle (28) in the plane or in a
-plane of a 3-D task space, ``start="zero"`` and ``start="rest"`` (the rest
-state taken from the first measurement: a bumpless start). Table I's arm
-has its Jacobian built in (``<name>_step``); for any other arm the host
-passes J(q) from its own model (``<name>_torque``).
+spline schedules (scalar or per axis) and a C² blend between two of them,
+the circle (28) in the plane or in a plane of a 3-D task space,
+``start="zero"`` and ``start="rest"`` (the rest state taken from the first
+measurement: a bumpless start), and a redundant arm's posture torque in the
+null space of J. Table I's arm has its Jacobian built in
+(``<name>_step``); for any other arm (an MJCF arm: the panda) the host
+passes J(q) from its own model, and q, q̇ for the posture
+(``<name>_torque``).
 """
 
 from __future__ import annotations
@@ -105,8 +108,6 @@ def _scenario_of(source) -> tuple[Scenario, dict]:
 def _check_covered(s: Scenario) -> None:
     if s.controller != "ude":
         raise ExportError(f"export_c: Scenario.controller: only the UDE law exports, got {s.controller!r}")
-    if s.posture is not None:
-        raise ExportError("export_c: Scenario.posture: a redundant arm's posture torque is not exported")
     for name in ("Md", "Cd", "Kd"):
         sched = getattr(s, name)
         parts = (sched.before, sched.after) if isinstance(sched, Blend) else (sched,)
@@ -231,6 +232,10 @@ def _sources(s: Scenario, name: str, rate: float, torque, torque_rate, version: 
         A, B = np.asarray(blocks.A, float), np.asarray(blocks.B, float)
         rest = -np.linalg.solve(A[:k, :k], B[:k])  # (k, nu): z1 = rest · u0 at the first sample
     N, NZ = name.upper(), max(nz, 1)
+    posture = s.posture
+    posture_args = f"const double q[{n_joints}], const double qdot[{n_joints}], " if posture is not None else ""
+    posture_doc = ("\n   plus the posture torque N (-K_n (q - q_r) - D_n qdot) [N m] in the null space of J\n"
+                   "   (q [rad], qdot [rad/s] measured), N = I - J^T (J J^T)^-1 J,") if posture is not None else ""
     table1 = isinstance(s.arm, Arm) and m == 2 and n_joints == 2
     header = f"""/* {name}.h: the UDE variable impedance controller, exported by udejax {version}.
 
@@ -263,9 +268,9 @@ void {name}_init({name}_state *s);
    feedback) and the contact force f [N] on the arm, each of {N}_AXES. */
 int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], const double f[{m}],
                  double F[{m}]);
-/* tau = J^T F [N m] with J ({N}_AXES x {N}_JOINTS, row-major) [m/rad],
+/* tau = J^T F [N m] with J ({N}_AXES x {N}_JOINTS, row-major) [m/rad],{posture_doc}
    clipped to the torque limit and held within the torque-rate limit. */
-int {name}_torque({name}_state *s, const double J[{m * n_joints}], const double F[{m}],
+int {name}_torque({name}_state *s, const double J[{m * n_joints}], {posture_args}const double F[{m}],
                   double tau[{n_joints}]);
 """
     if table1:
@@ -316,6 +321,50 @@ int {name}_step({name}_state *s, const double q[2], const double x[2], const dou
                    f"static const double GAMMA[{nz}][{nu}] = {_array(gamma)};\n"
                    f"static const double CZ[{nz}] = {_array(C)};\n")
     tables += f"static const double DU[{nu}] = {_array(D)};\n"
+    posture_c = posture_add = ""
+    if posture is not None:
+        rest_q = np.broadcast_to(np.asarray(posture.rest, float), (n_joints,))
+        kn = np.broadcast_to(np.asarray(posture.stiffness, float), (n_joints,))
+        dn = np.broadcast_to(np.asarray(posture.damping, float), (n_joints,))
+        tables += (f"static const double Q_REST[{n_joints}] = {_array(rest_q)};\n"
+                   f"static const double K_N[{n_joints}] = {_array(kn)};\n"
+                   f"static const double D_N[{n_joints}] = {_array(dn)};\n")
+        posture_c = f"""    /* The posture torque w - J^T (J J^T)^-1 (J w), w = -K_n (q - q_r) - D_n qdot:
+       (J J^T) v = J w by LDL^T, as the rollout solves it. */
+    double w[{n_joints}], Jw[{m}], A[{m}][{m}], L[{m}][{m}], Dg[{m}], v[{m}], tn[{n_joints}];
+    for (int j = 0; j < {n_joints}; j++) w[j] = -K_N[j] * (q[j] - Q_REST[j]) - D_N[j] * qdot[j];
+    for (int a = 0; a < {m}; a++) {{
+        Jw[a] = 0.0;
+        for (int j = 0; j < {n_joints}; j++) Jw[a] += J[a * {n_joints} + j] * w[j];
+        for (int b = 0; b < {m}; b++) {{
+            A[a][b] = 0.0;
+            for (int j = 0; j < {n_joints}; j++) A[a][b] += J[a * {n_joints} + j] * J[b * {n_joints} + j];
+        }}
+    }}
+    for (int c = 0; c < {m}; c++) {{
+        double acc = A[c][c];
+        for (int k = 0; k < c; k++) acc -= L[c][k] * L[c][k] * Dg[k];
+        Dg[c] = acc;
+        for (int i = c + 1; i < {m}; i++) {{
+            double r = A[i][c];
+            for (int k = 0; k < c; k++) r -= L[i][k] * L[c][k] * Dg[k];
+            L[i][c] = r / Dg[c];
+        }}
+    }}
+    for (int i = 0; i < {m}; i++) {{
+        v[i] = Jw[i];
+        for (int k = 0; k < i; k++) v[i] -= L[i][k] * v[k];
+    }}
+    for (int i = {m} - 1; i >= 0; i--) {{
+        v[i] = v[i] / Dg[i];
+        for (int k = i + 1; k < {m}; k++) v[i] -= L[k][i] * v[k];
+    }}
+    for (int j = 0; j < {n_joints}; j++) {{
+        tn[j] = w[j];
+        for (int a = 0; a < {m}; a++) tn[j] -= J[a * {n_joints} + j] * v[a];
+    }}
+"""
+        posture_add = "        acc += tn[j];  /* the posture torque, in the null space of J */\n"
     ycz = "            for (int j = 0; j < %d; j++) y += s->z[a][j] * CZ[j];\n" % nz if nz else ""
     source = f"""/* {name}.c: exported by udejax {version}; see {name}.h and README.md. */
 #include <math.h>
@@ -362,13 +411,14 @@ int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], c
     return {N}_OK;
 }}
 
-int {name}_torque({name}_state *s, const double J[{m * n_joints}], const double F[{m}],
+int {name}_torque({name}_state *s, const double J[{m * n_joints}], {posture_args}const double F[{m}],
                   double tau[{n_joints}])
 {{
     int status = {N}_OK;
-    for (int j = 0; j < {n_joints}; j++) {{
+{posture_c}    for (int j = 0; j < {n_joints}; j++) {{
         double acc = 0.0;
         for (int a = 0; a < {m}; a++) acc += J[a * {n_joints} + j] * F[a];
+{posture_add}
         if (!isfinite(acc)) {{ acc = s->tau_prev[j]; status |= {N}_BAD_INPUT; }}
         if (acc > TAU_MAX[j]) {{ acc = TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
         if (acc < -TAU_MAX[j]) {{ acc = -TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
