@@ -113,3 +113,37 @@ def test_a_blend_runs_under_jit_and_vmap():
     values = jax.vmap(s.Md)(jnp.linspace(0.0, 1.0, 11))
     assert values.shape == (11,) and float(values[0]) == pytest.approx(0.001, rel=1e-9)
     assert float(values[-1]) == pytest.approx(0.01, rel=1e-12)
+
+
+# About 15 s: the panda's sampled-data rollout compiles the MJCF path.
+@pytest.mark.slow
+@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on this machine")
+def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(tmp_path):
+    s = u.models.scenario("panda", t_final=0.5)
+    done = export.export_c(s, tmp_path)
+    lib = tmp_path / "lib.so"
+    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-shared", "-fPIC",
+                    done.source, "-o", str(lib), "-lm"], check=True)
+    c = ctypes.CDLL(str(lib))
+    traj = u.simulate(export.sampled_scenario(s, 1000.0))
+    Js = np.asarray(jax.vmap(s.arm.jacobian)(traj.q))  # what the host's model library gives
+    state = ctypes.create_string_buffer(8192)
+    c.ude_controller_init(state)
+    ptr = ctypes.POINTER(ctypes.c_double)
+    F, tau = np.zeros(3), np.zeros(7)
+    rows = {k: np.ascontiguousarray(getattr(traj, k), float) for k in ("q", "qdot", "x", "xdot", "f")}
+    got = np.empty((traj.t.shape[0], 7))
+    for k in range(traj.t.shape[0]):
+        J = np.ascontiguousarray(Js[k])
+        c.ude_controller_force(state, rows["x"][k].ctypes.data_as(ptr), rows["xdot"][k].ctypes.data_as(ptr),
+                               rows["f"][k].ctypes.data_as(ptr), F.ctypes.data_as(ptr))
+        c.ude_controller_torque(state, J.ctypes.data_as(ptr), rows["q"][k].ctypes.data_as(ptr),
+                                rows["qdot"][k].ctypes.data_as(ptr), F.ctypes.data_as(ptr), tau.ctypes.data_as(ptr))
+        got[k] = tau
+    want = np.asarray(traj.tau)
+    np.testing.assert_array_less(np.abs(got - want) / np.abs(want).max(axis=0), 1e-12)
+    # The posture term matters: without it the torques would differ.
+    jtf = np.einsum("kaj,ka->kj", Js, np.asarray(traj.F))
+    assert np.abs(jtf - want).max() > 1e-3
+    with pytest.raises(export.ExportError, match=r"refused, the simulated controller exceeds its limits: joint"):
+        export.export_c(u.models.scenario("panda", t_final=2.0), tmp_path / "limited", limits="panda")
