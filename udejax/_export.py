@@ -34,6 +34,7 @@ import dataclasses
 import json
 import math
 import os
+import warnings
 
 import jax
 import numpy as np
@@ -48,7 +49,9 @@ from ._scenario import Scenario, check_scenario, paper_scenario
 from ._schedules import Blend, Constant, Sampled, Sinusoid, blend
 from ._simulate import simulate
 from ._stability import check_stability
+from ._sweep import simulate_batch, unstack
 from ._tuning import TuningResult
+from ._uncertainty import draw_plants, plant_batch
 
 # Published joint limits, for ``limits=PRESETS[name]``.
 # Franka Emika Panda (Franka Control Interface documentation, "Robot and
@@ -98,7 +101,7 @@ def _scenario_of(source) -> tuple[Scenario, dict]:
     if isinstance(source, TuningResult):
         return source.scenario(), dict(kind="tuning result", target=source.target,
                                        tune=list(source.tune), final_cost=source.final_cost,
-                                       stability=source.stability)
+                                       stability=source.stability, plants=source.plants, seed=source.seed)
     if isinstance(source, Scenario):
         return source, dict(kind="scenario")
     raise ExportError(f"export_c: source: expected a Scenario, a TuningResult or a result.json path, "
@@ -519,6 +522,33 @@ def _margins(traj, period: float, torque, torque_rate) -> tuple[dict, list]:
     return margins, violations
 
 
+def _robust_margins(sampled: Scenario, plants: int, seed, period: float, torque, torque_rate):
+    """The limits on the robust problem's training plants (a tuning result's
+    ``plants``, drawn again from its ``seed``): per joint, the worst peak
+    torque and torque rate over the plants, and each plant's violations,
+    prefixed ``plant i:``."""
+    arms, walls = plant_batch(draw_plants(int(plants), seed))
+    def member(i):
+        pick = lambda v: v[i]  # noqa: E731
+        return sampled.replace(arm=jax.tree_util.tree_map(pick, arms), wall=jax.tree_util.tree_map(pick, walls))
+
+    members = [member(i) for i in range(int(plants))]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a diverged plant is reported below
+        trajs = unstack(simulate_batch(members))
+    worst, violations = {}, []
+    for i, traj in enumerate(trajs):
+        if bool(traj.diverged):
+            violations.append(f"plant {i}: the controller's sampled-data rollout diverged")
+            continue
+        margins, bad = _margins(traj, period, torque, torque_rate)
+        violations += [f"plant {i}: {v}" for v in bad]
+        for joint, m in margins.items():
+            w = worst.setdefault(joint, dict(torque=0.0, torque_rate=0.0))
+            w["torque"], w["torque_rate"] = max(w["torque"], m["torque"]), max(w["torque_rate"], m["torque_rate"])
+    return dict(plants=int(plants), seed=seed, worst=worst), violations
+
+
 def _window_margins(traj, period: float, start: float, end: float) -> dict:
     """Per joint, the peak torque rate [N m/s] over the switch [start, end] s."""
     t, tau = np.asarray(traj.t), np.asarray(traj.tau)
@@ -608,7 +638,8 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     preset's name (``PRESETS``: "panda") or ``dict(torque=..., torque_rate=...)``
     [N m, N m/s], one value or one per joint (default: none). ``force``:
     write even if the simulated controller exceeds a limit (the manifest
-    then lists the violations).
+    then lists the violations). A robust tuning result's limits are also
+    checked on each of its training plants (drawn again from its seed).
 
     ``blend_from``: another controller (the same kinds of source, or
     "paper") to start from and switch away from, at ``blend_start`` [s]
@@ -662,6 +693,10 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         raise ExportError("export_c: the controller's sampled-data rollout diverged at this rate; "
                           "raise the rate or change the scenario")
     margins, violations = _margins(traj, 1.0 / rate, torque, torque_rate)
+    robust = None
+    if origin.get("plants"):
+        robust, more = _robust_margins(sampled, origin["plants"], origin["seed"], 1.0 / rate, torque, torque_rate)
+        violations += more
     if violations and not force:
         raise ExportError("export_c: refused, the simulated controller exceeds its limits: "
                           + "; ".join(violations) + " (force=True writes it anyway)")
@@ -677,8 +712,8 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         udejax=VERSION, name=name, rate_hz=float(rate), period_s=1.0 / rate, origin=origin,
         scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
                                                   torque_rate=torque_rate.tolist()),
-        margins=margins, violations=violations, forced=bool(violations), certificate=certificate,
-        switch=switch,
+        margins=margins, robust_margins=robust, violations=violations, forced=bool(violations),
+        certificate=certificate, switch=switch,
     )
     if switch is not None:
         window = _window_margins(traj, 1.0 / rate, switch["start"], switch["start"] + switch["blend_time"])
