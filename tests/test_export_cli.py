@@ -1,0 +1,189 @@
+"""tuning/export_controller.py and docs/deploy.md.
+
+The command line exports a controller and prints its certificate and each
+joint's margins; it refuses an export over a limit with the exporter's
+reason on stderr and a non-zero status, and ``--force`` writes it; its
+``--help`` answers without JAX. The guide's embedding example (the C
+blocks under its "## Embedding example") compiles against the stub robot
+``deploy_stub/franka_stub.h`` and an export, and runs to its end against
+``deploy_stub/franka_stub.c``.
+
+Costs, measured on a shared 2-core machine with a warm compilation cache
+(12 tests in 4.0 s): the module's paper export 1.7 s in the test's
+process (the 16 s sampled rollout; the command line has no shorter
+horizon, since its refusal must cover the run the controller was tuned
+and certified over), the refused export 2.0 s in a subprocess of its own
+(its imports and the same rollout), the forced one 0.15 s (the rollout
+already compiled), the example's C builds and its run 0.1 s. From an
+empty cache: 7.3 s, the paper export 4.7 s of it. So all stay quick.
+"""
+
+import contextlib
+import importlib.util
+import io
+import json
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "tuning" / "export_controller.py"
+GUIDE = ROOT / "docs" / "deploy.md"
+STUB = Path(__file__).resolve().parent / "deploy_stub"
+CC = shutil.which("cc")
+# The flags the guide promises its example builds with: warnings are errors.
+CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror"]
+# The paper's limits for the quick export: above its peaks (95.0 N m and
+# 4.12e4 N m/s on joint 1), so that it is written and the margins printed.
+LIMITS = ["--torque-limit", "120", "--torque-rate-limit", "5e4"]
+
+needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler: `cc` is not on PATH, so the guide's "
+                                                 "example cannot be built")
+
+
+@pytest.fixture(scope="module")
+def cli():
+    """The script as a module, with tuning/ on the path for its ``_cli``."""
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        spec = importlib.util.spec_from_file_location("script_export_controller", SCRIPT)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        yield module
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+
+
+def _run(cli, argv, monkeypatch):
+    """``cli.main(argv)`` in this process, leaving JAX's cache settings to conftest:
+    the script's ``enable_compilation_cache`` would repoint the whole worker's."""
+    import udejax
+
+    monkeypatch.setattr(udejax, "enable_compilation_cache", lambda: None)
+    return cli.main(argv)
+
+
+@pytest.fixture(scope="module")
+def paper_export(cli, tmp_path_factory):
+    """The paper's controller exported by the command line: (Export, stdout, folder)."""
+    out = tmp_path_factory.mktemp("paper")
+    buffer = io.StringIO()
+    with pytest.MonkeyPatch.context() as mp, contextlib.redirect_stdout(buffer):
+        export = _run(cli, ["paper", "--out", str(out), *LIMITS], mp)
+    return export, buffer.getvalue(), out
+
+
+def test_the_paper_export_prints_its_certificate_and_margins(paper_export):
+    export, stdout, out = paper_export
+    assert stdout.startswith("exporting the paper's scenario at 1000 Hz as ude_controller")
+    assert "Theorem 1 over 16 s: feasible, alpha in [" in stdout
+    assert "Floquet over 4 s: stable, largest multiplier" in stdout
+    manifest = json.loads((out / "ude_controller.json").read_text())
+    assert manifest["violations"] == [] and manifest["limits"]["torque"] == [120.0, 120.0]
+    for joint, m in manifest["margins"].items():
+        # Each peak, when it occurs and its margin to the limit, as recorded.
+        assert (f"{joint}: torque {m['torque']:.4g} N m at t = {m['torque_at']:.3f} s "
+                f"(limit 120 N m: margin {120 - m['torque']:.4g} N m") in stdout
+        assert (f"torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
+                f"(limit 5e+04 N m/s: margin {5e4 - m['torque_rate']:.4g} N m/s") in stdout
+    assert f"wrote {out}/ude_controller.h, ude_controller.c, ude_controller.json, README.md" in stdout
+    assert export.violations == []
+
+
+def test_a_refused_export_says_why_on_stderr_and_exits_non_zero(tmp_path):
+    # A real process, for the exit status and the absence of a traceback.
+    env_out = tmp_path / "refused"
+    run = subprocess.run([sys.executable, str(SCRIPT), "paper", "--out", str(env_out),
+                          "--torque-rate-limit", "1000"], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 2, run.stderr
+    assert "Traceback" not in run.stderr
+    error = run.stderr.strip()
+    assert error.startswith("export_controller.py: error: export_c: refused")
+    # The joint, the time of the impact and the excess; the flag, not force=True.
+    assert re.search(r"joint 1: torque rate 4\.1\d+e\+04 N m/s at t = 1\.591\d s exceeds its limit 1000 N m/s", error)
+    assert error.endswith("(--force writes it anyway)")
+    assert not env_out.exists()
+    # The guide quotes this very message.
+    assert error in GUIDE.read_text()
+
+
+def test_force_writes_a_refused_export_and_lists_what_it_exceeds(cli, tmp_path, monkeypatch, capsys):
+    _run(cli, ["paper", "--out", str(tmp_path), "--torque-rate-limit", "1000", "--force"], monkeypatch)
+    stdout = capsys.readouterr().out
+    manifest = json.loads((tmp_path / "ude_controller.json").read_text())
+    assert manifest["forced"] is True and len(manifest["violations"]) == 2
+    assert "torque rate 4.124e+04 N m/s at t = 1.591 s (limit 1000 N m/s: EXCEEDED by" in stdout
+    for v in manifest["violations"]:
+        assert f"WRITTEN ANYWAY (--force): {v}" in stdout
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["no/such/run"], "argument RUN_DIR: no/such/run is not there"),
+    (["paper", "--preset", "panda", "--torque-limit", "10"], "give a preset or --torque-limit"),
+    (["paper", "--preset", "kuka"], "argument --preset: unknown preset 'kuka'; choose from panda"),
+    (["paper", "--torque-limit", "10,0"], "must be > 0 (inf: none), got 0"),
+    (["paper", "--torque-rate-limit", "fast"], "must be numbers, comma-separated"),
+    (["paper", "--name", "ude-controller"], "must be a C identifier"),
+    (["paper", "--rate", "-1"], "argument --rate: must be > 0"),
+])
+def test_bad_arguments_are_refused_before_any_simulation(cli, argv, message, monkeypatch, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        _run(cli, argv, monkeypatch)
+    assert exit_.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_help_lists_the_defaults_at_once():
+    start = time.perf_counter()
+    run = subprocess.run([sys.executable, "-X", "importtime", str(SCRIPT), "--help"],
+                         capture_output=True, text=True, cwd=ROOT)
+    elapsed = time.perf_counter() - start
+    assert run.returncode == 0, run.stderr
+    text = " ".join(run.stdout.split())  # argparse wraps at the terminal's width
+    for default in ("the controller's rate [Hz]", "(default: 1000)", "(default: ude_controller)",
+                    "(default: the repository's out/export)", "or the flag repeated (default: none)",
+                    "as --torque-limit (default: none)", "not Table I's arm; default: none)"):
+        assert default in text, default
+    # -X importtime lists every module imported: neither JAX nor NumPy for --help.
+    imported = {line.split("|")[-1].strip() for line in run.stderr.splitlines() if line.startswith("import time:")}
+    heavy = imported & {"jax", "numpy", "udejax._export"}
+    assert not heavy, f"--help imported {sorted(heavy)}"
+    # Measured 0.08 s; the bound leaves room for a loaded machine.
+    assert elapsed < 2.0, f"--help took {elapsed:.2f} s"
+
+
+def _guide_c_blocks() -> list[str]:
+    """The ```c blocks of the guide's "## Embedding example" section."""
+    text = GUIDE.read_text()
+    section = text.split("\n## Embedding example\n", 1)[1].split("\n## ", 1)[0]
+    return re.findall(r"^```c\n(.*?)^```$", section, flags=re.S | re.M)
+
+
+@needs_cc
+def test_the_guides_embedding_example_compiles_and_runs(paper_export, tmp_path):
+    _, _, out = paper_export
+    blocks = _guide_c_blocks()
+    assert len(blocks) == 2, "the guide's embedding example: the 1 kHz callback, and J from the model"
+    include = ["-I", str(STUB), "-I", str(out)]
+    objects = []
+    for i, code in enumerate(blocks):
+        src = tmp_path / f"example{i}.c"
+        src.write_text(code)
+        objects.append(tmp_path / f"example{i}.o")
+        build = subprocess.run([CC, *CFLAGS, *include, "-c", str(src), "-o", str(objects[-1])],
+                               capture_output=True, text=True)
+        assert build.returncode == 0, f"block {i + 1}:\n{build.stderr}"
+    for src in (out / "ude_controller.c", STUB / "franka_stub.c"):
+        objects.append(tmp_path / (src.stem + ".o"))
+        subprocess.run([CC, *CFLAGS, *include, "-c", str(src), "-o", str(objects[-1])], check=True)
+    exe = tmp_path / "example"
+    subprocess.run([CC, str(objects[0]), *map(str, objects[2:]), "-lm", "-o", str(exe)], check=True)
+    run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=30)
+    # The still stub robot: the callback runs the export's 16 s horizon and finishes.
+    assert run.returncode == 0, run.stdout + run.stderr
+    assert run.stdout.startswith("the horizon ended after 16000 samples ("), run.stdout
