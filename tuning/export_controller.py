@@ -1,23 +1,26 @@
-"""Export a tuning run's UDE controller, or the paper's, as real-time C99.
+"""Export a tuning run's UDE controller, or a named scenario's, as real-time C99.
 
-    python tuning/export_controller.py RUN_DIR|paper [--out OUT] [--rate HZ] [--name NAME]
+    python tuning/export_controller.py RUN_DIR|paper|panda [--out OUT] [--rate HZ] [--name NAME]
         [--torque-limit N[,N...]] [--torque-rate-limit N[,N...]] [--preset NAME] [--force]
 
 RUN_DIR is a tuning run's folder (its result.json, as the tuning scripts
 write it), or a result.json itself; ``paper`` exports the paper's scenario
-(29)-(31). The machinery is ``udejax.export.export_c``: it simulates the
-controller at the rate first, over the scenario's horizon, and refuses to
-write one whose torque or torque rate exceeds a limit (exit status 2, the
-joint, the time and the excess on stderr) unless ``--force``. Prints the
-certificate (Theorem 1, Floquet) and each joint's peaks against its
-limits, and writes <name>.h, <name>.c, <name>.json and README.md into OUT
-(default: the repository's out/export). docs/deploy.md walks from a
-tuning run to a compiled controller.
+(29)-(31), and ``panda`` the 7-DOF arm's (``udejax.models.scenario("panda")``,
+whose 16 s export simulates for tens of seconds). The machinery is
+``udejax.export.export_c``: it simulates the controller at the rate first,
+over the scenario's horizon, and refuses to write one whose torque or
+torque rate exceeds a limit (exit status 2, the joint, the time and the
+excess on stderr) unless ``--force``. Prints the certificate (Theorem 1,
+Floquet) and each joint's peaks against its limits (for a robust run, also
+the worst over its training plants), and writes <name>.h, <name>.c,
+<name>.json and README.md into OUT (default: the repository's out/export).
+docs/deploy.md walks from a tuning run to a compiled controller.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import sys
@@ -28,6 +31,8 @@ import _cli  # (tuning/_cli.py, beside this script; imports no JAX)
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 OUT = os.path.join(ROOT, "out", "export")
 EXIT_REFUSED = 2  # argparse's status for a usage error; a refused export is the input's fault too
+# The scenarios exported by name instead of a tuning run's folder.
+NAMED = {"paper": "the paper's scenario", "panda": "the panda's scenario"}
 
 
 def _limit_list(text):
@@ -55,9 +60,9 @@ def build_parser():
     p = argparse.ArgumentParser(
         description="Export the UDE controller of a tuning run (or the paper's) as real-time C99, "
                     "after simulating it at the rate against the torque limits.")
-    p.add_argument("source", metavar="RUN_DIR|paper",
+    p.add_argument("source", metavar="RUN_DIR|paper|panda",
                    help="a tuning run's folder (its result.json) or a result.json; paper: the paper's "
-                        "scenario (29)-(31)")
+                        "scenario (29)-(31); panda: the 7-DOF arm's (udejax.models.scenario)")
     p.add_argument("--out", help=f"folder for the .h, .c, .json and README.md "
                                  f"(default: the repository's {os.path.relpath(OUT, ROOT)})")
     p.add_argument("--rate", type=_cli._positive_float, default=1000.0,
@@ -108,10 +113,29 @@ def report(export, out: str) -> None:
               f"({_margin(m['torque'], m['torque_limit'], 'N m')})\n"
               f"  {' ' * len(joint)}  torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
               f"({_margin(m['torque_rate'], m['torque_rate_limit'], 'N m/s')})")
+    # A robust run's limits are checked on its training plants too; the
+    # Export carries no field for them, the manifest does.
+    with open(export.manifest) as fh:
+        robust = json.load(fh).get("robust_margins")
+    if robust:
+        print(f"  worst over the {robust['plants']} training plants (seed {robust['seed']}): " + "; ".join(
+            f"{joint} {w['torque']:.4g} N m, {w['torque_rate']:.4g} N m/s" for joint, w in robust["worst"].items()))
     for v in export.violations:
         print(f"  WRITTEN ANYWAY (--force): {v}")
     files = [os.path.basename(p) for p in (export.header, export.source, export.manifest, export.readme)]
     print(f"  wrote {out}/{', '.join(files)}")
+
+
+def scenario_of(source: str):
+    """What ``export_c`` exports for the command line's source: a named
+    scenario, or the result.json path as given."""
+    import udejax as u
+
+    if source == "paper":
+        return u.paper_scenario()
+    if source == "panda":
+        return u.models.scenario("panda")
+    return source
 
 
 def main(argv=None):
@@ -123,7 +147,7 @@ def main(argv=None):
     if args.preset is not None and (torque or torque_rate):
         parser.error("argument --preset: give a preset or --torque-limit/--torque-rate-limit, not both")
     source = args.source
-    if source != "paper":
+    if source not in NAMED:
         path = os.path.join(source, "result.json") if os.path.isdir(source) else source
         if not os.path.isfile(path):
             parser.error(f"argument RUN_DIR: {path} is not there; a tuning run writes it, e.g. "
@@ -141,12 +165,12 @@ def main(argv=None):
                      f"{', '.join(sorted(ex.PRESETS))}")
     limits = args.preset if args.preset is not None else {
         k: (v[0] if len(v) == 1 else v) for k, v in (("torque", torque), ("torque_rate", torque_rate)) if v}
-    what = "the paper's scenario" if source == "paper" else f"the tuned controller of {source}"
+    what = NAMED.get(source, f"the tuned controller of {source}")
     print(f"exporting {what} at {args.rate:g} Hz as {args.name}: simulating its sampled-data rollout "
           f"against the limits first ...", flush=True)
     start = time.perf_counter()
     try:
-        export = ex.export_c(u.paper_scenario() if source == "paper" else source, out, rate=args.rate,
+        export = ex.export_c(scenario_of(source), out, rate=args.rate,
                              name=args.name, limits=limits, force=args.force)
     except ex.ExportError as err:
         # The exporter words its refusal for Python callers; say the flag instead.
