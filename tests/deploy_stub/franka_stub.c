@@ -1,14 +1,15 @@
 /* franka_stub.c: a robot that does not move, for running docs/deploy.md's
-   embedding example in a test: Table I's arm held at the paper's start
-   pose q = (pi/2, -pi/2), x = (0.8, 1.0) m, out of contact, one cycle every
-   1 ms. It shows that the example runs to its end; what the controller
-   commands is checked against udejax in tests/test_export.py. */
+   Table I example in a test (build with -DSTUB_JOINTS=2): Table I's arm
+   held at the paper's start pose q = (pi/2, -pi/2), x = (0.8, 1.0) m, out
+   of contact, one cycle every 1 ms. It shows that the example runs to its
+   end; what the controller commands is checked against udejax in
+   tests/test_export.py. */
 #include <math.h>
 
 #include "franka_stub.h"
 
 #if STUB_JOINTS != 2
-#error "franka_stub.c is Table I's 2-joint arm"
+#error "franka_stub.c is Table I's 2-joint arm: build it with -DSTUB_JOINTS=2"
 #endif
 
 #define MAX_CYCLES 1000000L  /* a callback that never finishes is the example's bug: stop it */

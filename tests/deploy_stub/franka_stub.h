@@ -7,10 +7,11 @@
 #ifndef FRANKA_STUB_H
 #define FRANKA_STUB_H
 
-/* The robot's joints; the example refuses to compile unless the exported
-   controller has as many. Table I's arm, the one the exporter covers, has 2. */
+/* The robot's joints: 7, as the panda's; -DSTUB_JOINTS=2 for Table I's
+   arm. The examples refuse to compile unless the exported controller has
+   as many. */
 #ifndef STUB_JOINTS
-#define STUB_JOINTS 2
+#define STUB_JOINTS 7
 #endif
 
 /* What the robot reports every cycle, in its base frame. */
