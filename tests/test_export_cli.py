@@ -3,19 +3,21 @@
 The command line exports a controller and prints its certificate and each
 joint's margins; it refuses an export over a limit with the exporter's
 reason on stderr and a non-zero status, and ``--force`` writes it; its
-``--help`` answers without JAX. The guide's embedding example (the C
-blocks under its "## Embedding example") compiles against the stub robot
-``deploy_stub/franka_stub.h`` and an export, and runs to its end against
+``--help`` answers without JAX. The guide's embedding examples (the C
+blocks under its "## Embedding example", each opening with its file name)
+compile against the stub robot ``deploy_stub/franka_stub.h`` and an
+export of their arm, and the Table I one runs to its end against
 ``deploy_stub/franka_stub.c``.
 
 Costs, measured on a shared 2-core machine with a warm compilation cache
-(12 tests in 4.0 s): the module's paper export 1.7 s in the test's
+(the quick tests in 4 s): the module's paper export 1.7 s in the test's
 process (the 16 s sampled rollout; the command line has no shorter
 horizon, since its refusal must cover the run the controller was tuned
-and certified over), the refused export 2.0 s in a subprocess of its own
+and certified over), the refused export 1.9 s in a subprocess of its own
 (its imports and the same rollout), the forced one 0.15 s (the rollout
-already compiled), the example's C builds and its run 0.1 s. From an
-empty cache: 7.3 s, the paper export 4.7 s of it. So all stay quick.
+already compiled), the Table I example's C builds and its run 0.1 s. From
+an empty cache: 7.3 s, the paper export 4.7 s of it. The panda's example
+needs a panda export, 7.5 s even over 0.2 s, so it is slow.
 """
 
 import contextlib
@@ -157,33 +159,63 @@ def test_help_lists_the_defaults_at_once():
     assert elapsed < 2.0, f"--help took {elapsed:.2f} s"
 
 
-def _guide_c_blocks() -> list[str]:
-    """The ```c blocks of the guide's "## Embedding example" section."""
+def _guide_c_blocks() -> dict:
+    """The ```c blocks of the guide's "## Embedding example" section, by the
+    file name each opens with (``/* example_panda.c: ...``)."""
     text = GUIDE.read_text()
     section = text.split("\n## Embedding example\n", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"^```c\n(.*?)^```$", section, flags=re.S | re.M)
+    blocks = re.findall(r"^```c\n(.*?)^```$", section, flags=re.S | re.M)
+    return {re.match(r"/\* (\w+\.c): ", code)[1]: code for code in blocks}
+
+
+def _compile(src: Path, export_dir: Path, joints: int, obj: Path) -> None:
+    build = subprocess.run([CC, *CFLAGS, f"-DSTUB_JOINTS={joints}", "-I", str(STUB), "-I", str(export_dir),
+                            "-c", str(src), "-o", str(obj)], capture_output=True, text=True)
+    assert build.returncode == 0, f"{src.name}:\n{build.stderr}"
+
+
+def test_the_guide_has_both_embedding_examples():
+    assert sorted(_guide_c_blocks()) == ["example_panda.c", "example_table1.c"]
 
 
 @needs_cc
-def test_the_guides_embedding_example_compiles_and_runs(paper_export, tmp_path):
+def test_the_guides_table1_example_compiles_and_runs(paper_export, tmp_path):
     _, _, out = paper_export
-    blocks = _guide_c_blocks()
-    assert len(blocks) == 2, "the guide's embedding example: the 1 kHz callback, and J from the model"
-    include = ["-I", str(STUB), "-I", str(out)]
+    src = tmp_path / "example_table1.c"
+    src.write_text(_guide_c_blocks()["example_table1.c"])
     objects = []
-    for i, code in enumerate(blocks):
-        src = tmp_path / f"example{i}.c"
-        src.write_text(code)
-        objects.append(tmp_path / f"example{i}.o")
-        build = subprocess.run([CC, *CFLAGS, *include, "-c", str(src), "-o", str(objects[-1])],
-                               capture_output=True, text=True)
-        assert build.returncode == 0, f"block {i + 1}:\n{build.stderr}"
-    for src in (out / "ude_controller.c", STUB / "franka_stub.c"):
-        objects.append(tmp_path / (src.stem + ".o"))
-        subprocess.run([CC, *CFLAGS, *include, "-c", str(src), "-o", str(objects[-1])], check=True)
+    for c in (src, out / "ude_controller.c", STUB / "franka_stub.c"):
+        objects.append(tmp_path / (c.stem + ".o"))
+        _compile(c, out, 2, objects[-1])
     exe = tmp_path / "example"
-    subprocess.run([CC, str(objects[0]), *map(str, objects[2:]), "-lm", "-o", str(exe)], check=True)
+    subprocess.run([CC, *map(str, objects), "-lm", "-o", str(exe)], check=True)
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=30)
     # The still stub robot: the callback runs the export's 16 s horizon and finishes.
     assert run.returncode == 0, run.stdout + run.stderr
     assert run.stdout.startswith("the horizon ended after 16000 samples ("), run.stdout
+
+
+@needs_cc
+def test_the_table1_example_refuses_to_compile_for_another_joint_count(paper_export, tmp_path):
+    # The guard that keeps a 2-joint controller off the 7-joint stub robot.
+    _, _, out = paper_export
+    src = tmp_path / "example_table1.c"
+    src.write_text(_guide_c_blocks()["example_table1.c"])
+    build = subprocess.run([CC, *CFLAGS, "-I", str(STUB), "-I", str(out), "-c", str(src),
+                            "-o", str(tmp_path / "x.o")], capture_output=True, text=True)
+    assert build.returncode != 0 and "joints_match" in build.stderr
+
+
+@pytest.mark.slow
+@needs_cc
+def test_the_guides_panda_example_compiles(cli, tmp_path):
+    # About 8 s on a 2-core machine: the panda's sampled-data rollout compiles
+    # the MJCF path (0.2 s of it is enough: the C does not depend on the horizon).
+    pytest.importorskip("mujoco", reason="the panda's model is read with MuJoCo (the mjx extra)")
+    from udejax import export
+
+    s = cli.scenario_of("panda").replace(t_final=0.2)
+    export.export_c(s, str(tmp_path / "panda"))
+    src = tmp_path / "example_panda.c"
+    src.write_text(_guide_c_blocks()["example_panda.c"])
+    _compile(src, tmp_path / "panda", 7, tmp_path / "example_panda.o")
