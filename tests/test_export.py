@@ -497,15 +497,16 @@ def test_the_c_holds_the_torque_rate_limit(paper, tmp_path):
     assert np.array_equal(status, np.where(acted.any(axis=1), RATE_LIMITED, OK))
 
 
-def test_a_non_finite_input_gives_bad_input_and_zero_force(paper):
-    """NaN or inf in x, ẋ (full feedback reads it) or f: BAD_INPUT, F = 0,
-    and the filter state and last command hold; a non-finite J keeps the
-    last command."""
+def test_a_non_finite_input_gives_bad_input_and_holds_the_last_force(paper):
+    """NaN or inf in x, ẋ (full feedback reads it) or f: BAD_INPUT, the last
+    force and the filter state hold, and the sample count still advances; a
+    non-finite J keeps the last command."""
     ctl = paper.controller
     q, x, xdot, f = (np.asarray(getattr(paper.traj, k)) for k in ("q", "x", "xdot", "f"))
     ctl.init()
     for k in range(50):
-        ctl.step(q[k], x[k], xdot[k], f[k])
+        last_F, _, _ = ctl.step(q[k], x[k], xdot[k], f[k])
+    last_F = last_F.copy()
     held = (np.ctypeslib.as_array(ctl.state.z).copy(), np.ctypeslib.as_array(ctl.state.tau_prev).copy())
     assert np.abs(held[0]).max() > 0 and np.abs(held[1]).max() > 0
     bad = [(0, math.nan), (0, math.inf), (1, -math.inf), (2, math.nan)]  # (which input, value)
@@ -513,14 +514,16 @@ def test_a_non_finite_input_gives_bad_input_and_zero_force(paper):
         for axis in (0, 1):
             inputs = [x[50].copy(), xdot[50].copy(), f[50].copy()]
             inputs[which][axis] = value
+            k = ctl.state.k
             F, status = ctl.force(*inputs)
             assert status == BAD_INPUT, (which, axis, value)
-            assert np.array_equal(F, np.zeros(2))
+            np.testing.assert_array_equal(F, last_F)  # the last force holds
+            assert ctl.state.k == k + 1  # and the clock still advances: t stays real time
             assert np.array_equal(np.ctypeslib.as_array(ctl.state.z), held[0])
             F, tau, status = ctl.step(q[50], *inputs)
-            assert status & BAD_INPUT and np.array_equal(F, np.zeros(2))
+            assert status & BAD_INPUT and np.array_equal(F, last_F)
             assert np.array_equal(np.ctypeslib.as_array(ctl.state.z), held[0])
-            ctl.state.tau_prev[:] = held[1]  # the step above commanded Jᵀ 0 = 0
+            ctl.state.tau_prev[:] = held[1]
     tau, status = ctl.torque(np.full(4, math.nan), np.ones(2))
     assert status == BAD_INPUT and np.array_equal(tau, held[1])
 
@@ -563,7 +566,9 @@ def check_manifest(b: Built, tmp_root: str):
     m = b.manifest
     assert m["udejax"] == u.__version__
     assert m["rate_hz"] == b.rate and m["period_s"] == 1.0 / b.rate
-    assert m["limits"] == dict(preset=None, torque=[math.inf] * 2, torque_rate=[math.inf] * 2)
+    # No limit is null: strict JSON has no Infinity, and the file parses strictly.
+    assert m["limits"] == dict(preset=None, torque=[None] * 2, torque_rate=[None] * 2)
+    json.loads(Path(b.export.manifest).read_text(), parse_constant=lambda name: pytest.fail(f"{name} in JSON"))
     tau, t = np.abs(np.asarray(b.traj.tau)), np.asarray(b.traj.t)
     peak, at = peak_rate(b.traj, b.rate)
     for j in (0, 1):
@@ -573,7 +578,7 @@ def check_manifest(b: Built, tmp_root: str):
         assert mj["torque_rate"] == pytest.approx(peak[j], rel=1e-9)
         assert mj["torque_rate_at"] == pytest.approx(at[j])
     assert m["violations"] == [] and m["forced"] is False
-    assert m["certificate"] == json.loads(json.dumps(b.export.certificate))
+    assert m["certificate"] == json.loads(json.dumps(b.export.certificate).replace("Infinity", "null"))
     for s in strings(m):
         assert not s.startswith("/") and tmp_root not in s, s
     readme = Path(b.export.readme).read_text()

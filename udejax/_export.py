@@ -260,10 +260,12 @@ typedef struct {{
     double tau_prev[{n_joints}];  /* the last torque command [N m] */
     long k;                   /* samples taken: t = k / {N}_RATE_HZ */
     int started;              /* 0 before the first sample */
+    double F_prev[{m}];        /* the last force [N], held through a bad sample */
 }} {name}_state;
 
 /* What a call reports, or-ed: a torque clipped to its limit, a torque held
-   to the rate limit, a non-finite input (then F = 0 and the state holds). */
+   to the rate limit, a non-finite input (then the last force is held, the
+   filter state holds, and the clock still advances one period). */
 enum {{ {N}_OK = 0, {N}_TORQUE_LIMITED = 1, {N}_RATE_LIMITED = 2, {N}_BAD_INPUT = 4 }};
 
 void {name}_init({name}_state *s);
@@ -383,6 +385,7 @@ void {name}_init({name}_state *s)
     for (int a = 0; a < {m}; a++)
         for (int i = 0; i < {NZ}; i++) s->z[a][i] = 0.0;
     for (int j = 0; j < {n_joints}; j++) s->tau_prev[j] = 0.0;
+    for (int a = 0; a < {m}; a++) s->F_prev[a] = 0.0;
     s->k = 0;
     s->started = 0;
 }}
@@ -392,7 +395,8 @@ int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], c
 {{
     for (int a = 0; a < {m}; a++)
         if (!isfinite(x[a]) || !isfinite(f[a]){" || !isfinite(xdot[a])" if s.feedback == "full" else ""}) {{
-            for (int b = 0; b < {m}; b++) F[b] = 0.0;
+            for (int b = 0; b < {m}; b++) F[b] = s->F_prev[b];
+            s->k++;  /* the period passed all the same: the schedules stay on real time */
             return {N}_BAD_INPUT;
         }}
 {unused}    double t = (double)s->k * PERIOD;
@@ -408,6 +412,7 @@ int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], c
         double y = 0.0;
 {ycz}        for (int j = 0; j < {nu}; j++) y += u[a][j] * DU[j];
         F[a] = MX0[a] / md[a] * y;
+        s->F_prev[a] = F[a];
 {step}    }}
     s->k++;
     s->started = 1;
@@ -710,8 +715,8 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         fh.write(source_c)
     manifest = dict(
         udejax=VERSION, name=name, rate_hz=float(rate), period_s=1.0 / rate, origin=origin,
-        scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
-                                                  torque_rate=torque_rate.tolist()),
+        scenario=_describe(scenario), limits=dict(preset=preset, torque=_finite_or_none(torque),
+                                                  torque_rate=_finite_or_none(torque_rate)),
         margins=margins, robust_margins=robust, violations=violations, forced=bool(violations),
         certificate=certificate, switch=switch,
     )
@@ -720,11 +725,29 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         manifest["switch"]["margins"] = window
         certificate["switch"] = switch
     with open(paths[".json"], "w") as fh:
-        json.dump(manifest, fh, indent=2, default=_jsonable)
+        # Strict JSON: no limit is null, not Infinity (which strict parsers refuse).
+        json.dump(_strict(manifest), fh, indent=2, default=_jsonable, allow_nan=False)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
         fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
     return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate)
+
+
+def _finite_or_none(values) -> list:
+    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, float).reshape(-1)]
+
+
+def _strict(obj):
+    """``obj`` with every non-finite float replaced by None."""
+    if isinstance(obj, dict):
+        return {k: _strict(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_strict(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.ndarray):
+        return _strict(obj.tolist())
+    return obj
 
 
 def _jsonable(v):
@@ -772,7 +795,8 @@ def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list
         + (f", or q [rad] with `{name}_step` (Table I's arm)." if isinstance(s.arm, Arm) else "."),
         "- **Safety:** the torque is clipped to its limit, and from the second sample on held within",
         "  the torque-rate limit of the last command; the return value says when either acted, or",
-        "  when an input was not finite (then F = 0 and the filter state holds).",
+        "  when an input was not finite (then the last force and the filter state hold, and the",
+        "  clock advances).",
         f"- **Certificate:** Theorem 1 {'holds' if t1['feasible'] else 'does NOT hold'} over {t1['t_final']:g} s"
         + (f"; Floquet: {'stable' if fl['feasible'] else 'NOT stable'}, largest multiplier"
            f" {fl['max_multiplier']:.4g} over {fl['period']:g} s." if "feasible" in fl else
