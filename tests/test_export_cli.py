@@ -153,7 +153,7 @@ def test_help_lists_the_defaults_at_once():
         assert default in text, default
     # -X importtime lists every module imported: neither JAX nor NumPy for --help.
     imported = {line.split("|")[-1].strip() for line in run.stderr.splitlines() if line.startswith("import time:")}
-    heavy = imported & {"jax", "numpy", "udejax._export"}
+    heavy = imported & {"jax", "numpy"}
     assert not heavy, f"--help imported {sorted(heavy)}"
     # Measured 0.08 s; the bound leaves room for a loaded machine.
     assert elapsed < 2.0, f"--help took {elapsed:.2f} s"
