@@ -58,7 +58,8 @@ def _identifier(text):
 
 def build_parser():
     p = argparse.ArgumentParser(
-        description="Export the UDE controller of a tuning run (or the paper's) as real-time C99, "
+        description="Export the UDE controller of a tuning run (or of the paper's or the panda's scenario) "
+                    "as real-time C99, "
                     "after simulating it at the rate against the torque limits.")
     p.add_argument("source", metavar="RUN_DIR|paper|panda",
                    help="a tuning run's folder (its result.json) or a result.json; paper: the paper's "
