@@ -85,7 +85,8 @@ class Controller:
         class State(ctypes.Structure):  # the header's <name>_state, field for field
             _fields_ = [("z", ctypes.c_double * max(nz, 1) * self.m),
                         ("tau_prev", ctypes.c_double * self.n),
-                        ("k", ctypes.c_long), ("started", ctypes.c_int)]
+                        ("k", ctypes.c_long), ("started", ctypes.c_int),
+                        ("F_prev", ctypes.c_double * self.m), ("tau_known", ctypes.c_int)]
 
         # Backed by a generous buffer, so that a struct grown in the C cannot
         # overrun what Python allocated.
@@ -495,6 +496,20 @@ def test_the_c_holds_the_torque_rate_limit(paper, tmp_path):
     assert relative(F, paper.traj.F) <= EXACT
     assert relative(tau, want) <= EXACT
     assert np.array_equal(status, np.where(acted.any(axis=1), RATE_LIMITED, OK))
+
+
+def test_a_known_starting_torque_rate_limits_the_first_command_too(paper, tmp_path):
+    """``<name>_set_torque`` with the robot's torque before the first
+    sample: the first command is then held within one rate step of it,
+    where without it the first command is free (joint 2 jumps to ~38 N m)."""
+    ctl = forced(paper, tmp_path, torque_rate=1000.0)
+    ctl.init()
+    now = np.zeros(2)
+    ctl.lib.ude_controller_set_torque(ctypes.byref(ctl.state), now.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    traj = paper.traj
+    F, tau, status = ctl.step(*(np.asarray(getattr(traj, k))[0] for k in ("q", "x", "xdot", "f")))
+    assert status == RATE_LIMITED and np.abs(tau).max() == pytest.approx(1000.0 / paper.rate)
+    assert abs(float(traj.tau[0, 1])) > 10.0  # what the free first command would have been
 
 
 def test_a_non_finite_input_gives_bad_input_and_holds_the_last_force(paper):

@@ -132,6 +132,9 @@ def test_force_writes_a_refused_export_and_lists_what_it_exceeds(cli, tmp_path, 
     (["paper", "--torque-rate-limit", "fast"], "must be numbers, comma-separated"),
     (["paper", "--name", "ude-controller"], "must be a C identifier"),
     (["paper", "--rate", "-1"], "argument --rate: must be > 0"),
+    (["paper", "--blend-start", "6"], "give --blend-from, the controller to switch from"),
+    (["paper", "--blend-from", "paper"], "give --blend-start, when the switch begins"),
+    (["paper", "--blend-from", "no/such/run", "--blend-start", "6"], "argument --blend-from: no/such/run"),
 ])
 def test_bad_arguments_are_refused_before_any_simulation(cli, argv, message, monkeypatch, capsys):
     with pytest.raises(SystemExit) as exit_:
@@ -219,3 +222,31 @@ def test_the_guides_panda_example_compiles(cli, tmp_path):
     src = tmp_path / "example_panda.c"
     src.write_text(_guide_c_blocks()["example_panda.c"])
     _compile(src, tmp_path / "panda", 7, tmp_path / "example_panda.o")
+
+
+# About 5 s: the blended schedules are a rollout structure of their own, over 16 s.
+@pytest.mark.slow
+def test_a_switch_from_the_papers_controller_is_certified_and_a_shorter_one_refused(cli, tmp_path, monkeypatch,
+                                                                                     capsys):
+    from udejax.tune import TuningResult
+
+    run = tmp_path / "run"
+    run.mkdir()
+    TuningResult(target="Kd", tune=("amplitude", "frequency"), horizon=16.0, weights={}, initial_params={},
+                 initial_cost=1.9, initial_terms={}, params=dict(amplitude=9.03, frequency=3.07, offset=20.0,
+                                                                 phase=0.0),
+                 final_cost=1.15, cost_terms={}, alpha=500.0, iterations=20, rollouts=80, starts=4, stability={},
+                 gradient_mode="forward", seconds=2.0, history={}).save(str(run / "result.json"))
+    _run(cli, [str(run), "--out", str(tmp_path / "out"), "--blend-from", "paper", "--blend-start", "6"], monkeypatch)
+    stdout = capsys.readouterr().out
+    manifest = json.loads((tmp_path / "out" / "ude_controller.json").read_text())
+    switch = manifest["switch"]
+    assert switch["start"] == 6.0 and switch["blend_time"] == switch["smallest_certified"]
+    assert f"switch at t = 6 s over {switch['blend_time']:g} s" in stdout
+    assert "Floquet, the schedules before the switch: stable over 4 s" in stdout
+    with pytest.raises(SystemExit) as exit_:
+        _run(cli, [str(run), "--out", str(tmp_path / "short"), "--blend-from", "paper", "--blend-start", "6",
+                   "--blend-time", "1e-4"], monkeypatch)
+    assert exit_.value.code == 2
+    assert (f"blend_time: 0.0001 s is shorter than the smallest certified blend time, "
+            f"{switch['smallest_certified']:g} s") in capsys.readouterr().err

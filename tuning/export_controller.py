@@ -2,6 +2,7 @@
 
     python tuning/export_controller.py RUN_DIR|paper|panda [--out OUT] [--rate HZ] [--name NAME]
         [--torque-limit N[,N...]] [--torque-rate-limit N[,N...]] [--preset NAME] [--force]
+        [--blend-from RUN_DIR|paper --blend-start S [--blend-time S]]
 
 RUN_DIR is a tuning run's folder (its result.json, as the tuning scripts
 write it), or a result.json itself; ``paper`` exports the paper's scenario
@@ -14,13 +15,16 @@ excess on stderr) unless ``--force``. Prints the certificate (Theorem 1,
 Floquet) and each joint's peaks against its limits (for a robust run, also
 the worst over its training plants), and writes <name>.h, <name>.c,
 <name>.json and README.md into OUT (default: the repository's out/export).
+With ``--blend-from``, the controller starts on that run's (or the paper's)
+schedules and switches to the exported ones at ``--blend-start`` by a C²
+blend over ``--blend-time``, the smallest certified by Theorem 1 unless
+given; a shorter one is refused, naming the smallest.
 docs/deploy.md walks from a tuning run to a compiled controller.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import sys
@@ -81,6 +85,13 @@ def build_parser():
     p.add_argument("--preset", metavar="NAME",
                    help="a robot's published limits from udejax.export.PRESETS, instead of the two "
                         "flags above (panda: 7 joints, so not Table I's arm; default: none)")
+    p.add_argument("--blend-from", metavar="RUN_DIR|paper",
+                   help="start on this controller's schedules (a tuning run's folder, or paper) and "
+                        "switch to the exported ones online (default: no switch)")
+    p.add_argument("--blend-start", type=float, metavar="S",
+                   help="when the switch begins [s], with --blend-from")
+    p.add_argument("--blend-time", type=_cli._positive_float, metavar="S",
+                   help="how long the C² blend lasts [s] (default: the smallest that Theorem 1 certifies)")
     p.add_argument("--force", action="store_true",
                    help="write the controller even if its simulated torque or torque rate exceeds a "
                         "limit (the manifest lists the violations)")
@@ -104,7 +115,14 @@ def report(export, out: str) -> None:
     t1, fl = export.certificate["theorem1"], export.certificate["floquet"]
     print(f"  Theorem 1 over {t1['t_final']:g} s: {'feasible' if t1['feasible'] else 'NOT feasible'}, "
           f"alpha in [{t1['alpha_min']:.4g}, {t1['alpha_max']:.4g}] 1/s, margin {t1['margin']:.3g}")
-    if "skipped" in fl:
+    if "after" in fl:  # a switch: each side's schedules on their own
+        for side in ("before", "after"):
+            f = fl[side]
+            print(f"  Floquet, the schedules {side} the switch: " + (
+                f"skipped ({f['skipped']})" if "skipped" in f else
+                f"{'stable' if f['feasible'] else 'NOT stable'} over {f['period']:g} s, largest multiplier "
+                f"{f['max_multiplier']:.3g}"))
+    elif "skipped" in fl:
         print(f"  Floquet: skipped ({fl['skipped']})")
     else:
         print(f"  Floquet over {fl['period']:g} s: {'stable' if fl['feasible'] else 'NOT stable'}, "
@@ -114,10 +132,13 @@ def report(export, out: str) -> None:
               f"({_margin(m['torque'], m['torque_limit'], 'N m')})\n"
               f"  {' ' * len(joint)}  torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
               f"({_margin(m['torque_rate'], m['torque_rate_limit'], 'N m/s')})")
-    # A robust run's limits are checked on its training plants too; the
-    # Export carries no field for them, the manifest does.
-    with open(export.manifest) as fh:
-        robust = json.load(fh).get("robust_margins")
+    switch = export.certificate.get("switch")
+    if switch:
+        shortest = switch["smallest_certified"]
+        print(f"  switch at t = {switch['start']:g} s over {switch['blend_time']:g} s (the smallest certified "
+              f"blend time: {shortest:g} s); peak torque rate through it: " + "; ".join(
+                  f"{joint} {m['torque_rate']:.4g} N m/s" for joint, m in switch["margins"].items()))
+    robust = export.robust  # a robust run's limits, checked on its training plants too
     if robust:
         print(f"  worst over the {robust['plants']} training plants (seed {robust['seed']}): " + "; ".join(
             f"{joint} {w['torque']:.4g} N m, {w['torque_rate']:.4g} N m/s" for joint, w in robust["worst"].items()))
@@ -155,6 +176,17 @@ def main(argv=None):
                          f"python tuning/optimize_impedance.py --out DIR (or give paper)")
         source = path
     out = args.out or OUT
+    blend_from = args.blend_from
+    if blend_from is None and (args.blend_start is not None or args.blend_time is not None):
+        parser.error("argument --blend-start/--blend-time: give --blend-from, the controller to switch from")
+    if blend_from is not None:
+        if args.blend_start is None:
+            parser.error("argument --blend-from: give --blend-start, when the switch begins [s]")
+        if blend_from != "paper":
+            path = os.path.join(blend_from, "result.json") if os.path.isdir(blend_from) else blend_from
+            if not os.path.isfile(path):
+                parser.error(f"argument --blend-from: {path} is not there (a tuning run's folder, or paper)")
+            blend_from = path
 
     import udejax as u
 
@@ -171,8 +203,9 @@ def main(argv=None):
           f"against the limits first ...", flush=True)
     start = time.perf_counter()
     try:
-        export = ex.export_c(scenario_of(source), out, rate=args.rate,
-                             name=args.name, limits=limits, force=args.force)
+        export = ex.export_c(scenario_of(source), out, rate=args.rate, name=args.name, limits=limits,
+                             blend_from=blend_from, blend_start=args.blend_start, blend_time=args.blend_time,
+                             force=args.force)
     except ex.ExportError as err:
         # The exporter words its refusal for Python callers; say the flag instead.
         message = str(err).replace("(force=True writes it anyway)", "(--force writes it anyway)")

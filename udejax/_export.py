@@ -65,7 +65,12 @@ PRESETS = {
 class ExportError(ValueError):
     """An export refused: a limit the simulated controller exceeds, or a
     scenario the exporter does not cover. The message names the field, or
-    the limit, the joint and the time."""
+    the limit, the joint and the time; ``violations`` lists the limits
+    exceeded, one sentence each (empty for any other refusal)."""
+
+    def __init__(self, message: str, violations=()):
+        super().__init__(message)
+        self.violations = list(violations)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,7 +80,9 @@ class Export:
     simulated peak torque [N m] and torque rate [N m/s] against the limits;
     ``violations``: the limits exceeded (empty unless ``force=True``);
     ``certificate``: what the manifest records of Theorem 1 and the
-    Floquet test."""
+    Floquet test (and of the switch, with ``blend_from``); ``robust``: for
+    a robust tuning result, the worst peaks over its training plants, else
+    None."""
 
     header: str
     source: str
@@ -84,6 +91,7 @@ class Export:
     margins: dict
     violations: list
     certificate: dict
+    robust: dict | None = None
 
 
 # ------------------------------------------------------------------ source
@@ -254,6 +262,9 @@ def _sources(s: Scenario, name: str, rate: float, torque, torque_rate, version: 
 #define {N}_JOINTS {n_joints}
 #define {N}_STATES {nz}
 #define {N}_RATE_HZ {_c(rate)}
+/* The horizon [s] the export simulated and certified: the schedules are
+   defined beyond it, but nothing was checked there. */
+#define {N}_HORIZON_S {_c(s.t_final)}
 
 typedef struct {{
     double z[{m}][{NZ}];      /* filter state per task axis */
@@ -261,6 +272,7 @@ typedef struct {{
     long k;                   /* samples taken: t = k / {N}_RATE_HZ */
     int started;              /* 0 before the first sample */
     double F_prev[{m}];        /* the last force [N], held through a bad sample */
+    int tau_known;            /* tau_prev holds the robot's torque: rate-limit the first command too */
 }} {name}_state;
 
 /* What a call reports, or-ed: a torque clipped to its limit, a torque held
@@ -269,6 +281,9 @@ typedef struct {{
 enum {{ {N}_OK = 0, {N}_TORQUE_LIMITED = 1, {N}_RATE_LIMITED = 2, {N}_BAD_INPUT = 4 }};
 
 void {name}_init({name}_state *s);
+/* Optional, after init: the torque [N m] the robot applies now, so that the
+   first command is held within the torque-rate limit of it too. */
+void {name}_set_torque({name}_state *s, const double tau_now[{n_joints}]);
 /* One sample of the law: F [N] from x [m], xdot [m/s] (unused by output
    feedback) and the contact force f [N] on the arm, each of {N}_AXES. */
 int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], const double f[{m}],
@@ -388,6 +403,13 @@ void {name}_init({name}_state *s)
     for (int a = 0; a < {m}; a++) s->F_prev[a] = 0.0;
     s->k = 0;
     s->started = 0;
+    s->tau_known = 0;
+}}
+
+void {name}_set_torque({name}_state *s, const double tau_now[{n_joints}])
+{{
+    for (int j = 0; j < {n_joints}; j++) s->tau_prev[j] = tau_now[j];
+    s->tau_known = 1;
 }}
 
 int {name}_force({name}_state *s, const double x[{m}], const double xdot[{m}], const double f[{m}],
@@ -430,7 +452,7 @@ int {name}_torque({name}_state *s, const double J[{m * n_joints}], {posture_args
         if (!isfinite(acc)) {{ acc = s->tau_prev[j]; status |= {N}_BAD_INPUT; }}
         if (acc > TAU_MAX[j]) {{ acc = TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
         if (acc < -TAU_MAX[j]) {{ acc = -TAU_MAX[j]; status |= {N}_TORQUE_LIMITED; }}
-        if (s->k > 1) {{  /* from the second sample on: at most TAU_RATE_MAX * PERIOD a sample */
+        if (s->k > 1 || s->tau_known) {{  /* at most TAU_RATE_MAX * PERIOD a sample from the last command */
             double step = TAU_RATE_MAX[j] * PERIOD;
             if (acc > s->tau_prev[j] + step) {{ acc = s->tau_prev[j] + step; status |= {N}_RATE_LIMITED; }}
             if (acc < s->tau_prev[j] - step) {{ acc = s->tau_prev[j] - step; status |= {N}_RATE_LIMITED; }}
@@ -569,12 +591,22 @@ def _certificate(s: Scenario) -> dict:
     report = check_stability(s.Md, s.Cd, s.Kd, s.t_final)
     out = dict(theorem1=dict(feasible=report.feasible, alpha_min=report.alpha_min, alpha_max=report.alpha_max,
                              alpha_best=report.alpha_best, margin=report.margin, t_final=s.t_final))
-    try:
-        floquet = check_floquet(s.Md, s.Cd, s.Kd)
-        out["floquet"] = dict(feasible=floquet.feasible, max_multiplier=floquet.max_multiplier,
-                              decay_rate=floquet.decay_rate, period=floquet.period)
-    except ValueError as err:  # aperiodic (a spline) or incommensurate: no Floquet test
-        out["floquet"] = dict(skipped=str(err))
+    def floquet(Md, Cd, Kd) -> dict:
+        try:
+            report = check_floquet(Md, Cd, Kd)
+        except ValueError as err:  # aperiodic (a spline) or incommensurate: no Floquet test
+            return dict(skipped=str(err))
+        return dict(feasible=report.feasible, max_multiplier=report.max_multiplier,
+                    decay_rate=report.decay_rate, period=report.period)
+
+    parts = [getattr(s, k) for k in ("Md", "Cd", "Kd")]
+    if any(isinstance(p, Blend) for p in parts):
+        # A switch is not periodic; the schedules on either side of it may be.
+        side = lambda which: [getattr(p, which) if isinstance(p, Blend) else p for p in parts]  # noqa: E731
+        out["floquet"] = dict(skipped="a switch between schedules is not periodic; see before and after",
+                              before=floquet(*side("before")), after=floquet(*side("after")))
+    else:
+        out["floquet"] = floquet(*parts)
     return out
 
 
@@ -704,7 +736,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         violations += more
     if violations and not force:
         raise ExportError("export_c: refused, the simulated controller exceeds its limits: "
-                          + "; ".join(violations) + " (force=True writes it anyway)")
+                          + "; ".join(violations) + " (force=True writes it anyway)", violations)
     header, source_c = _sources(scenario, name, float(rate), torque, torque_rate, VERSION)
     certificate = _certificate(scenario)
     os.makedirs(out_dir, exist_ok=True)
@@ -730,7 +762,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
         fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
-    return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate)
+    return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate, robust)
 
 
 def _finite_or_none(values) -> list:
@@ -801,6 +833,9 @@ def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list
         + (f"; Floquet: {'stable' if fl['feasible'] else 'NOT stable'}, largest multiplier"
            f" {fl['max_multiplier']:.4g} over {fl['period']:g} s." if "feasible" in fl else
            "; the Floquet test does not apply (the schedules are not periodic)."),
+        *([f"- **Switch:** at t = {certificate['switch']['start']:g} s over {certificate['switch']['blend_time']:g} s,"
+           f" the smallest blend time Theorem 1 certifies being {certificate['switch']['smallest_certified']:g} s."]
+          if certificate.get("switch") else []),
         "",
         "Peak torque and torque rate of the simulated controller, per joint:",
         "",

@@ -232,9 +232,9 @@ class Blend(Schedule):
         return lo + b * (hi - lo)
 
     def fastest_period(self):
-        # The blend varies over T_b: a check's grid takes its points per
-        # "period" across the switch.
-        return min(self.before.fastest_period(), self.after.fastest_period(), float(self.duration))
+        # The switch is a half-wave of 2 T_b: a check's grid takes its
+        # points per period across it, and the step must resolve it.
+        return min(self.before.fastest_period(), self.after.fastest_period(), 2.0 * float(self.duration))
 
 
 def blend(before, after, start, duration) -> Blend:
