@@ -420,6 +420,8 @@ def _schedules(p):
 @given(SCHEDULES)
 # Sized its grid by a period of 2π/inf = 0 s: ZeroDivisionError.
 @example((2e-4, math.nan, 7e-4, 0.14, -math.inf, 1.0, 10.0, math.pi / 2, 13.0))
+# A zero M_d: check_floquet inverted it inside eigvals (LinAlgError).
+@example((0.0, 1.0, 0.0, 0.1, 1.0, 1.0, 1.0, math.pi / 2, 20.0))
 def test_check_stability_and_floquet_name_a_hostile_schedule(p):
     Md, Cd, Kd = _schedules(p)
     checks = ((lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
