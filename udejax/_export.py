@@ -9,8 +9,10 @@ z ← Φ z + Γ u, with (Φ, Γ) computed here by ``zoh``. τ = Jᵀ F is clippe
 the torque limit and, from the second sample on, held within the
 torque-rate limit of the last command. What the C computes is therefore
 what ``simulate`` computes for the same scenario with
-``sampling=sampled_control(period=1/rate)``; the tests hold the two to
-1e-12 of the torque, sample by sample, and close the loop in C.
+``sampling=sampled_control(period=1/rate)``: the tests hold the two
+together sample by sample, to rounding (1e-12 of each joint's peak torque
+over 2 s; the law's gain of up to 300 amplifies it to 1e-12–8e-12 over
+16 s), and close the loop in C.
 
 Before writing, the export simulates that sampled-data rollout and refuses
 (``ExportError``) if a joint's torque or torque rate would exceed its
