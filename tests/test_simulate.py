@@ -260,13 +260,19 @@ def test_beyond_its_forward_columns_the_jvp_rule_takes_the_scans_jvp():
         return u.simulate(base.replace(arm=arm, wall=wall, Mx0=mx0)).x[-1]
 
     assert sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves)) == H.FORWARD_COLUMNS + 1
-    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)  # relative: zeros stay zero
+    _jvp_matches_differences(end, leaves, h=1e-5, floor=1e-3, rtol=1e-6)
+
+
+def _jvp_matches_differences(end, leaves, h: float, floor: float, rtol: float):
+    """``jax.jvp`` of ``end(*leaves)`` along 1 % of every leaf (zeros stay
+    zero) against central differences of step ``h``; ``floor``: the least
+    |difference| that makes the comparison mean something."""
+    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)
     _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
-    h = 1e-5
     shift = lambda c: jax.tree_util.tree_map(lambda v, d: v + c * d, leaves, direction)  # noqa: E731
     fd = (end(*shift(h)) - end(*shift(-h))) / (2 * h)
-    assert np.abs(np.asarray(fd)).min() > 1e-3
-    np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=1e-6)
+    assert np.abs(np.asarray(fd)).min() > floor
+    np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=rtol)
 
 
 @pytest.mark.slow
@@ -283,13 +289,7 @@ def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
 
     k = sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves))
     assert k > H.FORWARD_COLUMNS
-    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)  # relative: zeros stay zero
-    _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
-    h = 1e-6
-    shift = lambda c: jax.tree_util.tree_map(lambda v, d: v + c * d, leaves, direction)  # noqa: E731
-    fd = (end(*shift(h)) - end(*shift(-h))) / (2 * h)
-    assert np.abs(np.asarray(fd)).min() > 1e-4
-    np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=1e-5)
+    _jvp_matches_differences(end, leaves, h=1e-6, floor=1e-4, rtol=1e-5)
 
 
 def _end_cost(k, a, t_final=0.3):
