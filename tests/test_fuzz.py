@@ -151,8 +151,8 @@ def assert_trajectory_honest(traj, caught: list):
 
 def assert_metrics_defined(traj, wall):
     """Each metric is finite, or undefined as its docstring says: NaN for a
-    diverged run, ``first_contact`` inf without contact, ``rms_error`` NaN
-    if the arm is never free."""
+    diverged run, ``first_contact`` inf without contact, ``rms_error`` and
+    ``error_rate`` NaN if the arm is never free."""
     out = {k: np.asarray(v) for k, v in u.summary(traj, wall).items()}
     if bool(traj.diverged):
         assert all(np.isnan(v).all() for k, v in out.items() if k != "diverged")
@@ -161,7 +161,7 @@ def assert_metrics_defined(traj, wall):
     for k, v in out.items():
         if k == "first_contact" and free.all():
             assert np.isposinf(v)
-        elif k == "rms_error" and not free.any():
+        elif k in ("rms_error", "error_rate") and not free.any():
             assert np.isnan(v).all()
         else:
             assert np.isfinite(v).all(), f"summary[{k!r}] = {v} for a run that did not diverge"
@@ -203,6 +203,10 @@ _PAPER = dict(structure="paper", filter_T=0.01, T2=10.0, Md=(5e-4, math.pi / 2, 
 @example({**_PAPER, "structure": "sampled", "period": math.inf})
 @example({**_PAPER, "wall": (1.16, 1000.0, -1.0, 0.0)})
 @example({**_PAPER, "wall": (1.16, 1000.0, 1.0, -0.1)})
+# Found by a nightly run: an arm pressed into a stiff wall for the whole run,
+# whose error_rate (over free samples: none) is NaN, undocumented then.
+@example({**_PAPER, "Kd": (-1.0, -1.0, 1e12), "wall": (-1.0, 1e12, 1.0, 0.135), "payload": 1e12,
+          "x0": (-1.0, -1.0)})
 def test_simulate_names_the_field_or_returns_an_honest_trajectory(spec):
     result = outcome(spec)
     if isinstance(result, Exception):
@@ -422,6 +426,8 @@ def _schedules(p):
 @example((2e-4, math.nan, 7e-4, 0.14, -math.inf, 1.0, 10.0, math.pi / 2, 13.0))
 # A zero M_d: check_floquet inverted it inside eigvals (LinAlgError).
 @example((0.0, 1.0, 0.0, 0.1, 1.0, 1.0, 1.0, math.pi / 2, 20.0))
+# Negative C_d and K_d (a nightly run): the largest multiplier overflowed exp (OverflowError).
+@example((0.0, -1.0, math.exp(-6.0), -1.0, -1.0, -1.0, -1.0, 0.5, -1.0))
 def test_check_stability_and_floquet_name_a_hostile_schedule(p):
     Md, Cd, Kd = _schedules(p)
     checks = ((lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),

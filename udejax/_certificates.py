@@ -394,7 +394,9 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
     mult = np.concatenate([np.linalg.eigvals(np.asarray(p)) * math.exp(float(ls) - float(np.max(log_scale)))
                            for p, ls in zip(Phi, log_scale)])
     return FloquetReport(
-        feasible=bool(log_mu < 0), max_multiplier=math.exp(log_mu), log_max_multiplier=log_mu,
+        # |μ| past exp(709) is no double: inf then, with log_max_multiplier exact.
+        feasible=bool(log_mu < 0), max_multiplier=math.exp(log_mu) if log_mu < 709.0 else math.inf,
+        log_max_multiplier=log_mu,
         decay_rate=-log_mu / period, period=float(period), axis=None if (matrix or n == 1) else int(block),
         multipliers=mult, log_scale=float(np.max(log_scale)), steps=int(steps),
     )

@@ -375,6 +375,7 @@ def error_rate(traj) -> jax.Array:
     """``(2,)`` [m/s]: mean |ė| = |ẋ - ẋ_d| over the noncontact phase, per axis.
 
     It grows when the tracking error oscillates (Figs. 6 and 8 (d)-(e)).
+    NaN if the arm is never free.
     """
     free = ~in_contact(traj)[:, None]
     edot = jnp.abs(traj.xdot - traj.xd_dot)
