@@ -207,6 +207,9 @@ _PAPER = dict(structure="paper", filter_T=0.01, T2=10.0, Md=(5e-4, math.pi / 2, 
 # whose error_rate (over free samples: none) is NaN, undocumented then.
 @example({**_PAPER, "Kd": (-1.0, -1.0, 1e12), "wall": (-1.0, 1e12, 1.0, 0.135), "payload": 1e12,
           "x0": (-1.0, -1.0)})
+# Found by a nightly run: an infinite τ_d for (17) reached the filter's
+# realization and failed inside a linear-algebra call (LinAlgError).
+@example({**_PAPER, "structure": "output", "filter_T": 2.5e-3, "tau_d": math.inf})
 def test_simulate_names_the_field_or_returns_an_honest_trajectory(spec):
     result = outcome(spec)
     if isinstance(result, Exception):
@@ -225,6 +228,7 @@ def test_simulate_names_the_field_or_returns_an_honest_trajectory(spec):
     ({**_PAPER, "structure": "sampled", "period": math.inf}, "sampled_control: period must be"),
     ({**_PAPER, "wall": (1.16, 1000.0, -1.0, 0.0)}, "Scenario.wall.damping"),
     ({**_PAPER, "wall": (1.16, 1000.0, 1.0, -0.1)}, "Scenario.wall.friction"),
+    ({**_PAPER, "structure": "output", "filter_T": 2.5e-3, "tau_d": math.inf}, "Scenario.tau_d: must be finite"),
 ])
 def test_the_fuzzers_findings_name_their_field(spec, field):
     result = outcome(spec)

@@ -588,8 +588,8 @@ def _check_nominal_and_initial(s: Scenario) -> None:
     mx0 = np.asarray(s.Mx0)
     if not np.all(np.isfinite(mx0) & (mx0 > 0)):
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")
-    if s.feedback == "output" and not float(s.tau_d) > 0:
-        raise ValueError(f"Scenario.tau_d: must be > 0, got {float(s.tau_d)}")
+    if s.feedback == "output" and not (np.isfinite(float(s.tau_d)) and float(s.tau_d) > 0):
+        raise ValueError(f"Scenario.tau_d: must be finite and > 0 [s], got {float(s.tau_d)}")
     for name, arr in (("q0", s.q0), ("qdot0", s.qdot0)):
         if not np.all(np.isfinite(np.asarray(arr))):
             raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
