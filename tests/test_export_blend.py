@@ -4,15 +4,13 @@ to another's, certified by Theorem 1 at export and exported to C.
 Cost: about 3 s (a 2 s sampled-data rollout compiled once, one C build).
 """
 
-import ctypes
 import json
-import shutil
-import subprocess
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from exported import CC, Controller, relative
 
 import udejax as u
 from udejax import export, schedules as S
@@ -70,7 +68,7 @@ def test_a_switch_needs_one_filter_and_a_start_time(tmp_path):
         export.blended_scenario(base, heavy, 1.95, 0.1)
 
 
-@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on this machine")
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 def test_the_exported_switch_commands_the_torques_of_the_blended_rollout(tmp_path):
     base = u.paper_scenario(t_final=T_FINAL)
     tuned = base.replace(Kd=S.sinusoid(9.0306, 3.0729, 20.0), Cd=S.sinusoid(0.3, 2.0, 1.2))
@@ -79,27 +77,12 @@ def test_the_exported_switch_commands_the_torques_of_the_blended_rollout(tmp_pat
     switch = manifest["switch"]
     assert switch["start"] == START and switch["blend_time"] == switch["smallest_certified"]
     assert manifest["certificate"]["theorem1"]["feasible"]
-    lib = tmp_path / "lib.so"
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-shared", "-fPIC",
-                    done.source, "-o", str(lib), "-lm"], check=True)
-    c = ctypes.CDLL(str(lib))
     blended = export.blended_scenario(base, tuned, START, switch["blend_time"])
     traj = u.simulate(export.sampled_scenario(blended, 1000.0))
-    state = ctypes.create_string_buffer(4096)
-    c.ude_controller_init(state)
-    ptr = ctypes.POINTER(ctypes.c_double)
-    F, tau = np.zeros(2), np.zeros(2)
-    q, x, xdot, f = (np.ascontiguousarray(getattr(traj, k), float) for k in ("q", "x", "xdot", "f"))
-    got = np.empty((traj.t.shape[0], 2))
-    for k in range(traj.t.shape[0]):
-        status = c.ude_controller_step(state, q[k].ctypes.data_as(ptr), x[k].ctypes.data_as(ptr),
-                                       xdot[k].ctypes.data_as(ptr), f[k].ctypes.data_as(ptr),
-                                       F.ctypes.data_as(ptr), tau.ctypes.data_as(ptr))
-        assert status == 0
-        got[k] = tau
+    _, got, status = Controller(done).drive(traj)
+    assert not status.any()  # OK on every sample: no limit acts, no input is bad
     want = np.asarray(traj.tau)
-    # Relative to each joint's peak torque over the run, at every sample.
-    np.testing.assert_array_less(np.abs(got - want) / np.abs(want).max(axis=0), 1e-12)
+    assert relative(got, want) <= 1e-12  # of each joint's peak torque over the run, at every sample
     # The switch's torque rate, as the manifest reports it, is the rollout's.
     rate = np.abs(np.diff(want, axis=0)) * 1000.0
     t = np.asarray(traj.t)[1:]
@@ -110,38 +93,27 @@ def test_the_exported_switch_commands_the_torques_of_the_blended_rollout(tmp_pat
 def test_a_blend_runs_under_jit_and_vmap():
     base, heavy = _md_switch()
     s = export.blended_scenario(base, heavy, START, 0.05)
-    values = jax.vmap(s.Md)(jnp.linspace(0.0, 1.0, 11))
+    values = jax.jit(jax.vmap(s.Md))(jnp.linspace(0.0, 1.0, 11))
     assert values.shape == (11,) and float(values[0]) == pytest.approx(0.001, rel=1e-9)
     assert float(values[-1]) == pytest.approx(0.01, rel=1e-12)
 
 
 # About 15 s: the panda's sampled-data rollout compiles the MJCF path.
 @pytest.mark.slow
-@pytest.mark.skipif(shutil.which("cc") is None, reason="no C compiler (cc) on this machine")
+@pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(tmp_path):
     s = u.models.scenario("panda", t_final=0.5)
     done = export.export_c(s, tmp_path)
-    lib = tmp_path / "lib.so"
-    subprocess.run(["cc", "-std=c99", "-Wall", "-Wextra", "-pedantic", "-Werror", "-O2", "-shared", "-fPIC",
-                    done.source, "-o", str(lib), "-lm"], check=True)
-    c = ctypes.CDLL(str(lib))
+    ctl = Controller(done)
     traj = u.simulate(export.sampled_scenario(s, 1000.0))
     Js = np.asarray(jax.vmap(s.arm.jacobian)(traj.q))  # what the host's model library gives
-    state = ctypes.create_string_buffer(8192)
-    c.ude_controller_init(state)
-    ptr = ctypes.POINTER(ctypes.c_double)
-    F, tau = np.zeros(3), np.zeros(7)
-    rows = {k: np.ascontiguousarray(getattr(traj, k), float) for k in ("q", "qdot", "x", "xdot", "f")}
+    q, qdot, x, xdot, f = (np.asarray(getattr(traj, k)) for k in ("q", "qdot", "x", "xdot", "f"))
     got = np.empty((traj.t.shape[0], 7))
     for k in range(traj.t.shape[0]):
-        J = np.ascontiguousarray(Js[k])
-        c.ude_controller_force(state, rows["x"][k].ctypes.data_as(ptr), rows["xdot"][k].ctypes.data_as(ptr),
-                               rows["f"][k].ctypes.data_as(ptr), F.ctypes.data_as(ptr))
-        c.ude_controller_torque(state, J.ctypes.data_as(ptr), rows["q"][k].ctypes.data_as(ptr),
-                                rows["qdot"][k].ctypes.data_as(ptr), F.ctypes.data_as(ptr), tau.ctypes.data_as(ptr))
-        got[k] = tau
+        F, _ = ctl.force(x[k], xdot[k], f[k])
+        got[k], _ = ctl.torque(Js[k], F, q[k], qdot[k])
     want = np.asarray(traj.tau)
-    np.testing.assert_array_less(np.abs(got - want) / np.abs(want).max(axis=0), 1e-12)
+    assert relative(got, want) <= 1e-12
     # The posture term matters: without it the torques would differ.
     jtf = np.einsum("kaj,ka->kj", Js, np.asarray(traj.F))
     assert np.abs(jtf - want).max() > 1e-3
