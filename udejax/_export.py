@@ -530,11 +530,15 @@ def sampled_scenario(scenario: Scenario, rate: float) -> Scenario:
     return scenario.replace(sampling=sampled_control(period=period), record_every=int(round(steps)))
 
 
+def _torque_rates(traj, period: float) -> np.ndarray:
+    """``(N - 1, n)`` [N m/s]: |Δτ| / period between consecutive samples."""
+    return np.abs(np.diff(np.asarray(traj.tau), axis=0)) / period
+
+
 def _margins(traj, period: float, torque, torque_rate) -> tuple[dict, list]:
     """Per joint, the simulated peak |τ| and |Δτ| / period against the
     limits; the violations, each naming the joint, the time and the excess."""
-    t, tau = np.asarray(traj.t), np.asarray(traj.tau)
-    rate = np.abs(np.diff(tau, axis=0)) / period
+    t, tau, rate = np.asarray(traj.t), np.asarray(traj.tau), _torque_rates(traj, period)
     margins, violations = {}, []
     for j in range(tau.shape[1]):
         i, r = int(np.argmax(np.abs(tau[:, j]))), int(np.argmax(rate[:, j]))
@@ -580,11 +584,10 @@ def _robust_margins(sampled: Scenario, plants: int, seed, period: float, torque,
 
 def _window_margins(traj, period: float, start: float, end: float) -> dict:
     """Per joint, the peak torque rate [N m/s] over the switch [start, end] s."""
-    t, tau = np.asarray(traj.t), np.asarray(traj.tau)
-    rate = np.abs(np.diff(tau, axis=0)) / period
+    t, rate = np.asarray(traj.t), _torque_rates(traj, period)
     inside = (t[1:] >= start) & (t[1:] <= end + period)
     return {f"joint {j + 1}": dict(torque_rate=float(rate[inside, j].max()), from_s=start, to_s=end)
-            for j in range(tau.shape[1])}
+            for j in range(rate.shape[1])}
 
 
 def _certificate(s: Scenario) -> dict:
@@ -749,8 +752,8 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         fh.write(source_c)
     manifest = dict(
         udejax=VERSION, name=name, rate_hz=float(rate), period_s=1.0 / rate, origin=origin,
-        scenario=_describe(scenario), limits=dict(preset=preset, torque=_finite_or_none(torque),
-                                                  torque_rate=_finite_or_none(torque_rate)),
+        scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
+                                                  torque_rate=torque_rate.tolist()),
         margins=margins, robust_margins=robust, violations=violations, forced=bool(violations),
         certificate=certificate, switch=switch,
     )
@@ -765,10 +768,6 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     with open(readme, "w") as fh:
         fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
     return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate, robust)
-
-
-def _finite_or_none(values) -> list:
-    return [float(v) if math.isfinite(v) else None for v in np.asarray(values, float).reshape(-1)]
 
 
 def _strict(obj):

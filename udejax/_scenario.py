@@ -477,13 +477,13 @@ def _check_structure(s: Scenario) -> None:
     _check_size(s)
 
 
-def record_bytes(s: Scenario) -> int:
-    """A lower bound on the memory [bytes] of ``s``'s Trajectory: t, and per
-    sample q, qdot, tau (n_joints each) and x, xdot, xd, xd_dot, e, f, F
-    (m each), in the scenario's float type; z adds the controller's states."""
+def _sample_bytes(s: Scenario) -> int:
+    """A lower bound on the memory [bytes] of one sample of ``s``'s
+    Trajectory: t, q, qdot, tau (n_joints each) and x, xdot, xd, xd_dot, e,
+    f, F (m each), in the scenario's float type; z adds the controller's
+    states."""
     n, m = int(s.arm.n_joints), int(s.arm.task_dim)
-    itemsize = jnp.dtype(jnp.result_type(s.q0)).itemsize
-    return s.n_records * (1 + 3 * n + 7 * m) * itemsize
+    return (1 + 3 * n + 7 * m) * jnp.dtype(jnp.result_type(s.q0)).itemsize
 
 
 def _check_size(s: Scenario) -> None:
@@ -493,15 +493,15 @@ def _check_size(s: Scenario) -> None:
     steps = s.t_final / s.dt
     gb = lambda b: f"{b / 1e9:.3g} GB"  # noqa: E731
     if steps > MAX_STEPS:
-        need = steps / s.record_every * (1 + 3 * int(s.arm.n_joints) + 7 * int(s.arm.task_dim)) * 8
         raise ValueError(
             f"Scenario.dt: t_final / dt = {s.t_final:g} s / {s.dt:g} s is {steps:.3g} RK4 steps, "
             f"beyond the limit of {MAX_STEPS:.0e} steps (its record alone would take at least "
-            f"{gb(need)}); use a larger dt or a shorter t_final")
-    if record_bytes(s) > MAX_RECORD_BYTES:
+            f"{gb(steps / s.record_every * _sample_bytes(s))}); use a larger dt or a shorter t_final")
+    need = s.n_records * _sample_bytes(s)
+    if need > MAX_RECORD_BYTES:
         raise ValueError(
             f"Scenario.record_every: {s.n_records} samples (every {s.record_every} of "
-            f"{s.n_steps} steps) would take at least {gb(record_bytes(s))}, beyond the limit of "
+            f"{s.n_steps} steps) would take at least {gb(need)}, beyond the limit of "
             f"{gb(MAX_RECORD_BYTES)} per rollout; record less often (a larger record_every)")
 
 
