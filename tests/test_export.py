@@ -144,8 +144,11 @@ def paper(build):
 
 # ------------------------------------------------------- 1. bit-level equivalence
 
-QUICK_CASES = ["paper", "joint_result", "spline_result"]
-SLOW_CASES = ["butterworth", "output_rest", "per_axis"]
+# The quick tier keeps the cases whose rollout it compiles anyway (the
+# paper's; the joint result's sinusoids share its structure); each other
+# case is a structure of its own, about 2.5 s to compile, and slow.
+QUICK_CASES = ["paper", "joint_result"]
+SLOW_CASES = ["spline_result", "butterworth", "output_rest", "per_axis"]
 
 
 def rounding_bound(name: str, horizon: float) -> float:
@@ -190,7 +193,7 @@ def test_the_c_commands_what_the_sampled_path_commands(build, name):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name", SLOW_CASES)
-def test_the_c_commands_what_the_sampled_path_commands_for_other_laws(build, name):
+def test_the_c_commands_what_the_sampled_path_commands_for_other_cases(build, name):
     # About 3 s each (a rollout structure of its own to compile; output
     # feedback at 10 kHz takes 20000 samples through ctypes).
     check_equivalent(build(name), rounding_bound(name, QUICK_T))
@@ -509,6 +512,8 @@ def test_the_manifest_of_a_scenario(paper, tmp_path_factory):
         "ude_controller.h", "ude_controller.c", "ude_controller.json", "README.md"}
 
 
+# About 2.5 s: the spline's rollout is a structure of its own.
+@pytest.mark.slow
 def test_the_manifest_of_a_spline_result(build, tmp_path_factory):
     b = build("spline_result")
     m = check_manifest(b, str(tmp_path_factory.getbasetemp()))

@@ -97,6 +97,20 @@ def test_the_paper_export_prints_its_certificate_and_margins(paper_export):
     assert export.violations == []
 
 
+def test_a_refused_export_exits_2_naming_the_joint_and_the_time(cli, tmp_path, monkeypatch, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        _run(cli, ["paper", "--out", str(tmp_path / "refused"), "--torque-rate-limit", "1000"], monkeypatch)
+    assert exit_.value.code == 2
+    error = capsys.readouterr().err.strip()
+    assert re.search(r"joint 1: torque rate 4\.1\d+e\+04 N m/s at t = 1\.591\d s exceeds its limit 1000 N m/s", error)
+    # The guide quotes the message (in process, argparse's prog is not the script's name).
+    message = error.split("error: ", 1)[1]
+    assert message.endswith("(--force writes it anyway)") and message in GUIDE.read_text()
+    assert not (tmp_path / "refused").exists()
+
+
+# About 2 s: a fresh interpreter imports JAX and compiles the export's rollout.
+@pytest.mark.slow
 def test_a_refused_export_says_why_on_stderr_and_exits_non_zero(tmp_path):
     # A real process, for the exit status and the absence of a traceback.
     env_out = tmp_path / "refused"
