@@ -60,7 +60,7 @@ def _idiom(name: str):
     import udejax as u
 
     if name.startswith("panda"):
-        s = u.models.scenario("panda")
+        s = u.plant.models.scenario("panda")
         return lambda: u.simulate(s, check=name == "panda").x
     if name == "simulate":
         s = u.paper_scenario(Kd=u.constant(10.0), filter=u.butterworth(0.001), feedback="output",

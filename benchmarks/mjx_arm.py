@@ -4,7 +4,7 @@ with the same UDE controller in NumPy.
 
     python benchmarks/mjx_arm.py [--horizon 0.05] [--batches 64 256] [--repeats 3] [--backends tree mjx] [--json PATH]
 
-The scenario is ``udejax.models.scenario("panda")``: its ready pose, the
+The scenario is ``udejax.plant.models.scenario("panda")``: its ready pose, the
 paper's circle (radius 0.15 m) in the x-z plane, a half-space that the
 circle passes by 4 cm, the paper's schedules and first-order filter, a
 null-space posture. Rows,
@@ -52,7 +52,7 @@ DEFAULT_JSON = os.path.join(os.path.dirname(HERE), "out", "benchmarks", "mjx_arm
 def panda_scenario(horizon: float, offset: float = 20.0, backend: str = "tree") -> u.Scenario:
     import numpy as np
 
-    return u.models.scenario("panda", backend=backend, t_final=horizon, Kd=u.sinusoid(10.0, np.pi / 2, offset))
+    return u.plant.models.scenario("panda", backend=backend, t_final=horizon, Kd=u.sinusoid(10.0, np.pi / 2, offset))
 
 
 def _timed(fn, repeats: int) -> tuple[float, float]:

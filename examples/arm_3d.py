@@ -3,7 +3,7 @@
     python examples/arm_3d.py [--horizon 4.0] [--payload 1.0] [--out DIR] [--figures DIR]
                               [--refresh-committed]
 
-The panda (``udejax.models.scenario("panda")``: the shipped MJCF model
+The panda (``udejax.plant.models.scenario("panda")``: the shipped MJCF model
 through udejax's own rigid-body passes) starts at its ready pose and
 traces the paper's circle (radius 0.15 m, ω = π/2 rad/s) in the vertical
 x-z plane, against a compliant half-space x > x_w (k =
@@ -53,7 +53,7 @@ W = np.pi / 2
 
 def scenario(horizon: float, **overrides) -> u.Scenario:
     """The panda scenario described above, with any field changed."""
-    return u.models.scenario("panda", t_final=horizon, **overrides)
+    return u.plant.models.scenario("panda", t_final=horizon, **overrides)
 
 
 def cases(horizon: float, payload: float) -> dict:
@@ -77,7 +77,7 @@ def metrics(traj, s) -> dict:
                 peak_contact_force_N=float(u.peak_contact_force(traj, s.wall)),
                 max_deformation_mm=float(u.metrics.max_wall_deformation(traj, s.wall) * 1e3),
                 first_contact_s=float(u.metrics.first_contact_time(traj)),
-                max_joint_deviation_rad=float(np.abs(np.asarray(traj.q) - np.asarray(u.models.PANDA_HOME)).max()),
+                max_joint_deviation_rad=float(np.abs(np.asarray(traj.q) - np.asarray(u.plant.models.PANDA_HOME)).max()),
                 diverged=bool(traj.diverged))
 
 

@@ -598,7 +598,7 @@ def console_table(rows):
 
 UNITS_NOTE = (
     "Units as in each header (rms_error over the noncontact phase; the others: see "
-    "udejax/_metrics.py); metrics.csv has the same columns in SI units (m, m/s, N, s). "
+    "udejax/metrics.py); metrics.csv has the same columns in SI units (m, m/s, N, s). "
     "alpha_min/alpha_max: Theorem 1's conditions need alpha_min ≤ α ≤ alpha_max "
     "(thm1_feasible: some α works); suffix _1/_2: axis. NaN: the member diverged."
 )

@@ -102,7 +102,7 @@ def test_a_blend_runs_under_jit_and_vmap():
 @pytest.mark.slow
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(tmp_path):
-    s = u.models.scenario("panda", t_final=0.5)
+    s = u.plant.models.scenario("panda", t_final=0.5)
     done = export.export_c(s, tmp_path)
     ctl = Controller(done)
     traj = u.simulate(export.sampled_scenario(s, 1000.0))
@@ -118,4 +118,4 @@ def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(
     jtf = np.einsum("kaj,ka->kj", Js, np.asarray(traj.F))
     assert np.abs(jtf - want).max() > 1e-3
     with pytest.raises(export.ExportError, match=r"refused, the simulated controller exceeds its limits: joint"):
-        export.export_c(u.models.scenario("panda", t_final=2.0), tmp_path / "limited", limits="panda")
+        export.export_c(u.plant.models.scenario("panda", t_final=2.0), tmp_path / "limited", limits="panda")

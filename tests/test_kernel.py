@@ -1,7 +1,7 @@
 """The fast path (the scalar kernel, batch-last sweeps, sharding) against the reference path.
 
 ``H.reference_rollout`` integrates ``closed_loop``: the loop as
-_controller and _plant state it, in vectors and matrices. Every rollout the
+controller/_law.py and plant/_arm.py state it, in vectors and matrices. Every rollout the
 user gets goes through the scalar kernel instead; these tests hold the two together.
 """
 

@@ -23,13 +23,13 @@ import pytest
 
 import udejax as u
 
-TABLE1 = u.plant.mjcf_arm(u.models.path("table1"), task_axes=(0, 2))
-PANDA = u.plant.mjcf_arm(u.models.path("panda"))
+TABLE1 = u.plant.mjcf_arm(u.plant.models.path("table1"), task_axes=(0, 2))
+PANDA = u.plant.mjcf_arm(u.plant.models.path("panda"))
 # The 7-DOF model with damped joints, and a payload as the arm's leaf. C
 # MuJoCo sees the same payload as a body of that mass with no inertia,
 # welded at the site.
 PAYLOAD = 0.7
-_PANDA_XML = open(u.models.path("panda")).read()
+_PANDA_XML = open(u.plant.models.path("panda")).read()
 _DAMPED = _PANDA_XML.replace('damping="0"', 'damping="0.3"')
 DAMPED_PANDA = u.plant.mjcf_arm(_DAMPED, payload=PAYLOAD)
 DAMPED_PANDA_C = mujoco.MjModel.from_xml_string(_DAMPED.replace(
@@ -207,20 +207,20 @@ def test_the_plant_traces_differentiates_and_vmaps():
 
 
 def test_building_the_same_arm_again_shares_its_compiled_model():
-    again = u.plant.mjcf_arm(u.models.path("table1"), task_axes=(0, 2))
+    again = u.plant.mjcf_arm(u.plant.models.path("table1"), task_axes=(0, 2))
     assert again.model is TABLE1.model
     assert jax.tree_util.tree_structure(again) == jax.tree_util.tree_structure(TABLE1)
 
 
 def test_bad_models_and_arguments_name_what_is_wrong():
     with pytest.raises(ValueError, match="no site named 'tip'.*'ee'"):
-        u.plant.mjcf_arm(u.models.path("table1"), site="tip")
+        u.plant.mjcf_arm(u.plant.models.path("table1"), site="tip")
     with pytest.raises(ValueError, match="task_axes"):
-        u.plant.mjcf_arm(u.models.path("table1"), task_axes=(0, 0))
+        u.plant.mjcf_arm(u.plant.models.path("table1"), task_axes=(0, 0))
     with pytest.raises(FileNotFoundError, match="no MJCF file"):
         u.plant.mjcf_arm("no/such/arm.xml")
     with pytest.raises(ValueError, match="no model named 'ur5'"):
-        u.models.path("ur5")
+        u.plant.models.path("ur5")
     ball = ('<mujoco><worldbody><body><joint type="ball"/><geom size="0.1"/>'
             '<site name="ee"/></body></worldbody></mujoco>')
     with pytest.raises(ValueError, match="not a hinge or a slide"):
@@ -233,7 +233,7 @@ def test_without_mujoco_the_error_says_what_to_install():
     code = ("import sys; sys.modules['mujoco'] = None\n"
             "import udejax as u\n"
             "try:\n"
-            "    u.plant.mjcf_arm(u.models.path('table1'))\n"
+            "    u.plant.mjcf_arm(u.plant.models.path('table1'))\n"
             "except ImportError as err:\n"
             "    print(err)\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)

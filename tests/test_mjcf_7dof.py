@@ -12,18 +12,18 @@ import pytest
 
 import udejax as u
 
-PANDA = u.plant.mjcf_arm(u.models.path("panda"))
-PANDA_HOME = jnp.asarray(u.models.PANDA_HOME)
+PANDA = u.plant.mjcf_arm(u.plant.models.path("panda"))
+PANDA_HOME = jnp.asarray(u.plant.models.PANDA_HOME)
 
 
 def panda_scenario(t_final, **overrides):
-    """``udejax.models.scenario("panda")`` with the half-space nearer, at
+    """``udejax.plant.models.scenario("panda")`` with the half-space nearer, at
     x > x0 + 5 cm, which the circle cuts at 0.54 s (so that short rollouts
     reach it)."""
     x0 = PANDA.forward_kinematics(PANDA_HOME)
     values = dict(t_final=t_final, wall=u.plant.half_space((1.0, 0.0, 0.0), float(x0[0]) + 0.05))
     values.update(overrides)
-    return u.models.scenario("panda", **values)
+    return u.plant.models.scenario("panda", **values)
 
 
 # About 22 s, compiling the closed loop forward-mode and plain.

@@ -10,7 +10,6 @@ import re
 import subprocess
 import sys
 import types
-import warnings
 from pathlib import Path
 
 import jax
@@ -25,96 +24,17 @@ README = ROOT / "README.md"
 # slowest (a jax.value_and_grad of a 4 s rollout) takes about 25 s on a 2-core
 # machine, mostly compilation.
 BLOCK_BUDGET = 240.0
-# The -W form of pyproject's filter: udejax's own DeprecationWarnings are errors.
-DEPRECATED_IS_ERROR = "error:udejax.:DeprecationWarning"
-
 # The public submodules; plotting is imported on first use.
-SUBMODULES = ("analysis", "batch", "controller", "export", "metrics", "models", "plant", "schedules", "tune")
-
-# The flat namespace of the release before the submodules, by the private
-# module each name came from ("private:flat" where it was renamed on export).
-OLD_NAMESPACE = {
-    "_baseline": "computed_torque impedance_acceleration",
-    "_cases": "Case section_iv_cases",
-    "_contact_model": "ContactStability contact_matrix contact_modes contact_pose contact_times "
-                      "contact_stability first_order_band normal_inertia rk4_max_step",
-    "_controller": "control control_inputs impedance",
-    "_filter_maps": "AXES:MAP_AXES FilterMap filter_map map_scenarios",
-    "_filters": "Filter StateSpace butterworth first_order internal_model rational realize ude_blocks",
-    "_gradient": "forward_gradient",
-    "_metrics": "contact_events control_peak contact_impacts ContactChatter contact_chatter contact_phase "
-                "strikes free_rms_error MIN_STEADY_TIME impacts_per_contact control_rms first_contact_time "
-                "error_rate force_variation in_contact max_wall_deformation noncontact_rms_error "
-                "SUMMARY_KEYS summary peak_contact_force velocity_overshoot velocity_target",
-    "_plant": "Arm table1_arm cartesian_dynamics coriolis_matrix forward_dynamics friction_torque "
-              "link2_moments forward_kinematics gravity inverse_kinematics jacobian jacobian_dot "
-              "kinetic_energy mass_matrix potential_energy reach",
-    "_reference": "Circle FunctionReference circle reference_derivatives",
-    "_sampling": "Sampling sampled_control filter_bandwidth",
-    "_scenario": "Scenario check_scenario paper_scenario CONTROLLERS",
-    "_schedules": "Constant FromFunction Sampled Schedule Sinusoid constant derivatives from_function "
-                  "sampled sinusoid",
-    "_engine": "MAX_JOINT_RATE State Trajectory check_step_size closed_loop controller_blocks initial_state",
-    "_simulate": "simulate",
-    "_stability": "StabilityReport WorstPoint alpha_interval check_stability stability_penalty "
-                  "stability_times",
-    "_sweep": "simulate_batch stack_scenarios unstack BATCH_AXIS default_mesh run_batch share_scenarios",
-    "_tuning": "GridResult TuningResult grid_search tune_schedule measure_gradient_modes",
-    "_tuning_problem": "TuningProblem",
-    "_tuning_names": "DEFAULT_TUNE FORCE_METRICS GRADIENT_MODES PARAMETERS TuningWeights",
-    "_wall": "Wall contact_force normal_force paper_wall",
-}
-
-
-# Names a submodule has gained since that release, which no flat name ever
-# spelled: name -> private module.
-ADDED = {"Plant": "_plant", "MjcfArm": "_mjcf", "mjcf_arm": "_mjcf", "path": "_models", "NAMES": "_models",
-         "HalfSpace": "_wall", "half_space": "_wall", "Posture": "_controller", "posture": "_controller",
-         "null_space_torque": "_controller", "PlaneCircle": "_reference", "circle_in_plane": "_reference",
-         "scenario": "_models", "PANDA_HOME": "_models", "ARMS": "_tuning_names",
-         "check_floquet": "_certificates", "check_kronander_billard": "_certificates",
-         "FloquetReport": "_certificates", "KronanderBillardReport": "_certificates",
-         "common_period": "_certificates", "monodromy": "_certificates",
-         "CertificateMap": "_certificates", "certificate_map": "_certificates", "JOINT": "_tuning_names",
-         "CERTIFICATES": "_tuning_names", "spline_knots": "_tuning_names",
-         "contact_damping": "_tuning_cost", "evaluate_held_out": "_tuning_cost", "held_out_seed": "_tuning_cost",
-         "horizon_log_multiplier": "_tuning_cost", "risk_weights": "_tuning_cost", "rollout_cost": "_tuning_cost",
-         "draw_plants": "_uncertainty", "plant_batch": "_uncertainty", "PLANT_RANGES": "_uncertainty",
-         "enable_compilation_cache": "_cache", "export_c": "_export", "Export": "_export",
-         "ExportError": "_export", "PRESETS": "_export", "sampled_scenario": "_export", "BLEND_TIMES": "_export",
-         "blended_scenario": "_export", "smallest_certified_blend": "_export",
-         "Blend": "_schedules", "blend": "_schedules"}
-
-
-def _old_names() -> dict:
-    """flat name -> (private module, name there), for all of OLD_NAMESPACE."""
-    out = {}
-    for module, names in OLD_NAMESPACE.items():
-        for entry in names.split():
-            private, _, flat = entry.partition(":")
-            out[flat or private] = (module, private)
-    return out
-
-
-OLD_NAMES = _old_names()
-
-
-def _origin(flat: str):
-    module, private = OLD_NAMES[flat] if flat in OLD_NAMES else (ADDED[flat], flat)
-    return getattr(importlib.import_module(f"udejax.{module}"), private)
-
+SUBMODULES = ("analysis", "batch", "controller", "export", "metrics", "plant", "schedules", "tune")
 
 def _core() -> list[str]:
     return [n for n in u.__all__ if not isinstance(getattr(u, n), types.ModuleType)]
 
 
 def _run_python(code: str, timeout: float = 120.0, cwd=None) -> subprocess.CompletedProcess:
-    """``python -c code`` in a fresh interpreter, with the repository first on
-    the path and deprecated udejax names as errors."""
+    """``python -c code`` in a fresh interpreter, with the repository first on the path."""
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(ROOT), env.get("PYTHONPATH")]))
-    # A deprecated udejax name in the README fails its block, as in the suite.
-    env["PYTHONWARNINGS"] = ",".join(filter(None, [env.get("PYTHONWARNINGS"), DEPRECATED_IS_ERROR]))
     return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout,
                           env=env, cwd=cwd or ROOT)
 
@@ -153,13 +73,6 @@ def test_import_loads_neither_jax_nor_matplotlib_and_each_submodule_loads_on_use
     assert r.stdout.strip() == "ok"
 
 
-def test_the_old_namespace_is_the_one_of_before():
-    """The data the deprecation checks read: 124 names, each found where it came from."""
-    assert len(OLD_NAMES) == 124
-    for flat in OLD_NAMES:
-        _origin(flat)
-
-
 def test_the_core_namespace_is_small_and_is_what_dir_lists():
     core = _core()
     assert len(core) <= 40, core
@@ -178,67 +91,55 @@ def test_the_core_namespace_is_small_and_is_what_dir_lists():
         assert name in core
 
 
-def test_no_core_name_is_deprecated():
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        for name in _core():
-            assert getattr(u, name) is _origin(name), name
-    assert not set(_core()) & set(u._DEPRECATED)
-    assert not set(dir(u)) & set(u._DEPRECATED)
-
-
-NEW_SPELLING = re.compile(r"udejax\.(\w+) is now udejax\.(\w+)\.(\w+); the old name will be removed "
-                          r"in the next release")
-
-
-@pytest.mark.parametrize("flat", sorted(set(OLD_NAMES) - set(_core())))
-def test_an_old_flat_name_resolves_to_its_new_home_with_a_warning(flat):
-    with pytest.warns(DeprecationWarning) as record:
-        got = getattr(u, flat)
-    assert len(record) == 1
-    match = NEW_SPELLING.fullmatch(str(record[0].message))
-    assert match, str(record[0].message)
-    assert match.group(1) == flat
-    sub, new = match.group(2), match.group(3)
-    assert sub in SUBMODULES
-    assert new == (flat if flat != "MAP_AXES" else "AXES")  # no rename but the one undone
-    assert got is _origin(flat)
-    assert getattr(getattr(u, sub), new) is got
-    assert record[0].filename == __file__  # the warning points at the caller
-    assert flat not in dir(u)
-
-
 @pytest.mark.parametrize("sub", SUBMODULES)
-def test_a_submodule_lists_its_names_and_they_are_the_old_objects(sub):
+def test_a_submodule_lists_its_names_and_nothing_else_is_public(sub):
     module = getattr(u, sub)
     assert module.__doc__ and len(module.__doc__.strip()) > 40
     names = module.__all__
     assert len(set(names)) == len(names)
     for name in names:
         getattr(module, name)  # a lazily exported name loads on first use
-    public = {n for n in vars(module) if not n.startswith("_")}
-    assert public == set(names), public ^ set(names)
-    renamed = {"AXES": "MAP_AXES"}
-    for name in names:
-        assert getattr(module, name) is _origin(renamed.get(name, name)), f"udejax.{sub}.{name}"
+    # Nothing public that the module (or its package) defines is left out of
+    # __all__; what an implementation module imports for its own use is not its.
+    home = module.__name__
+
+    def defined_here(v):
+        return not callable(v) or getattr(v, "__module__", "").startswith(home)
+
+    public = {n for n, v in vars(module).items()
+              if not n.startswith("_") and n != "annotations"  # from __future__
+              and not isinstance(v, types.ModuleType) and defined_here(v)}
+    assert public - set(names) == set(), public - set(names)
 
 
-def test_every_old_name_has_one_home():
-    """Each old flat name is in the core or in submodules, and a deprecated
-    one in exactly one submodule (where its warning points)."""
-    renamed = {"AXES": "MAP_AXES"}
+def _homes() -> dict:
+    """id of each public function or class -> the public modules that list it."""
     homes = {}
     for sub in SUBMODULES:
         for name in getattr(u, sub).__all__:
-            homes.setdefault(renamed.get(name, name), []).append(sub)
-    assert set(homes) <= set(OLD_NAMES) | set(ADDED)
-    assert not set(ADDED) & set(OLD_NAMES) and not set(ADDED) & set(u._DEPRECATED)
-    core = _core()
-    for flat in OLD_NAMES:
-        if flat in core:
-            continue
-        assert len(homes.get(flat, [])) == 1, (flat, homes.get(flat))
-        assert u._DEPRECATED[flat] == (homes[flat][0], "AXES" if flat == "MAP_AXES" else flat)
+            value = getattr(getattr(u, sub), name)
+            if callable(value):
+                homes.setdefault(id(value), []).append(f"{sub}.{name}")
+    return homes
+
+
+def test_each_public_object_has_one_home_and_a_core_name_is_its_object():
+    homes = _homes()
+    twice = [h for h in homes.values() if len(h) > 1]
+    assert twice == [], f"names listed by two submodules: {twice}"
+    submodule_of = {n: sub for sub in SUBMODULES for n in getattr(u, sub).__all__}
+    for name in _core():
+        if name in submodule_of:
+            assert getattr(u, name) is getattr(getattr(u, submodule_of[name]), name), name
+    assert homes[id(u.plant.table1_arm)] == ["plant.table1_arm"]  # the check sees real homes
+
+
+@pytest.mark.parametrize("flat", ["run_batch", "forward_kinematics", "closed_loop", "free_rms_error",
+                                  "tune_schedule", "MAP_AXES", "models"])
+def test_the_flat_names_of_the_earlier_layout_are_gone(flat):
+    with pytest.raises(AttributeError, match=flat):
+        getattr(u, flat)
+    assert flat not in dir(u)
 
 
 def test_an_unknown_name_is_an_attribute_error_naming_it():
@@ -317,8 +218,12 @@ def _package_imports():
                 names = [a.name for a in node.names]
                 if node.module:
                     rows.append((".".join(base + [node.module]), names, id(node) in top))
-                else:  # from . import a, b: the modules themselves
-                    rows.extend((".".join(base + [n]), [], id(node) in top) for n in names)
+                else:  # from . import a, b: submodules, or names of the package itself
+                    folder = ROOT.joinpath("udejax", *base)
+                    modules = [n for n in names if (folder / f"{n}.py").is_file() or (folder / n).is_dir()]
+                    rows.extend((".".join(base + [n]), [], id(node) in top) for n in modules)
+                    if len(modules) < len(names):
+                        rows.append((".".join(base), [n for n in names if n not in modules], id(node) in top))
         out[name] = rows
     return out
 
@@ -327,8 +232,9 @@ def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_name
     imports = _package_imports()
     nested = [(m, t) for m, rows in imports.items() for t, _, top in rows if not top]
     assert nested == [], f"udejax modules imported inside functions: {nested}"
+    # ``_testing``, the test suite's door to internals, alone may.
     crossing = [(m, t, n) for m, rows in imports.items() for t, names, _ in rows
-                for n in names if n.startswith("_")]
+                for n in names if n.startswith("_") and not n.endswith("__") and m != "_testing"]
     assert crossing == [], f"private names imported across modules: {crossing}"
     graph = {m: {t for t, _, _ in rows} for m, rows in imports.items()}
     order, done = [], set()
@@ -344,17 +250,102 @@ def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_name
 
     for m in sorted(graph):
         visit(m, [])
-    assert "_engine" in graph["_sweep"] and "_engine.loop" in graph["_engine.sampled"]  # real edges
+    assert "_engine" in graph["batch"] and "_engine.loop" in graph["_engine.sampled"]  # real edges
     # Outside the engine, only the test-only hook looks past its front.
     inside = [(m, t) for m, targets in graph.items() for t in targets
               if t.startswith("_engine.") and not m.startswith("_engine") and m != "_testing"]
     assert inside == [], f"modules that import the engine's insides: {inside}"
 
 
+# The packages by purpose, and the private engine. A module of the root
+# (``_scenario``, ``batch``, ...) is the core; ``plant.models`` builds whole
+# scenarios, so it sits above the core, apart from the plant.
+PACKAGES = ("plant.models", "plant", "controller", "schedules", "analysis", "tune", "export", "_engine")
+# Root modules that hold no physics, open to every package.
+UTILITIES = ("_config", "_lazy", "_linalg", "_progress", "_pytree")
+# The core's public names: the namespace and its public modules'.
+CORE_MODULES = ("metrics", "batch", "plotting")
+
+
+def _package(module: str) -> str:
+    """The package a module (dotted below udejax) belongs to: one of
+    PACKAGES, else the module itself (a root module is a node of its own)."""
+    return next((p for p in PACKAGES if module == p or module.startswith(p + ".")), module)
+
+
+def _public(target: str) -> set:
+    """The names that code outside ``target``'s package may import from it."""
+    if target in PACKAGES:
+        module = importlib.import_module(f"udejax.{target}")
+        return set(module.__all__) if target != "_engine" else {n for n in vars(module) if not n.startswith("_")}
+    if target in CORE_MODULES:
+        return set(importlib.import_module(f"udejax.{target}").__all__)
+    return set(u.__all__) | {"__version__"}
+
+
+def _in_core(module: str) -> bool:
+    return _package(module) == module and module not in PACKAGES
+
+
+def _layout_violations(imports: dict) -> list:
+    """(module, target, what is wrong) for each import that crosses a package
+    boundary other than through public names; the core's modules are one
+    package here."""
+    out = []
+    for module, rows in imports.items():
+        if module == "_testing":  # the test suite's one door to internals
+            continue
+        for target, names, _ in rows:
+            if _package(target) == _package(module) or target in UTILITIES or (_in_core(module)
+                                                                                 and _in_core(target)):
+                continue
+            if _package(target) != target:  # a package's insides, from outside it
+                out.append((module, target, "import the package, not its modules"))
+                continue
+            hidden = sorted(set(names) - _public(target))
+            if hidden:
+                out.append((module, target, hidden))
+    return out
+
+
+def test_across_packages_only_public_names_are_imported():
+    imports = _package_imports()
+    assert _layout_violations(imports) == []
+    # The check sees a violation where there is one.
+    assert _layout_violations({"analysis._x": [("plant._wall", ["surface"], True)]})
+    assert _layout_violations({"analysis._x": [("plant", ["_tree"], True)]})
+    assert _layout_violations({"_engine.kernel": [("_scenario", ["first_failing_member"], True)]})
+    assert not _layout_violations({"analysis._x": [("plant", ["surface"], True), ("_pytree", ["as_float"], True)]})
+
+
+def test_the_packages_import_one_another_without_cycles():
+    graph = {}
+    for module, rows in _package_imports().items():
+        here = _package(module)
+        graph.setdefault(here, set()).update(_package(t) for t, _, top in rows if top and _package(t) != here)
+    order, done = [], set()
+
+    def visit(m, path):
+        assert m not in path, f"package cycle: {' -> '.join(path + [m])}"
+        if m in done:
+            return
+        for t in sorted(graph.get(m, ())):
+            visit(t, path + [m])
+        done.add(m)
+        order.append(m)
+
+    for m in sorted(graph):
+        visit(m, [])
+    # Real edges, bottom to top.
+    assert "plant" in graph["controller"] and "controller" in graph["_engine"] and "_engine" in graph["batch"]
+    assert "analysis" in graph["tune"] and "tune" in graph["export"]
+    assert order.index("plant") < order.index("_scenario") < order.index("plant.models")
+
+
 def test_tests_and_benchmarks_reach_internals_only_through_the_test_hook():
     import re
 
-    private = re.compile(r"(?:from udejax(?:\.(_\w+))?[\w.]* import ([^\n]+)|udejax\.(_\w+))")
+    private = re.compile(r"(?:from udejax(?:\.(_(?!_)\w+))?[\w.]* import ([^\n]+)|udejax\.(_(?!_)\w+))")
     found = []
     for folder in ("tests", "benchmarks", "examples", "tuning"):
         for path in sorted((ROOT / folder).glob("*.py")):

@@ -84,7 +84,7 @@ def test_the_paper_scenario_against_a_half_space_rolls_out_as_against_the_wall()
 
 
 def test_the_null_space_projector_leaves_the_task_alone():
-    arm = u.mjcf_arm(u.models.path("panda"))
+    arm = u.mjcf_arm(u.plant.models.path("panda"))
     q = jnp.asarray(RNG.uniform(-2.0, 2.0, 7))
     qdot = jnp.asarray(RNG.normal(0.0, 1.0, 7))
     p = u.controller.posture(jnp.zeros(7), stiffness=10.0, damping=2.0)
@@ -98,7 +98,7 @@ def test_the_null_space_projector_leaves_the_task_alone():
 
 
 def test_the_scenario_checks_keep_arm_surface_reference_and_posture_consistent():
-    panda = u.mjcf_arm(u.models.path("panda"))
+    panda = u.mjcf_arm(u.plant.models.path("panda"))
     q0 = jnp.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
     x0 = panda.forward_kinematics(q0)
     base = dict(arm=panda, q0=q0, qdot0=jnp.zeros(7), reference=u.schedules.circle_in_plane(x0 + 0.1, 0.1),

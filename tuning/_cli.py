@@ -106,7 +106,7 @@ def build_parser(target: str):
                    help="starting points (vmapped; default 4, or 1 with --robust: the nominal optimum)")
     p.add_argument("--arm", choices=ARMS, default="table1",
                    help="table1: the paper's scenario (default); panda: the 7-DOF arm's circle in a "
-                        "vertical plane against a compliant half-space (udejax.models.scenario)")
+                        "vertical plane against a compliant half-space (udejax.plant.models.scenario)")
     p.add_argument("--horizon", type=_positive_float, default=None,
                    help="rollout horizon [s] (default: the paper's 16 on table1, 4 on panda)")
     p.add_argument("--tune", type=_names, default=(),

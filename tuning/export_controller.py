@@ -6,7 +6,7 @@
 
 RUN_DIR is a tuning run's folder (its result.json, as the tuning scripts
 write it), or a result.json itself; ``paper`` exports the paper's scenario
-(29)-(31), and ``panda`` the 7-DOF arm's (``udejax.models.scenario("panda")``,
+(29)-(31), and ``panda`` the 7-DOF arm's (``udejax.plant.models.scenario("panda")``,
 whose 16 s export simulates for tens of seconds). The machinery is
 ``udejax.export.export_c``: it simulates the controller at the rate first,
 over the scenario's horizon, and refuses to write one whose torque or
@@ -67,7 +67,7 @@ def build_parser():
                     "after simulating it at the rate against the torque limits.")
     p.add_argument("source", metavar="RUN_DIR|paper|panda",
                    help="a tuning run's folder (its result.json) or a result.json; paper: the paper's "
-                        "scenario (29)-(31); panda: the 7-DOF arm's (udejax.models.scenario)")
+                        "scenario (29)-(31); panda: the 7-DOF arm's (udejax.plant.models.scenario)")
     p.add_argument("--out", help=f"folder for the .h, .c, .json and README.md "
                                  f"(default: the repository's {os.path.relpath(OUT, ROOT)})")
     p.add_argument("--rate", type=_cli._positive_float, default=1000.0,
@@ -156,7 +156,7 @@ def scenario_of(source: str):
     if source == "paper":
         return u.paper_scenario()
     if source == "panda":
-        return u.models.scenario("panda")
+        return u.plant.models.scenario("panda")
     return source
 
 

@@ -7,7 +7,7 @@
 C_d and M_d stay at the paper's (29) and (30). Defaults tune a and ω (as
 Section IV-C's cases C1 and C2 vary them) over the paper's 16 s horizon from 4 starts,
 20 Adam iterations; ``--arm panda`` tunes on the 7-DOF arm's scenario instead
-(``udejax.models.scenario("panda")``, 4 s by default). The machinery is
+(``udejax.plant.models.scenario("panda")``, 4 s by default). The machinery is
 ``udejax.tune.tune_schedule``; the flags are in ``_cli.py``.
 Writes into the repository's out/tune_stiffness (out/tune_stiffness_panda
 with --arm panda) unless --out says otherwise;

@@ -29,7 +29,7 @@ import sys
 import jax
 import jaxlib
 
-from ._engine import native
+from ._engine import built_library_path
 
 # The environment variable that moves the cache (a folder) or turns it off
 # (one of OFF).
@@ -72,7 +72,7 @@ def _cpu_description() -> str:
 
 def _native_digest() -> str:
     """A digest of the built native kernel's file, or "none"."""
-    lib = native.built_library_path()
+    lib = built_library_path()
     if lib is None:
         return "none"
     with open(lib, "rb") as fh:

@@ -14,9 +14,9 @@ import dataclasses
 
 import numpy as np
 
-from ._filters import butterworth, internal_model
 from ._scenario import Scenario, paper_scenario
-from ._schedules import sinusoid
+from .controller import butterworth, internal_model
+from .schedules import sinusoid
 
 _W = np.pi / 2  # rad/s, the paper's schedule frequency
 

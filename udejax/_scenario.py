@@ -8,6 +8,7 @@ start, the horizon, the step and the recording stride are static structure.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import sys
 import warnings
@@ -16,19 +17,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import Posture
-from ._filters import Filter, check_filter, first_order, ude_blocks
-from ._plant import Arm, Plant, forward_kinematics, inverse_kinematics, jacobian, reach, runs_in_kernel, table1_arm
 from ._pytree import as_float, check_finite_leaves, is_concrete, is_plain_number, pytree_dataclass, static_field
-from ._reference import Circle, circle
-from ._sampling import Sampling, check_sampling_structure, check_sampling_values
-from ._schedules import Schedule, sinusoid
-from ._wall import HalfSpace, Wall, paper_wall
+from .controller import CONTROLLERS, Filter, Posture, Sampling, check_filter, filter_bandwidth, first_order, ude_blocks
+from .plant import (
+    Arm,
+    HalfSpace,
+    Plant,
+    Wall,
+    forward_kinematics,
+    inverse_kinematics,
+    jacobian,
+    paper_wall,
+    reach,
+    table1_arm,
+)
+from .schedules import Circle, Schedule, circle, sinusoid
 
 FEEDBACK_MODES = ("full", "output")
-# "ude": the UDE law (16)/(17), which knows only M_x0; "computed_torque": the
-# model-based baseline of _baseline.py, which inverts (2) with ``model``.
-CONTROLLERS = ("ude", "computed_torque")
 START_MODES = ("zero", "rest")
 
 # A rollout longer than this many RK4 steps is refused: 1e9 steps take
@@ -289,7 +294,7 @@ def check_scenario(s: Scenario, numeric: bool = True) -> None:
         _check_values(s)
 
 
-# What ``Plant`` asks of an arm (see _plant.Plant).
+# What ``Plant`` asks of an arm (see ``plant.Plant``).
 PLANT_INTERFACE = ("n_joints", "task_dim", "forward_kinematics", "jacobian", "mass_matrix",
                    "bias_torque", "forward_dynamics")
 
@@ -374,14 +379,6 @@ def _check_posture(s: Scenario) -> None:
                              f"{_shape_of(getattr(s.posture, name))}")
 
 
-def in_kernel(s: Scenario) -> bool:
-    """Whether the fast path's scalar kernel models ``s``: Table I's ``Arm``
-    (``_plant.runs_in_kernel``) against the paper's ``Wall``. Any other arm
-    or surface takes the matrix-form rollout."""
-    return (runs_in_kernel(s.arm) and isinstance(s.wall, Wall)
-            and (s.controller != "computed_torque" or runs_in_kernel(s.model)))
-
-
 def _check_structure(s: Scenario) -> None:
     _check_plant(s)
     m = s.arm.task_dim
@@ -451,7 +448,7 @@ def _check_structure(s: Scenario) -> None:
             f"feedback must be 'full', got {s.feedback!r}"
         )
     if s.sampling is not None:
-        check_sampling_structure(s)
+        _check_sampling_structure(s)
     if s.start not in START_MODES:
         raise ValueError(f"Scenario.start: must be one of {START_MODES}, got {s.start!r}")
     if s.feedback == "output" and s.filter.relative_degree < 2:
@@ -579,9 +576,66 @@ def _joint_friction(group: str):
     return check
 
 
+def _whole(ratio: float) -> bool:
+    return abs(ratio - round(ratio)) <= 1e-9 * max(1.0, abs(ratio))
+
+
+def _check_sampling_structure(s) -> None:
+    """Static checks of ``s.sampling`` (shapes, rates as whole numbers of
+    steps); ValueError naming the field."""
+    smp = s.sampling
+    if not isinstance(smp, Sampling):
+        raise ValueError("Scenario.sampling: expected None or a Sampling "
+                         "(udejax.controller.sampled_control(...)), "
+                         f"got {type(smp).__name__}")
+    for name in ("noise_x", "noise_xdot", "noise_f"):
+        if jnp.shape(getattr(smp, name)) != ():
+            raise ValueError(f"Scenario.sampling.{name}: expected a scalar, got shape "
+                             f"{jnp.shape(getattr(smp, name))}")
+    n = s.arm.n_joints
+    if jnp.shape(smp.torque_limit) not in ((), (n,)):
+        raise ValueError(f"Scenario.sampling.torque_limit: expected a scalar or shape ({n},), one per "
+                         f"joint, got {jnp.shape(smp.torque_limit)}")
+    if jnp.shape(smp.key) != (2,) or jnp.asarray(smp.key).dtype != jnp.uint32:
+        raise ValueError("Scenario.sampling.key: expected a jax.random.PRNGKey, shape (2,) uint32")
+    if not (isinstance(smp.period, float) and math.isfinite(smp.period) and smp.period > 0):
+        raise ValueError(f"Scenario.sampling.period: must be a finite number > 0 [s], got {smp.period!r}")
+    if not (isinstance(smp.delay, float) and math.isfinite(smp.delay)):
+        raise ValueError(f"Scenario.sampling.delay: must be a finite number >= 0 [s], got {smp.delay!r}")
+    if not _whole(smp.period / s.dt) or round(smp.period / s.dt) < 1:
+        raise ValueError(f"Scenario.sampling.period: {smp.period:g} s is not a whole number of "
+                         f"plant steps dt = {s.dt:g} s")
+    if not (smp.delay >= 0 and _whole(smp.delay / smp.period)):
+        raise ValueError(f"Scenario.sampling.delay: {smp.delay:g} s is not a whole number (>= 0) "
+                         f"of controller samples of {smp.period:g} s")
+    if not _whole(s.record_every * s.dt / smp.period):
+        raise ValueError(f"Scenario.record_every: the record interval {s.record_every * s.dt:g} s "
+                         f"must be a whole number of controller periods {smp.period:g} s")
+
+
+def _check_sampling_values(s) -> None:
+    """Value checks of ``s.sampling`` (concrete inputs only)."""
+    smp = s.sampling
+    for name in ("noise_x", "noise_xdot", "noise_f"):
+        v = float(getattr(smp, name))
+        if not (np.isfinite(v) and v >= 0):
+            raise ValueError(f"Scenario.sampling.{name}: must be finite and >= 0, got {v}")
+    lim = np.asarray(smp.torque_limit, dtype=float)
+    if not np.all(lim > 0):
+        raise ValueError(f"Scenario.sampling.torque_limit: must be > 0 (inf: none), got {lim.tolist()}")
+    if s.controller == "ude":
+        rate = 2 * math.pi / smp.period
+        band = filter_bandwidth(s.filter)
+        if rate <= band:
+            raise ValueError(
+                f"Scenario.sampling.period: the controller rate 2π/period = {rate:.4g} rad/s is below "
+                f"the filter bandwidth {band:.4g} rad/s (G_f's fastest pole); sample faster"
+            )
+
+
 def _check_sampling(s: Scenario) -> None:
     if s.sampling is not None:
-        check_sampling_values(s)
+        _check_sampling_values(s)
 
 
 def _check_nominal_and_initial(s: Scenario) -> None:
@@ -596,7 +650,7 @@ def _check_nominal_and_initial(s: Scenario) -> None:
 
 
 def _check_filter_values(s: Scenario) -> None:
-    check_filter(np.asarray(s.filter.num), np.asarray(s.filter.den), "Scenario.filter")
+    check_filter(s.filter, "Scenario.filter")
 
 
 def _check_start(s: Scenario, modes: np.ndarray | None = None) -> None:

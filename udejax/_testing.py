@@ -43,28 +43,20 @@ from ._engine.step_size import (
     step_size_bounds as step_size_bounds,
     without_horizon as without_horizon,
 )
-from ._filter_maps import step_for as step_for
-from ._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz
 from ._gradient import compiled_forward_gradient as compiled_forward_gradient
-from ._metrics import tied_max as tied_max
 from ._pytree import pytree_dataclass as pytree_dataclass, vary_with as vary_with
 from ._simulate import compiled_rollout as compiled_rollout
-from ._sweep import check_members as check_members, share_with_kinds as share_with_kinds
-from ._tuning import (
-    Progress as Progress,
-    frequency_step_scale as frequency_step_scale,
-    grid_axes as grid_axes,
-    initial_theta as initial_theta,
-    start_points as start_points,
-    theta_of as theta_of,
-)
-from ._tuning_cost import (
+from .analysis._filter_maps import step_for as step_for
+from .batch import _check_members, _share_with_kinds
+from .controller._filters import characteristic_polynomial as characteristic_polynomial, is_hurwitz as is_hurwitz
+from .metrics import _tied_max
+from .tune._cost import (
     batched_cost_and_grad as batched_cost_and_grad,
     certificate as certificate,
     cost as cost,
     penalty_term as penalty_term,
 )
-from ._tuning_problem import (
+from .tune._problem import (
     decode as decode,
     decode_schedules as decode_schedules,
     decode_theta as decode_theta,
@@ -75,6 +67,17 @@ from ._tuning_problem import (
     schedule_of as schedule_of,
     schedule_params as schedule_params,
 )
+from .tune._search import (
+    Progress as Progress,
+    frequency_step_scale as frequency_step_scale,
+    grid_axes as grid_axes,
+    initial_theta as initial_theta,
+    start_points as start_points,
+    theta_of as theta_of,
+)
+
+# Private helpers of the core's public modules, under the names the tests use.
+check_members, share_with_kinds, tied_max = _check_members, _share_with_kinds, _tied_max
 
 compiled_reference_rollout = jax.jit(reference_rollout)
 # The scan of the fast path without the rollout's vmap and jvp rules (its

@@ -28,6 +28,16 @@ from jax.sharding import Mesh, PartitionSpec
 from ._engine import Trajectory, first_step_size_failure, rollout_members
 from ._scenario import Scenario, check_scenario, first_failing_member
 
+__all__ = [
+    "simulate_batch",
+    "stack_scenarios",
+    "unstack",
+    "share_scenarios",
+    "run_batch",
+    "BATCH_AXIS",
+    "default_mesh",
+]
+
 # The name of the mesh axis that a sweep's batch is split over.
 BATCH_AXIS = "batch"
 
@@ -129,11 +139,11 @@ def share_scenarios(scenarios) -> tuple[Scenario, Scenario]:
     where the members' values differ, and are scenario 0's where all members
     agree; ``batched`` is the same tree of bools (True: stacked).
     """
-    batch, batched, _ = share_with_kinds(list(scenarios))
+    batch, batched, _ = _share_with_kinds(list(scenarios))
     return batch, batched
 
 
-def share_with_kinds(scenarios: list):
+def _share_with_kinds(scenarios: list):
     """``share_scenarios``, and the first member of each distinct set of leaf
     dtypes (ascending): what the members' structure checks can still differ
     in, once their structure and shapes agree."""
@@ -226,11 +236,11 @@ def run_batch(batch: Scenario, batched: Scenario, mesh: Mesh | None = None) -> T
     return jax.tree_util.tree_map(lambda v: v[:size], traj)
 
 
-def check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> None:
+def _check_members(scenarios: list, batch: Scenario, batched, kinds: list) -> None:
     """``check_scenario`` and ``check_step_size`` for every member, raising
     what the lowest-index failing member alone raises, prefixed with its index.
 
-    ``kinds``: ``share_with_kinds``'s members whose structure checks stand for the
+    ``kinds``: ``_share_with_kinds``'s members whose structure checks stand for the
     rest. The checks run in the order that checking one member runs them:
     structure, values (``first_failing_member``), step size
     (``first_step_size_failure``), each only on the members below the
@@ -273,9 +283,9 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
     (``default_mesh()``). A single scenario is allowed (B = 1).
     """
     scenarios = list(scenarios)
-    batch, batched, kinds = share_with_kinds(scenarios)
+    batch, batched, kinds = _share_with_kinds(scenarios)
     if check:
-        check_members(scenarios, batch, batched, kinds)
+        _check_members(scenarios, batch, batched, kinds)
     if not any(jax.tree_util.tree_leaves(batched)):
         # Give the members a batch axis on a leaf every scenario has.
         batch = batch.replace(q0=jnp.broadcast_to(batch.q0, (len(scenarios),) + batch.q0.shape))

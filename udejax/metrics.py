@@ -33,7 +33,32 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._wall import HalfSpace, surface
+from .plant import HalfSpace, surface
+
+__all__ = [
+    "noncontact_rms_error",
+    "free_rms_error",
+    "peak_contact_force",
+    "max_wall_deformation",
+    "force_variation",
+    "in_contact",
+    "first_contact_time",
+    "contact_phase",
+    "contact_events",
+    "contact_impacts",
+    "impacts_per_contact",
+    "strikes",
+    "contact_chatter",
+    "ContactChatter",
+    "control_peak",
+    "control_rms",
+    "error_rate",
+    "velocity_overshoot",
+    "velocity_target",
+    "summary",
+    "SUMMARY_KEYS",
+    "MIN_STEADY_TIME",
+]
 
 
 def _fields(traj) -> dict:
@@ -42,7 +67,7 @@ def _fields(traj) -> dict:
     return dict(vars(traj))  # a hand-built record (SimpleNamespace), as in the tests
 
 
-def per_member(metric):
+def _per_member(metric):
     """Let ``metric(traj, *args, **kwargs)``, written for one rollout, take a
     Trajectory with leading batch axes and return one value per member.
 
@@ -90,20 +115,20 @@ def per_member(metric):
     return wrapper
 
 
-@per_member
+@_per_member
 def in_contact(traj) -> jax.Array:
     """``(N,)`` bool: samples at which the wall pushes on the arm (f ≠ 0)."""
     return jnp.any(traj.f != 0, axis=-1)
 
 
-@per_member
+@_per_member
 def first_contact_time(traj) -> jax.Array:
     """Time [s] of the first sample in contact; inf if the arm never touches."""
     touching = in_contact(traj)
     return jnp.where(jnp.any(touching), traj.t[jnp.argmax(touching)], jnp.inf)
 
 
-@per_member
+@_per_member
 def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     """``(entry, exit)``, each ``(N,)`` bool: where contact phases begin and end.
 
@@ -123,7 +148,7 @@ def contact_events(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     return entry, leave
 
 
-@per_member
+@_per_member
 def strikes(traj) -> jax.Array:
     """``(N,)`` bool: the samples at which the arm strikes the wall, each
     free-to-contact transition (the bounces of an impact included)."""
@@ -132,14 +157,14 @@ def strikes(traj) -> jax.Array:
     return c & ~before
 
 
-@per_member
+@_per_member
 def contact_impacts(traj) -> jax.Array:
     """Number of times the arm strikes the wall: every free-to-contact sample,
     the bounces of an impact included (an int array)."""
     return jnp.sum(strikes(traj))
 
 
-@per_member
+@_per_member
 def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
     """Impacts per contact phase (phases as in ``contact_events``).
 
@@ -150,7 +175,7 @@ def impacts_per_contact(traj, dwell: float = 0.1) -> jax.Array:
     return contact_impacts(traj) / jnp.maximum(jnp.sum(entry), 1)
 
 
-@per_member
+@_per_member
 def contact_phase(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     """``(inside, since_entry)``, each ``(N,)``: whether a sample lies within a
     contact phase (from its entry up to, not including, its exit, as in
@@ -219,7 +244,7 @@ class ContactChatter(NamedTuple):
         return (self.rebounds == 0) & self.holds
 
 
-@per_member
+@_per_member
 def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
                     dwell: float = 0.1) -> ContactChatter:
     """Does the contact settle or chatter, and how badly (``ContactChatter``).
@@ -272,7 +297,7 @@ def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
     )
 
 
-@per_member
+@_per_member
 def noncontact_rms_error(traj) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
     phase, per axis. NaN if the arm is never free."""
@@ -281,7 +306,7 @@ def noncontact_rms_error(traj) -> jax.Array:
     return jnp.sqrt(jnp.sum(jnp.where(free, traj.e**2, 0.0), axis=0) / n)
 
 
-@per_member
+@_per_member
 def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
     """``(2,)`` [m]: RMS of the tracking error over the samples outside every
     contact phase (``contact_phase``), per axis. NaN if there are none.
@@ -298,7 +323,7 @@ def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
     return jnp.where(jnp.asarray(traj.diverged), jnp.nan, rms)
 
 
-@per_member
+@_per_member
 def max_wall_deformation(traj, wall) -> jax.Array:
     """[m]: the deepest penetration of the wall, max(0, max δ): δ = x1 - x_w
     for the paper's ``Wall``, n·x - offset for a ``HalfSpace``."""
@@ -306,23 +331,23 @@ def max_wall_deformation(traj, wall) -> jax.Array:
     return jnp.maximum(0.0, jnp.max(depth))
 
 
-@per_member
+@_per_member
 def peak_contact_force(traj, wall=None) -> jax.Array:
     """[N]: the largest normal force: max |f1| against the paper's wall (or
     with ``wall`` None), max |f·n| against a ``HalfSpace`` of normal n."""
     if isinstance(wall, HalfSpace):
-        return tied_max(jnp.abs(traj.f @ wall.normal))
-    return tied_max(jnp.abs(traj.f[:, 0]))
+        return _tied_max(jnp.abs(traj.f @ wall.normal))
+    return _tied_max(jnp.abs(traj.f[:, 0]))
 
 
-# Samples within TIE_RTOL of the largest count as tied with it.
-TIE_RTOL = 1e-10
+# Samples within _TIE_RTOL of the largest count as tied with it.
+_TIE_RTOL = 1e-10
 
 
 @jax.custom_jvp
-def tied_max(v):
+def _tied_max(v):
     """``max(v)`` over a 1-D ``v``, whose derivative is the mean of those of
-    the samples tied with the max to TIE_RTOL (relative).
+    the samples tied with the max to _TIE_RTOL (relative).
 
     A periodic contact repeats its impact spike, the same to 1e-13 N from
     one period to the next, so which sample is the largest is decided by
@@ -333,15 +358,15 @@ def tied_max(v):
     return jnp.max(v)
 
 
-@tied_max.defjvp
+@_tied_max.defjvp
 def _tied_max_jvp(primals, tangents):
     (v,), (dv,) = primals, tangents
     top = jnp.max(v)
-    tied = v >= top - TIE_RTOL * jnp.abs(top)
+    tied = v >= top - _TIE_RTOL * jnp.abs(top)
     return top, jnp.sum(jnp.where(tied, dv, 0.0)) / jnp.sum(tied)
 
 
-@per_member
+@_per_member
 def velocity_target(traj) -> jax.Array:
     """``(N, 2)`` [m/s]: the velocity the target impedance settles to, ẋ_d out
     of contact, and (0, ẋ_d2) against the wall (x1 is held by it)."""
@@ -350,7 +375,7 @@ def velocity_target(traj) -> jax.Array:
     return jnp.where(touching, pinned, traj.xd_dot)
 
 
-@per_member
+@_per_member
 def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
     """``(2, 2)`` [m/s]: peak |ẋ - velocity_target| within ``window`` [s] after
     contact entries (row 0) and exits (row 1), per axis (columns).
@@ -370,7 +395,7 @@ def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
     return jnp.stack([after(entry), after(leave)])
 
 
-@per_member
+@_per_member
 def error_rate(traj) -> jax.Array:
     """``(2,)`` [m/s]: mean |ė| = |ẋ - ẋ_d| over the noncontact phase, per axis.
 
@@ -382,7 +407,7 @@ def error_rate(traj) -> jax.Array:
     return jnp.sum(jnp.where(free, edot, 0.0), axis=0) / jnp.sum(free)
 
 
-@per_member
+@_per_member
 def force_variation(traj) -> jax.Array:
     """[N/s]: total variation of the normal force per second of contact,
     Σ |Δf1| / (contact time), over consecutive samples both in contact.
@@ -396,13 +421,13 @@ def force_variation(traj) -> jax.Array:
     return total / jnp.maximum(jnp.sum(jnp.where(both, dt, 0.0)), dt[0])
 
 
-@per_member
+@_per_member
 def control_rms(traj) -> jax.Array:
     """``(2,)`` [N]: RMS of the Cartesian control F over the whole run."""
     return jnp.sqrt(jnp.mean(traj.F**2, axis=0))
 
 
-@per_member
+@_per_member
 def control_peak(traj) -> jax.Array:
     """``(2,)`` [N]: the largest |F| over the whole run."""
     return jnp.max(jnp.abs(traj.F), axis=0)
@@ -435,7 +460,7 @@ def summary(traj, wall) -> dict:
     return {k: out[k] for k in SUMMARY_KEYS}
 
 
-@per_member
+@_per_member
 def _summary_members(traj, wall) -> dict:
     over = velocity_overshoot(traj)
     out = dict(

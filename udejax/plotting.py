@@ -7,11 +7,14 @@ import math
 import jax
 import numpy as np
 
-from ._filter_maps import AXES
-from ._metrics import contact_events, contact_phase, free_rms_error, in_contact
 from ._simulate import simulate
-from ._tuning_names import PARAMETERS
-from ._wall import HalfSpace
+from .analysis import AXES
+from .metrics import contact_events, contact_phase, free_rms_error, in_contact
+from .plant import HalfSpace
+from .tune import PARAMETERS
+
+__all__ = ["plot_trajectory", "wall_exit", "plot_convergence", "parameter_lines", "plot_before_after",
+           "plot_filter_maps"]
 
 
 def plot_trajectory(traj, scenario, title: str | None = None):
@@ -260,7 +263,7 @@ def plot_convergence(result, grid_cost: float | None = None):
 
 
 # Tick series per decade, coarse to fine, for ``_label_log_axis``.
-TICK_SERIES = ((1.0, 2.0, 5.0), (1.0, 1.5, 2.0, 3.0, 5.0, 7.0),
+_TICK_SERIES = ((1.0, 2.0, 5.0), (1.0, 1.5, 2.0, 3.0, 5.0, 7.0),
                (1.0, 1.2, 1.4, 1.6, 1.8, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0),
                tuple(1.0 + 0.1 * k for k in range(90)))
 
@@ -272,7 +275,7 @@ def _label_log_axis(ax, least: int = 3, room: float = 1 / 20) -> None:
     Left to matplotlib, a J axis from 0.9 to 12 labels 1 and 10 alone, or
     2 x 10^0-style minor labels: nothing between 1 and 2, where the costs
     lie. Here the 1-2-5 ticks label the whole axis, and the coarsest series
-    of ``TICK_SERIES`` that puts ``least`` ticks in the lines' bulk (10th to
+    of ``_TICK_SERIES`` that puts ``least`` ticks in the lines' bulk (10th to
     90th percentile) adds its ticks there, each at least ``room`` of the
     axis' (log) length from the others."""
     from matplotlib.ticker import FixedLocator, FuncFormatter, NullFormatter
@@ -288,11 +291,11 @@ def _label_log_axis(ax, least: int = 3, room: float = 1 / 20) -> None:
         return [m * 10.0**d for d in range(math.floor(math.log10(a)), math.ceil(math.log10(b)) + 1)
                 for m in subs if a <= m * 10.0**d <= b]
 
-    level = next((k for k, subs in enumerate(TICK_SERIES) if len(ticks(subs, *bulk)) >= least),
-                 len(TICK_SERIES) - 1)
+    level = next((k for k, subs in enumerate(_TICK_SERIES) if len(ticks(subs, *bulk)) >= least),
+                 len(_TICK_SERIES) - 1)
     kept, gap = [], room * math.log10(hi / lo)
     for k in sorted({0, level}):  # coarse ticks first, then finer ones in the bulk
-        for v in ticks(TICK_SERIES[k], *((lo, hi) if k == 0 else bulk)):
+        for v in ticks(_TICK_SERIES[k], *((lo, hi) if k == 0 else bulk)):
             if all(abs(math.log10(v / w)) >= gap for w in kept):
                 kept.append(v)
     if len(kept) < 2:  # a sliver of a decade: matplotlib's own linear ticks label it

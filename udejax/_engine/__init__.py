@@ -17,7 +17,9 @@ inside. Bottom-up:
 - ``rules``: ``rollout``, one rollout with its own vmap and jvp rules.
 - ``reference``: the matrix form stepped, which the tests hold the fast
   path to.
+- ``rk4_region``: where on a ray of the complex plane RK4 stays stable.
 - ``step_size``: is dt small enough for RK4 to stay stable.
+- ``native``: the C kernel of the fast path, where it was built.
 """
 
 from .fast import BATCH_CHUNK as BATCH_CHUNK, rollout_batch as rollout_batch, rollout_single as rollout_single
@@ -29,7 +31,9 @@ from .loop import (
     controller_blocks as controller_blocks,
     initial_state as initial_state,
 )
+from .native import built_library_path as built_library_path
 from .reference import reference_rollout as reference_rollout
+from .rk4_region import ray_limits as ray_limits
 from .rules import FORWARD_COLUMNS as FORWARD_COLUMNS, rollout as rollout, rollout_members as rollout_members
 from .sampled import zoh as zoh
 from .step_size import (

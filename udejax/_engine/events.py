@@ -50,7 +50,7 @@ import numpy as np
 from jax.custom_batching import custom_vmap
 
 from .._pytree import vary_with
-from .._wall import in_contact, switching_value
+from ..plant import contact_mode, switching_value
 
 # Points at which g is probed along a suspect step, as fractions of it.
 PROBES = 8
@@ -116,7 +116,7 @@ def suspect(mode, stages, h):
     """
     flip = False
     for depth, _, push in stages[1:]:
-        flip = flip | (in_contact(depth, push) != mode)
+        flip = flip | (contact_mode(depth, push) != mode)
     (d0, v0, _), (d3, v3, _) = stages[0], stages[3]
     lo, hi = _cubic_bounds(d0, h * v0, d3, h * v3)
     # Out of contact from δ ≤ 0, entry needs δ to rise through 0; in
@@ -170,7 +170,7 @@ def _bracket_and_refine(probe, mode, g0):
                        _secant(theta_a, g_a, theta_b, g_b))
         depth, push = probe(th)
         g = switching_value(depth, push)
-        same = in_contact(depth, push) == mode
+        same = contact_mode(depth, push) == mode
         # Grid: a bracket needs its left end on the mode's side (a remainder
         # that starts a rounding error short of the switch it follows is
         # not one).

@@ -23,7 +23,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._scenario import Scenario, in_kernel
+from .._scenario import Scenario
 from . import kernel, native as native_kernel
 from .events import batch_any
 from .loop import Trajectory, axis_pair, controller_blocks, healthy, nominal_model, packed_initial_state, trajectory
@@ -203,7 +203,7 @@ def rollout_single(s: Scenario, checkpoint: bool = True, events: bool = True, na
         return native_kernel.rollout(s, None, _jax_rollout)
     if s.sampling is not None:
         return sampled_rollout(s)
-    if not in_kernel(s):
+    if not kernel.in_kernel(s):
         return reference_rollout(s)
     blocks = controller_blocks(s)
     k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
@@ -278,7 +278,7 @@ def _rollout_members(s: Scenario, batched) -> Trajectory:
     axes = jax.tree_util.tree_map(lambda b: 0 if b else None, batched)
     if s.sampling is not None:
         return jax.vmap(sampled_rollout, in_axes=(axes,))(s)
-    if not in_kernel(s):
+    if not kernel.in_kernel(s):
         return jax.vmap(reference_rollout, in_axes=(axes,))(s)
     last = jax.tree_util.tree_map(lambda v, b: jnp.moveaxis(v, 0, -1) if b else v, s, batched)
 

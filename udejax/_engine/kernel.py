@@ -36,10 +36,18 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .._plant import link2_moments
-from .._reference import reference_derivatives
-from .._wall import contact_mode
+from ..plant import Arm, Wall, contact_mode, link2_moments
+from ..schedules import reference_derivatives
 from . import events
+
+
+def in_kernel(s) -> bool:
+    """Whether this kernel models the scenario ``s``: Table I's ``Arm`` itself
+    (not a subclass, which may change its formulas) against the paper's
+    ``Wall``, with the same holding for the computed-torque baseline's
+    ``model``. Any other arm or surface takes the matrix form (``loop``)."""
+    return (type(s.arm) is Arm and isinstance(s.wall, Wall)
+            and (s.controller != "computed_torque" or type(s.model) is Arm))
 
 
 class Constants(NamedTuple):
@@ -53,7 +61,7 @@ class Constants(NamedTuple):
 
     l1: object
     l2: object
-    # With the payload m_p (_plant.link2_moments): m2' = m2 + m_p,
+    # With the payload m_p (plant.link2_moments): m2' = m2 + m_p,
     # s2 = m2 lc2 + m_p l2, j2 = m2 lc2² + I2 + m_p l2².
     m11_0: object  # m1 lc1² + I1 + m2' l1² + j2: M11 at cos q2 = 0 [kg m²]
     m22: object  # j2 [kg m²]
@@ -228,7 +236,7 @@ def _measure(k: Constants, trig, w1, w2, mode=None):
 
     Returns ``(s12, c12, J12, J22, x, ẋ, f, (δ, push, mode))``: sin and cos of
     q1 + q2, the Jacobian's second column (its first is (-x2, x1)), the
-    pairs x [m], ẋ [m/s] and the wall's force f [N] (_wall.py: push-only
+    pairs x [m], ẋ [m/s] and the wall's force f [N] (plant/_wall.py: push-only
     Kelvin-Voigt along x1, tanh friction along x2), and the penetration
     δ [m] with push = k_w δ + b_w δ̇ [N] and the contact mode used.
     ``mode``: None (or -1) for the wall law as written, else the contact mode
@@ -274,7 +282,7 @@ def _rhs(k: Constants, terms, y, trig, split, mode):
     s12, c12, j12, j22, x, xdot, f, (depth, push, contact) = _measure(k, trig, w1, w2, mode)
     x1, x2, xdot1, xdot2, f1, f2 = _materialise((*x, *xdot, *f), split)
     x, xdot, f = (x1, x2), (xdot1, xdot2), (f1, f2)
-    # Controller (_controller.py), per axis: the inputs of (16) or (17),
+    # Controller (controller/_law.py), per axis: the inputs of (16) or (17),
     # then the MISO filter ż = A z + B u, y = C z + D u, F = M_x0 / M_d · y.
     F, zdot = [], []
     for a in range(2 if k.model is None else 0):

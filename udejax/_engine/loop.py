@@ -1,7 +1,7 @@
 """The closed loop in matrix form, and what every rollout path shares.
 
-``closed_loop`` states the loop in vectors and matrices, as _controller and
-_plant do: the reference form that ``kernel``'s scalar right-hand side is
+``closed_loop`` states the loop in vectors and matrices, as controller._law and
+plant._arm do: the reference form that ``kernel``'s scalar right-hand side is
 held to (tests/test_kernel.py). It sees the arm only through the ``Plant``
 interface (kinematics, Jacobian, forward dynamics), so that it runs any
 plant, not only Table I's ``Arm``. Beside it: the integrated ``State``, the
@@ -17,11 +17,9 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .._baseline import computed_torque
-from .._controller import control, control_inputs, null_space_torque
-from .._filters import StateSpace, ude_blocks
 from .._pytree import pytree_dataclass, vary_with
-from .._wall import contact_force
+from ..controller import StateSpace, computed_torque, control, control_inputs, null_space_torque, ude_blocks
+from ..plant import contact_force
 from . import kernel
 
 # A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
@@ -91,7 +89,7 @@ def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     """Right-hand side of the closed loop: ``(ẏ, outputs)``.
 
     ``outputs`` holds x, ẋ, f, F (m,) and τ (n_joints,) at (t, y). ``mode``: the
-    wall's contact mode (``_wall.normal_force``); None for the law as written.
+    wall's contact mode (``plant.normal_force``); None for the law as written.
     """
     x, xdot, J, f = measure(s, y.q, y.qdot, mode)
     # A redundant arm's self-motion, in J's null space.

@@ -42,10 +42,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._reference import Circle
-from .._scenario import Scenario, in_kernel
-from .._schedules import Constant, Sampled, Sinusoid
-from .kernel import arm_constants
+from .._scenario import Scenario
+from ..schedules import Circle, Constant, Sampled, Sinusoid
+from .kernel import arm_constants, in_kernel
 from .loop import Trajectory, controller_blocks, nominal_model, packed_initial_state
 
 # Largest controller order per axis that the C++ source is instantiated for.

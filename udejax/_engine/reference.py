@@ -1,6 +1,6 @@
 """The reference path: the closed loop as the paper writes it, stepped.
 
-The closed loop exactly as ``_controller`` and ``_plant`` state it, in
+The closed loop exactly as ``controller._law`` and ``plant._arm`` state it, in
 vectors and matrices (``loop.closed_loop``), integrated by RK4 with the same
 contact-switch handling (``events``) and the same records as the fast path.
 It is slower, and exists to check the fast path (the tests hold the two
@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 
 from .._pytree import vary_with
-from .._reference import reference_derivatives
 from .._scenario import Scenario
-from .._wall import contact_mode, penetration, surface
+from ..plant import contact_mode, penetration, surface
+from ..schedules import reference_derivatives
 from .events import dense_weights, resolve
 from .loop import RK4_A, RK4_C, State, Trajectory, closed_loop, controller_blocks, healthy, initial_state, measure
 

@@ -11,7 +11,7 @@ reaches |z| ≈ 2.83 at most, so 3/|λ| brackets every limit.
 Written once for both array modules (``xp``): NumPy for the step-size
 check (``_engine/step_size.py``), whose limits are kept to the bit those of
 a loop over NumPy scalars, and ``jax.numpy`` for ``contact_stability``
-(``_contact_model.py``), which is jit-compiled and vmapped.
+(``analysis/_contact_model.py``), which is jit-compiled and vmapped.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """Sampled-data control: the controller runs at its own rate.
 
 By default (``Scenario.sampling = None``) the controller is continuous, as in
-the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_sampling.py):
+the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (controller/_sampling.py):
 
 - The controller samples the plant every ``period`` [s] (a whole number of
   plant steps dt) and holds its joint torque until the next sample
@@ -17,7 +17,7 @@ the paper. With ``Scenario.sampling = sampled_control(period=1e-3, ...)`` (_samp
 
   which is exact for inputs u held constant over a period (they are: u is
   computed from the sampled measurements). F[k] = M_x0 M_d(t_k)⁻¹ y[k] as in
-  (16)/(17): ``_controller.control`` with (Φ, Γ) in place of (A, B), on
+  (16)/(17): ``controller.control`` with (Φ, Γ) in place of (A, B), on
   the measurements of ``loop.measure``, as in the matrix form. The
   computed-torque baseline has no state and is evaluated at each sample.
 - Measurements x, ẋ, f may carry Gaussian noise (standard deviations
@@ -42,13 +42,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from .._baseline import computed_torque
-from .._controller import control, null_space_torque
-from .._plant import jacobian
 from .._pytree import vary_with
-from .._reference import reference_derivatives
-from .._sampling import check_sampling_structure, samples_per
-from .._scenario import in_kernel
+from .._scenario import check_scenario
+from ..controller import computed_torque, control, null_space_torque
+from ..plant import jacobian
+from ..schedules import reference_derivatives
 from . import kernel
 from .loop import (
     axis_pair,
@@ -75,12 +73,17 @@ def zoh(blocks, period):
     return e[:n, :n], e[:n, n:]
 
 
+def samples_per(interval: float, period: float) -> int:
+    """``interval / period`` as an int (``check_scenario`` has checked that it is whole)."""
+    return int(round(interval / period))
+
+
 def rollout(s):
     """One sampled-data rollout of ``s`` (``s.sampling`` set); traceable, vmappable.
 
     Returns a Trajectory on the continuous rollout's time grid.
     """
-    check_sampling_structure(s)  # static: runs at trace time, even unchecked
+    check_scenario(s, numeric=False)  # static: runs at trace time, even unchecked
     smp = s.sampling
     n, m = s.arm.n_joints, s.arm.task_dim
     blocks = controller_blocks(s)
@@ -99,7 +102,7 @@ def rollout(s):
     sigma = jnp.concatenate([jnp.broadcast_to(v, (m,)) for v in (smp.noise_x, smp.noise_xdot, smp.noise_f)])
     sigma = sigma.astype(dtype)
     limit = jnp.broadcast_to(smp.torque_limit, (n,))
-    if in_kernel(s):
+    if kernel.in_kernel(s):
         k = kernel.constants(s.arm, s.wall, axis_pair(s.Mx0, False), blocks, nominal_model(s, s.model))
 
         def plant_rk4_step(y, tau):

@@ -16,10 +16,10 @@ import jax.flatten_util  # the Jacobians ravel the state
 import jax.numpy as jnp
 import numpy as np
 
-from .._rk4_region import halve, ray_limits, ray_start
 from .._scenario import Scenario
-from .._wall import engaged_at
+from ..plant import engaged_at
 from .loop import closed_loop, controller_blocks, initial_state
+from .rk4_region import halve, ray_limits, ray_start
 
 # Safety factor on the RK4 stability limit of the fastest linearised mode.
 STEP_SAFETY = 0.8
@@ -42,7 +42,7 @@ _ROUNDS = (3, 3, 6, 12, 36)
 
 def rk4_ray_limits(lam) -> np.ndarray:
     """Largest h [s] with |R(h λ)| ≤ 1 along the ray of each λ, R the
-    amplification of classic RK4 (``_rk4_region``): 60 bisection steps on
+    amplification of classic RK4 (``rk4_region``): 60 bisection steps on
     [0, 3/|λ|].
 
     lam: (N,) complex [1/s], each with Re λ < 0. Returns (N,) [s].

@@ -16,6 +16,8 @@ from ._certificates import (
     check_floquet as check_floquet,
     check_kronander_billard as check_kronander_billard,
     common_period as common_period,
+    floquet_log_multiplier as floquet_log_multiplier,
+    floquet_steps as floquet_steps,
     monodromy as monodromy,
 )
 from ._contact_model import (
@@ -70,6 +72,8 @@ __all__ = [
     "KronanderBillardReport",
     "common_period",
     "monodromy",
+    "floquet_steps",
+    "floquet_log_multiplier",
     "CertificateMap",
     "certificate_map",
 ]

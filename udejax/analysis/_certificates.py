@@ -46,9 +46,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._progress import Progress
-from ._pytree import check_finite_leaves, is_concrete
-from ._schedules import Constant, Sinusoid
+from .._progress import Progress
+from .._pytree import check_finite_leaves, is_concrete
+from ..schedules import Constant, Sinusoid
 from ._stability import (
     canonical,
     check_stability,
@@ -335,7 +335,7 @@ def log_max_multiplier(Phi, log_scale):
     return jnp.max(logs), jnp.argmax(logs)
 
 
-def floquet_steps(Md, Cd, Kd, period: float, n: int, matrix: bool, *, per_rate: float = 4.0,
+def _magnus_steps(Md, Cd, Kd, period: float, n: int, matrix: bool, *, per_rate: float = 4.0,
                   per_period: int = 64, min_steps: int = 512) -> int:
     """Magnus steps over ``period`` [s]: enough that h |λ(A(t))| ≤ 1/``per_rate``
     at every sampled t, that the fastest schedule gets ``per_period`` steps
@@ -348,6 +348,26 @@ def floquet_steps(Md, Cd, Kd, period: float, n: int, matrix: bool, *, per_rate: 
     if math.isfinite(fastest):
         steps = max(steps, math.ceil(per_period * period / fastest))
     return int(steps)
+
+
+def floquet_steps(Md, Cd, Kd, period: float) -> int:
+    """The Magnus steps ``check_floquet`` takes by default over ``period`` [s]:
+    enough that h |λ(A(t))| ≤ 1/4 at every sampled t, 64 per period of the
+    fastest schedule, and at least 512. ``Md, Cd, Kd`` as for
+    ``check_floquet``, concrete."""
+    n, matrix = layout(Md, Cd, Kd)
+    return _magnus_steps(Md, Cd, Kd, period, n, matrix)
+
+
+def floquet_log_multiplier(Md, Cd, Kd, period, *, steps: int) -> jax.Array:
+    """ln |μ| [-] of the largest Floquet multiplier of (4) over ``period`` [s],
+    by ``steps`` Magnus steps: a scalar that is traceable, vmaps and
+    differentiates in the schedules' parameters (what ``check_floquet``
+    reports as ``log_max_multiplier``, which needs concrete schedules).
+    Below 0, the homogeneous target impedance decays over the period."""
+    n, matrix = layout(Md, Cd, Kd)
+    Phi, log_scale = monodromy(Md, Cd, Kd, period, steps=steps, n=n, matrix=matrix)
+    return log_max_multiplier(Phi, log_scale)[0]
 
 
 def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None = None,
@@ -378,7 +398,7 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
         raise ValueError(f"Md must be positive definite over the period: its smallest value is "
                          f"{low:.6g} at t = {t_low:.4g} s")
     if steps is None:
-        steps = floquet_steps(Md, Cd, Kd, period, n, matrix)
+        steps = _magnus_steps(Md, Cd, Kd, period, n, matrix)
         if steps > max_steps:
             name, fastest = min(((k, float(getattr(v, "fastest_period", lambda: math.inf)()))
                                  for k, v in (("Md", Md), ("Cd", Cd), ("Kd", Kd))), key=lambda kv: kv[1])
@@ -496,7 +516,7 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
         # The period of a cell whose sinusoid varies (a zero amplitude is a
         # constant, which repeats over any period, so it serves them all).
         period = common_period(**cells[int(np.argmax(np.abs(amplitudes)))])
-        steps = max(floquet_steps(**c, period=period, n=1, matrix=False) for c in cells)
+        steps = max(_magnus_steps(**c, period=period, n=1, matrix=False) for c in cells)
 
         def one(a, w=w, period=period, steps=steps):
             Phi, log_scale = monodromy(**member(a, w), period=jnp.asarray(period), steps=steps, n=1, matrix=False)

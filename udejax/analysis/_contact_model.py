@@ -56,11 +56,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import impedance, law_inputs, law_output
-from ._filters import StateSpace, ude_blocks
-from ._plant import Arm, cartesian_dynamics, inverse_kinematics
-from ._reference import reference_derivatives
-from ._rk4_region import ray_limits
+from .._engine import ray_limits
+from ..controller import StateSpace, impedance, law_inputs, law_output, ude_blocks
+from ..plant import Arm, cartesian_dynamics, inverse_kinematics
+from ..schedules import reference_derivatives
 
 # A mode counts as oscillatory when |Im λ| exceeds this fraction of |λ|.
 _OSCILLATORY = 1e-6
@@ -84,7 +83,7 @@ def contact_matrix(blocks: StateSpace, Mx, Mx0, Md, Cd, Kd, stiffness, damping, 
 
     State order: x (k,) [m], ẋ (k,) [m/s], then z of axis 0, z of axis 1.
     The matrix is the Jacobian of the linear right-hand side below, whose
-    controller is ``_controller``'s law itself (``law_inputs``,
+    controller is the controller's law itself (``law_inputs``,
     ``law_output``), so the two cannot disagree. jit-compiled.
     """
     Mx = jnp.atleast_2d(jnp.asarray(Mx))
@@ -221,7 +220,7 @@ class ContactStability(NamedTuple):
 def rk4_max_step(lam) -> jax.Array:
     """[s]: the largest h with |R(h λ)| ≤ 1 for every λ of ``lam: (d,)`` with
     Re λ < 0, R the amplification of classic RK4 (by bisection along each
-    ray, ``_rk4_region``); inf if no mode decays."""
+    ray, ``_engine.rk4_region``); inf if no mode decays."""
     lam = jnp.asarray(lam).reshape(-1)
     decays = lam.real < 0
     limits = ray_limits(jnp.where(decays, lam, -1.0), jnp)

@@ -29,13 +29,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._pytree import as_float
+from .._scenario import Scenario, check_scenario
+from ..batch import simulate_batch, stack_scenarios
+from ..controller import butterworth, first_order
+from ..metrics import MIN_STEADY_TIME, contact_chatter, free_rms_error, noncontact_rms_error
+from ..schedules import Constant, Sinusoid
 from ._contact_model import contact_pose, contact_stability, contact_times, normal_inertia
-from ._filters import butterworth, first_order
-from ._metrics import MIN_STEADY_TIME, contact_chatter, free_rms_error, noncontact_rms_error
-from ._pytree import as_float
-from ._scenario import Scenario, check_scenario
-from ._schedules import Constant, Sinusoid
-from ._sweep import simulate_batch, stack_scenarios
 
 # Safety factor on the linear model's RK4 limit, as in check_step_size.
 _STEP_SAFETY = 0.8

@@ -39,8 +39,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, check_finite_leaves, is_concrete
-from ._schedules import Schedule, derivatives
+from .._pytree import as_float, check_finite_leaves, is_concrete
+from ..schedules import Schedule, derivatives
 
 CONDITIONS = ("P1", "P2", "beta")
 _FORMULAS = {

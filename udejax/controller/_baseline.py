@@ -18,7 +18,7 @@ end effector accelerates as ẍ = J M⁻¹ (τ - b) + J̇ q̇, so the model asks
 the operational-space form of (2), with the measured contact force f and
 τ_n a redundant arm's posture torque (zero otherwise). For a square J it is
 (2) solved for F, F = M̂_x a + Ĉ_x ẋ̂ + Ĝ_x - f with M̂_x = Λ̂ (Ĝ_x holds
-the model's joint friction, as in ``_plant.cartesian_dynamics``). With an
+the model's joint friction, as in ``plant.cartesian_dynamics``). With an
 exact model, ẍ = a and (4) holds at every instant, in contact too; with a
 wrong one it does not. Unlike the UDE, the baseline measures the joint
 state (q, q̇) to evaluate its model, and it has no controller state.
@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from ._controller import impedance
-from ._plant import jacobian, jacobian_dot, solve
-from ._reference import reference_derivatives
+from .._linalg import solve
+from ..plant import jacobian, jacobian_dot
+from ..schedules import reference_derivatives
+from ._law import impedance
 
 
 def impedance_acceleration(scenario, t, x, xdot, f) -> jnp.ndarray:

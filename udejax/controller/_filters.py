@@ -39,7 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
+from .._pytree import as_float, is_concrete, pytree_dataclass, static_field
 
 # Relative tolerance under which a trailing coefficient of D - N counts as an
 # exact root at s = 0 (an integrator of the controller).
@@ -75,7 +75,7 @@ class Filter:
         return jnp.polyval(self.num, s) / jnp.polyval(self.den, s)
 
 
-def check_filter(num: np.ndarray, den: np.ndarray, where: str) -> None:
+def _check_coefficients(num: np.ndarray, den: np.ndarray, where: str) -> None:
     """Raise ValueError unless N/D is a stable, strictly proper filter."""
     if num.ndim != 1 or den.ndim != 1 or num.size == 0 or den.size == 0:
         raise ValueError(f"{where}: num and den must be 1-D coefficient vectors")
@@ -126,7 +126,7 @@ def rational(num, den, integrators: int | None = None) -> Filter:
         )
     if is_concrete(num, den):
         n_np, d_np = np.asarray(num), np.asarray(den)
-        check_filter(n_np, d_np, "rational")
+        _check_coefficients(n_np, d_np, "rational")
         # Drop leading zeros of num so the static relative degree is exact.
         lead = int(np.flatnonzero(n_np)[0])
         num = num[lead:]
@@ -189,9 +189,18 @@ def internal_model(T2=10.0, exact: bool = False) -> Filter:
     )
 
 
+def check_filter(filt: Filter, where: str = "Filter") -> None:
+    """Raise ValueError, naming ``where``, unless ``filt`` is a filter the UDE
+    can use: ``num`` and ``den`` 1-D and finite, neither zero where it
+    matters (``num`` not all zero, ``den``'s leading coefficient non-zero),
+    and G_f = N/D strictly proper and stable. ``filt`` must hold values, not
+    tracers."""
+    _check_coefficients(np.asarray(filt.num), np.asarray(filt.den), where)
+
+
 def _checked(filt: Filter, where: str) -> Filter:
     if is_concrete(filt):
-        check_filter(np.asarray(filt.num), np.asarray(filt.den), where)
+        check_filter(filt, where)
     return filt
 
 

@@ -26,9 +26,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._plant import solve_spd
-from ._pytree import as_float, pytree_dataclass
-from ._reference import reference_derivatives
+from .._linalg import solve_spd
+from .._pytree import as_float, pytree_dataclass
+from ..schedules import reference_derivatives
+
+# "ude": the UDE law (16)/(17), which knows only M_x0; "computed_torque": the
+# model-based baseline of _baseline.py, which inverts (2) with ``model``.
+CONTROLLERS = ("ude", "computed_torque")
 
 
 def impedance(scenario, t):

@@ -4,7 +4,7 @@ its limits checked and, optionally, a certified switch from another one.
 The names here are re-exported from private modules; this module holds no logic.
 """
 
-from ._export import (
+from ._codegen import (
     BLEND_TIMES as BLEND_TIMES,
     PRESETS as PRESETS,
     Export as Export,

@@ -41,19 +41,16 @@ import warnings
 import jax
 import numpy as np
 
-from . import __version__ as VERSION
-from ._certificates import check_floquet
-from ._engine import controller_blocks, zoh
-from ._plant import Arm
-from ._reference import Circle, PlaneCircle
-from ._sampling import sampled_control
-from ._scenario import Scenario, check_scenario, paper_scenario
-from ._schedules import Blend, Constant, Sampled, Sinusoid, blend
-from ._simulate import simulate
-from ._stability import check_stability
-from ._sweep import simulate_batch, unstack
-from ._tuning import TuningResult
-from ._uncertainty import draw_plants, plant_batch
+from .. import __version__ as VERSION
+from .._engine import controller_blocks, zoh
+from .._scenario import Scenario, check_scenario, paper_scenario
+from .._simulate import simulate
+from ..analysis import check_floquet, check_stability
+from ..batch import simulate_batch, unstack
+from ..controller import sampled_control
+from ..plant import Arm, draw_plants, plant_batch
+from ..schedules import Blend, Circle, Constant, PlaneCircle, Sampled, Sinusoid, blend
+from ..tune import TuningResult
 
 # Published joint limits, for ``limits=PRESETS[name]``.
 # Franka Emika Panda (Franka Control Interface documentation, "Robot and

@@ -6,10 +6,12 @@ its contact force; random plants around Table I (``draw_plants``).
 optional extra ``udejax[mjx]``).
 
 The names here are re-exported from private modules; this module holds no logic.
+``udejax.plant.models``, the MJCF models shipped with udejax, is imported on
+first use: it builds whole scenarios, so it sits above the core.
 """
 
-from ._mjcf import MjcfArm as MjcfArm, mjcf_arm as mjcf_arm
-from ._plant import (
+from .._lazy import exports as _exports
+from ._arm import (
     Arm as Arm,
     Plant as Plant,
     cartesian_dynamics as cartesian_dynamics,
@@ -28,15 +30,32 @@ from ._plant import (
     reach as reach,
     table1_arm as table1_arm,
 )
+from ._mjcf import MjcfArm as MjcfArm, mjcf_arm as mjcf_arm
 from ._uncertainty import PLANT_RANGES as PLANT_RANGES, draw_plants as draw_plants, plant_batch as plant_batch
 from ._wall import (
     HalfSpace as HalfSpace,
     Wall as Wall,
     contact_force as contact_force,
+    contact_mode as contact_mode,
+    engaged_at as engaged_at,
     half_space as half_space,
     normal_force as normal_force,
     paper_wall as paper_wall,
+    penetration as penetration,
+    surface as surface,
+    switching_value as switching_value,
 )
+
+_lazy_getattr, _lazy_dir = _exports(__name__, {}, submodules=("models",))
+
+
+def __getattr__(name):
+    return _lazy_getattr(name)
+
+
+def __dir__():
+    return _lazy_dir()
+
 
 __all__ = [
     "draw_plants",
@@ -67,4 +86,9 @@ __all__ = [
     "half_space",
     "contact_force",
     "normal_force",
+    "surface",
+    "penetration",
+    "contact_mode",
+    "switching_value",
+    "engaged_at",
 ]

@@ -38,8 +38,8 @@ import abc
 import jax
 import jax.numpy as jnp
 
-from . import _tree
-from ._pytree import as_float, pytree_dataclass
+from .._linalg import solve
+from .._pytree import as_float, pytree_dataclass
 
 
 class Plant(abc.ABC):
@@ -107,13 +107,6 @@ class Plant(abc.ABC):
         """
         M, b = self.dynamics(q, qdot)
         return solve(M, tau - b)
-
-
-def solve(A, b) -> jax.Array:
-    """Solve A v = b: in closed form for 2×2 (``solve2``), else by LU."""
-    if A.shape == (2, 2):
-        return solve2(A, b)
-    return jnp.linalg.solve(A, b)
 
 
 @pytree_dataclass
@@ -207,13 +200,6 @@ class Arm(Plant):
         return self.coriolis_matrix(q, qdot) @ qdot + self.gravity(q) + self.friction_torque(qdot)
 
 
-def runs_in_kernel(arm) -> bool:
-    """Whether the fast path's scalar kernel models ``arm``: Table I's
-    ``Arm`` itself, whose formulas the kernel holds, and not a subclass
-    that may change them. Every other Plant takes the matrix form."""
-    return type(arm) is Arm
-
-
 def table1_arm(**overrides) -> Arm:
     """The arm of Table I, with any field overridden by keyword.
 
@@ -286,28 +272,6 @@ def forward_dynamics(arm: Plant, q, qdot, tau) -> jax.Array:
     """Joint acceleration ``q̈`` [rad/s²] from (1) for the total joint torque
     ``tau`` [N m]: ``arm.forward_dynamics(q, qdot, tau)``."""
     return arm.forward_dynamics(q, qdot, tau)
-
-
-def solve2(A, b) -> jax.Array:
-    """Solve the 2×2 system A v = b in closed form (Cramer's rule).
-
-    A LAPACK call per step costs more than the whole arm model on a CPU.
-    """
-    det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
-    return jnp.stack([A[1, 1] * b[0] - A[0, 1] * b[1], A[0, 0] * b[1] - A[1, 0] * b[0]]) / det
-
-
-def solve_spd(A, b) -> jax.Array:
-    """Solve A v = b for a small symmetric positive definite ``A: (k, k)``,
-    ``b: (k,)``, by an LDLᵀ factorisation unrolled at trace time.
-
-    Under vmap this is elementwise work on (B,) arrays. LU with pivoting
-    (``jnp.linalg.solve``) instead becomes a loop over the batch for its
-    row swaps, which cost more than a 7-DOF arm's whole dynamics.
-    """
-    k = A.shape[0]
-    v = _tree.solve_spd([[A[i, j] for j in range(k)] for i in range(k)], [b[i] for i in range(k)])
-    return jnp.stack(v)
 
 
 def kinetic_energy(arm: Plant, q, qdot) -> jax.Array:

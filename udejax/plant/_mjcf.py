@@ -47,9 +47,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._linalg import ldl_solve
+from .._pytree import as_float, pytree_dataclass, static_field
 from . import _tree
-from ._plant import Plant
-from ._pytree import as_float, pytree_dataclass, static_field
+from ._arm import Plant
 
 # An installed package takes the extra by name; a clone of the repository
 # (where most users start) only as an editable install of itself.
@@ -241,7 +242,7 @@ class MjcfArm(Plant):
             return super().forward_dynamics(q, qdot, tau)
         tree = self.model.tree
         M, b = _tree.dynamics(tree, self._frames(q), q, qdot, self.payload)
-        return _tree.as_array(_tree.solve_spd(M, [tau[i] - b[i] for i in range(tree.n)]), jnp.result_type(q))
+        return _tree.as_array(ldl_solve(M, [tau[i] - b[i] for i in range(tree.n)]), jnp.result_type(q))
 
     def mass_matrix(self, q) -> jax.Array:
         """``M(q): (n, n)`` [kg m²] of (1), payload included."""
@@ -256,7 +257,7 @@ def mjcf_arm(source, site: str = "ee", task_axes=(0, 1, 2), payload=0.0, backend
     """An arm from an MJCF model, as a ``Plant`` that ``Scenario`` accepts.
 
     Args:
-      source: a path to an MJCF file (``udejax.models.path("panda")``, say),
+      source: a path to an MJCF file (``udejax.plant.models.path("panda")``, say),
         or the MJCF text itself (a string that starts with ``<``).
       site: the name of the end-effector site.
       task_axes: the world axes (0 = x, 1 = y, 2 = z) of the site's position

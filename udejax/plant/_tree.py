@@ -42,6 +42,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._linalg import add as _add, is_constant as _const, mul as _mul, sub as _sub
+
 # Rotation entries this close to 0 or ±1 are snapped to it when the model is
 # read, so that the products they would scale fold away at trace time (a
 # quarter turn's quaternion gives cos(π/2) ≈ 2e-16, not 0). The change in
@@ -56,45 +58,9 @@ def _snap(a: np.ndarray) -> np.ndarray:
     return a
 
 
-# -- arithmetic on values that are Python floats (model constants, folded at
-# trace time) or arrays (anything that depends on the state or a leaf).
-
-def _const(a) -> bool:
-    return isinstance(a, float)
-
-
-def _mul(a, b):
-    if _const(a):
-        if a == 0.0:
-            return 0.0
-        if a == 1.0:
-            return b
-        if a == -1.0:
-            return -b
-        if _const(b):
-            return a * b
-    if _const(b):
-        if b == 0.0:
-            return 0.0
-        if b == 1.0:
-            return a
-        if b == -1.0:
-            return -a
-    return a * b
-
-
-def _add(*terms):
-    total = 0.0
-    for t in terms:
-        if _const(t) and t == 0.0:
-            continue
-        total = t if (_const(total) and total == 0.0) else total + t
-    return total
-
-
-def _sub(a, b):
-    return _add(a, _mul(-1.0, b))
-
+# -- vector arithmetic on values that are Python floats (model constants, folded
+# at trace time) or arrays (anything that depends on the state or a leaf),
+# built on _linalg's folding mul, add and sub.
 
 def _dot(u, v):
     return _add(*(_mul(a, b) for a, b in zip(u, v)))
@@ -443,23 +409,3 @@ def as_array(values, dtype):
     if isinstance(values, (list, tuple)):
         return jnp.stack([as_array(v, dtype) for v in values])
     return jnp.asarray(values, dtype)
-
-
-def solve_spd(M, rhs):
-    """v with M v = rhs, M symmetric positive definite (n rows of n values),
-    by LDLᵀ unrolled over its entries."""
-    n = len(rhs)
-    L = [[0.0] * n for _ in range(n)]
-    D = [0.0] * n
-    for j in range(n):
-        D[j] = _sub(M[j][j], _add(*(_mul(_mul(L[j][k], L[j][k]), D[k]) for k in range(j))))
-        inv = 1.0 / D[j]
-        for i in range(j + 1, n):
-            L[i][j] = _mul(_sub(M[i][j], _add(*(_mul(_mul(L[i][k], L[j][k]), D[k]) for k in range(j)))), inv)
-    y = list(rhs)
-    for i in range(n):
-        y[i] = _sub(y[i], _add(*(_mul(L[i][k], y[k]) for k in range(i))))
-    v = [None] * n
-    for i in range(n - 1, -1, -1):
-        v[i] = _sub(_mul(y[i], 1.0 / D[i]), _add(*(_mul(L[k][i], v[k]) for k in range(i + 1, n))))
-    return v

@@ -16,8 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._plant import table1_arm
-from ._pytree import as_float
+from .._pytree import as_float
+from ._arm import table1_arm
 from ._wall import paper_wall
 
 # (low, high) of each drawn quantity; "stiffness" [N/m] is log-uniform, the

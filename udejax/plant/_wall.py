@@ -16,7 +16,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._pytree import as_float, is_concrete, pytree_dataclass
+from .._pytree import as_float, is_concrete, pytree_dataclass
 
 
 def in_contact(depth, push):

@@ -13,7 +13,7 @@ from typing import Callable
 import jax
 import jax.numpy as jnp
 
-from ._pytree import as_float, is_concrete, pytree_dataclass, static_field
+from .._pytree import as_float, is_concrete, pytree_dataclass, static_field
 
 
 @pytree_dataclass

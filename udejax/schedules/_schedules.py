@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import as_float, pytree_dataclass, static_field
+from .._pytree import as_float, pytree_dataclass, static_field
 
 
 class Schedule:

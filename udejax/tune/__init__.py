@@ -8,8 +8,8 @@ The names here are re-exported from private modules; this module holds no logic.
 
 # The names a command line needs, at once (no JAX); the rest, which import
 # JAX, on first use (``_lazy``).
-from ._lazy import exports as _exports
-from ._tuning_names import (
+from .._lazy import exports as _exports
+from ._names import (
     ARMS as ARMS,
     CERTIFICATES as CERTIFICATES,
     DEFAULT_TUNE as DEFAULT_TUNE,
@@ -22,10 +22,10 @@ from ._tuning_names import (
 )
 
 _LAZY = {
-    "._tuning": ("GridResult", "TuningResult", "grid_search", "measure_gradient_modes", "tune_schedule"),
-    "._tuning_cost": ("contact_damping", "evaluate_held_out", "held_out_seed", "horizon_log_multiplier",
+    "._search": ("GridResult", "TuningResult", "grid_search", "measure_gradient_modes", "tune_schedule"),
+    "._cost": ("contact_damping", "evaluate_held_out", "held_out_seed", "horizon_log_multiplier",
                       "risk_weights", "rollout_cost"),
-    "._tuning_problem": ("TuningProblem",),
+    "._problem": ("TuningProblem",),
 }
 _lazy_getattr, _lazy_dir = _exports(__name__, _LAZY)
 

@@ -22,21 +22,27 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._certificates import check_floquet, floquet_steps, log_max_multiplier, monodromy
-from ._contact_model import contact_stability, contact_times
-from ._gradient import forward_gradient
-from ._metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
-from ._simulate import simulate
-from ._stability import check_stability, layout, stability_penalty
-from ._tuning_names import GRADIENT_MODES
-from ._tuning_problem import (
+from .._gradient import forward_gradient
+from .._simulate import simulate
+from ..analysis import (
+    check_floquet,
+    check_stability,
+    contact_stability,
+    contact_times,
+    floquet_log_multiplier,
+    floquet_steps,
+    stability_penalty,
+)
+from ..metrics import max_wall_deformation, noncontact_rms_error, peak_contact_force
+from ..plant import draw_plants, plant_batch
+from ._names import GRADIENT_MODES
+from ._problem import (
     TuningProblem,
     base_scenario,
     decode_theta,
     scenario_of,
     training_plants,
 )
-from ._uncertainty import draw_plants, plant_batch
 
 # Samples of the penalty's time grid: 32 per period for ω ≤ 2π · 4000 / (32 T).
 _PENALTY_POINTS = 4001
@@ -149,10 +155,8 @@ def horizon_log_multiplier(problem: TuningProblem, Md, Cd, Kd) -> jax.Array:
     """ln |μ| of the largest multiplier of (4) over [0, horizon]: the
     monodromy of the schedules repeated with the horizon as their period.
     Traceable (its steps are fixed per problem, ``_horizon_steps``)."""
-    n, matrix = layout(Md, Cd, Kd)
-    Phi, log_scale = monodromy(Md, Cd, Kd, problem.horizon, steps=_horizon_steps(problem.arm, problem.horizon),
-                               n=n, matrix=matrix)
-    return log_max_multiplier(Phi, log_scale)[0]
+    return floquet_log_multiplier(Md, Cd, Kd, problem.horizon,
+                                  steps=_horizon_steps(problem.arm, problem.horizon))
 
 
 @functools.lru_cache(maxsize=16)
@@ -161,8 +165,7 @@ def _horizon_steps(arm: str, horizon: float) -> int:
     # schedule may be faster, and the steps must be fixed to trace.
     with jax.ensure_compile_time_eval():
         base = base_scenario(arm, horizon)
-        n, matrix = layout(base.Md, base.Cd, base.Kd)
-        return 2 * floquet_steps(base.Md, base.Cd, base.Kd, horizon, n, matrix)
+        return 2 * floquet_steps(base.Md, base.Cd, base.Kd, horizon)
 
 
 @functools.lru_cache(maxsize=16)

@@ -16,7 +16,7 @@ JOINT = "Kd+Cd"
 FORCE_METRICS = ("force", "deformation")
 GRADIENT_MODES = ("forward", "grad")
 # The scenarios a problem can tune on: the paper's (Table I's analytic arm,
-# the fast path) and the 7-DOF panda's (``udejax.models.scenario``).
+# the fast path) and the 7-DOF panda's (``udejax.plant.models.scenario``).
 ARMS = ("table1", "panda")
 DEFAULT_TUNE = ("amplitude", "frequency")
 # The stability tests the penalty can hold the schedules to.

@@ -13,7 +13,7 @@ schedule's block, the first-order filter's log T when it is tuned, and log α
 
 ``encode_theta`` and ``decode_theta`` map schedules to θ and back;
 ``scenario_of(theta, problem)`` is the scenario a rollout of θ runs. The
-cost of θ is in ``_tuning_cost``, the optimiser in ``_tuning``.
+cost of θ is in ``_cost``, the optimiser in ``_search``.
 """
 
 from __future__ import annotations
@@ -26,11 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._filters import first_order
-from ._models import scenario
-from ._scenario import paper_scenario
-from ._schedules import Sampled, Sinusoid, sampled, sinusoid
-from ._tuning_names import (
+from .._scenario import paper_scenario
+from ..controller import first_order
+from ..plant import draw_plants, plant_batch
+from ..plant.models import scenario
+from ..schedules import Sampled, Sinusoid, sampled, sinusoid
+from ._names import (
     ARMS,
     CERTIFICATES,
     DEFAULT_TUNE,
@@ -44,7 +45,6 @@ from ._tuning_names import (
     TuningWeights,
     spline_knots,
 )
-from ._uncertainty import draw_plants, plant_batch
 
 # ---------------------------------------------------------------- problem
 
@@ -58,7 +58,7 @@ class TuningProblem:
     [s]; ``weights``; ``force_metric``: "force" (peak |f1| [N]) or
     "deformation" (max wall penetration [m]); ``margin``: the penalty's
     relative margin; ``arm``: "table1", the paper's scenario, or "panda",
-    the 7-DOF arm's (``udejax.models.scenario("panda")``: a circle in a
+    the 7-DOF arm's (``udejax.plant.models.scenario("panda")``: a circle in a
     vertical plane against a compliant half-space, the peak force taken
     along its normal). Theorem 1 is about the target impedance alone, so
     the penalty and the certificate are the same for both.

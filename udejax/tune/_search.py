@@ -5,8 +5,8 @@ The optimiser is Adam (per-coordinate step sizes, so the very different
 scales of ∂J/∂s and ∂J/∂log ω need no hand tuning) with a cosine-decayed
 learning rate, run from several starts at once under ``jax.vmap`` because J
 is not convex in ω. The best iterate whose penalty is 0 is kept. What the
-problem and θ are is in ``_tuning_problem``; J and its gradient in
-``_tuning_cost``. ``measure_gradient_modes`` times forward mode against
+problem and θ are is in ``_problem``; J and its gradient in
+``_cost``. ``measure_gradient_modes`` times forward mode against
 ``jax.value_and_grad`` through ``simulate``.
 """
 
@@ -24,18 +24,18 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ._filters import first_order
-from ._progress import Progress as _Progress
-from ._stability import check_stability
-from ._tuning_cost import (
+from .._progress import Progress as _Progress
+from ..analysis import check_stability
+from ..controller import first_order
+from ._cost import (
     batched_cost,
     batched_cost_and_grad,
     certificate,
     penalty_term,
     rollout_terms,
 )
-from ._tuning_names import GRADIENT_MODES, JOINT, PARAMETER_INDEX, SINUSOID, SINUSOID_BLOCK, TARGETS, spline_knots
-from ._tuning_problem import (
+from ._names import GRADIENT_MODES, JOINT, PARAMETER_INDEX, SINUSOID, SINUSOID_BLOCK, TARGETS, spline_knots
+from ._problem import (
     TuningProblem,
     decode_theta,
     encode_theta,
@@ -124,7 +124,7 @@ class TuningResult:
     ``alpha`` [1/s]: the tuned α of the penalty; ``iterations``: optimiser
     iterations done; ``rollouts``: rollouts spent (starts × iterations ×
     plants); ``stability``: the tuned schedule's certificate
-    (``_tuning_cost.certificate``: Theorem 1's feasible, alpha_min,
+    (``_cost.certificate``: Theorem 1's feasible, alpha_min,
     alpha_max, alpha_best, margin, and the Floquet test's or the contact
     damping's numbers when the problem used them); ``history``: per
     iteration, the cost of every start ``costs (iterations, starts)``,

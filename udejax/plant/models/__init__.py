@@ -12,6 +12,6 @@ a vertical plane against a compliant half-space on ``panda``. The names here
 are re-exported from a private module; this module holds no logic.
 """
 
-from .._models import NAMES as NAMES, PANDA_HOME as PANDA_HOME, path as path, scenario as scenario
+from ._models import NAMES as NAMES, PANDA_HOME as PANDA_HOME, path as path, scenario as scenario
 
 __all__ = ["path", "scenario", "NAMES", "PANDA_HOME"]

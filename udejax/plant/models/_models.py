@@ -1,4 +1,4 @@
-"""The MJCF models shipped with udejax (``udejax.models``): where they lie,
+"""The MJCF models shipped with udejax (``udejax.plant.models``): where they lie,
 and a ready scenario on each."""
 
 from __future__ import annotations
@@ -8,14 +8,13 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
-from ._controller import posture
-from ._mjcf import mjcf_arm
-from ._reference import circle_in_plane
-from ._scenario import paper_scenario
-from ._wall import half_space
+from ..._scenario import paper_scenario
+from ...controller import posture
+from ...schedules import circle_in_plane
+from .. import half_space, mjcf_arm
 
 # The package folder that holds the model files.
-_FOLDER = Path(__file__).resolve().parent / "models"
+_FOLDER = Path(__file__).resolve().parent
 NAMES = ("table1", "panda")
 
 # The panda's ready pose [rad], the manufacturer's (the model's keyframe "home").
@@ -29,7 +28,7 @@ PANDA_RADIUS, PANDA_PAST = 0.15, 0.04
 def path(name: str) -> str:
     """The path of the shipped MJCF model ``name`` (one of ``NAMES``)."""
     if name not in NAMES:
-        raise ValueError(f"udejax.models.path: no model named {name!r}; shipped: {list(NAMES)}")
+        raise ValueError(f"udejax.plant.models.path: no model named {name!r}; shipped: {list(NAMES)}")
     return str(_FOLDER / f"{name}.xml")
 
 
@@ -54,7 +53,7 @@ def scenario(name: str, backend: str = "tree", **overrides):
     if name == "table1":
         return paper_scenario(**{"arm": mjcf_arm(path(name), task_axes=(0, 2), backend=backend), **overrides})
     if name != "panda":
-        raise ValueError(f"udejax.models.scenario: no model named {name!r}; shipped: {list(NAMES)}")
+        raise ValueError(f"udejax.plant.models.scenario: no model named {name!r}; shipped: {list(NAMES)}")
     arm = mjcf_arm(path(name), backend=backend)
     home = jnp.asarray(PANDA_HOME)
     x0 = arm.forward_kinematics(home)
