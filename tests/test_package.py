@@ -228,19 +228,13 @@ def _package_imports():
     return out
 
 
-def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_names():
-    imports = _package_imports()
-    nested = [(m, t) for m, rows in imports.items() for t, _, top in rows if not top]
-    assert nested == [], f"udejax modules imported inside functions: {nested}"
-    # ``_testing``, the test suite's door to internals, alone may.
-    crossing = [(m, t, n) for m, rows in imports.items() for t, names, _ in rows
-                for n in names if n.startswith("_") and not n.endswith("__") and m != "_testing"]
-    assert crossing == [], f"private names imported across modules: {crossing}"
-    graph = {m: {t for t, _, _ in rows} for m, rows in imports.items()}
+def _dependency_order(graph: dict, what: str) -> list:
+    """The nodes of ``graph`` (node -> the nodes it imports), each after all
+    it imports; fails naming a cycle, as ``what``, if there is one."""
     order, done = [], set()
 
     def visit(m, path):
-        assert m not in path, f"import cycle: {' -> '.join(path + [m])}"
+        assert m not in path, f"{what}: {' -> '.join(path + [m])}"
         if m in done:
             return
         for t in sorted(graph.get(m, ())):
@@ -250,6 +244,19 @@ def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_name
 
     for m in sorted(graph):
         visit(m, [])
+    return order
+
+
+def test_the_package_imports_acyclically_at_top_level_and_shares_no_private_names():
+    imports = _package_imports()
+    nested = [(m, t) for m, rows in imports.items() for t, _, top in rows if not top]
+    assert nested == [], f"udejax modules imported inside functions: {nested}"
+    # ``_testing``, the test suite's door to internals, alone may.
+    crossing = [(m, t, n) for m, rows in imports.items() for t, names, _ in rows
+                for n in names if n.startswith("_") and not n.endswith("__") and m != "_testing"]
+    assert crossing == [], f"private names imported across modules: {crossing}"
+    graph = {m: {t for t, _, _ in rows} for m, rows in imports.items()}
+    _dependency_order(graph, "import cycle")
     assert "_engine" in graph["batch"] and "_engine.loop" in graph["_engine.sampled"]  # real edges
     # Outside the engine, only the test-only hook looks past its front.
     inside = [(m, t) for m, targets in graph.items() for t in targets
@@ -323,23 +330,13 @@ def test_the_packages_import_one_another_without_cycles():
     for module, rows in _package_imports().items():
         here = _package(module)
         graph.setdefault(here, set()).update(_package(t) for t, _, top in rows if top and _package(t) != here)
-    order, done = [], set()
-
-    def visit(m, path):
-        assert m not in path, f"package cycle: {' -> '.join(path + [m])}"
-        if m in done:
-            return
-        for t in sorted(graph.get(m, ())):
-            visit(t, path + [m])
-        done.add(m)
-        order.append(m)
-
-    for m in sorted(graph):
-        visit(m, [])
+    order = _dependency_order(graph, "package cycle")
     # Real edges, bottom to top.
     assert "plant" in graph["controller"] and "controller" in graph["_engine"] and "_engine" in graph["batch"]
     assert "analysis" in graph["tune"] and "tune" in graph["export"]
     assert order.index("plant") < order.index("_scenario") < order.index("plant.models")
+    with pytest.raises(AssertionError, match="package cycle: a -> b -> a"):
+        _dependency_order({"a": {"b"}, "b": {"a"}}, "package cycle")
 
 
 def test_tests_and_benchmarks_reach_internals_only_through_the_test_hook():
