@@ -62,7 +62,8 @@ class Scenario:
       reference: x_d(t), a pytree callable returning (m,) [m], m the task
         space's dimension (``arm.task_dim``: 2 for the paper, 2 or 3).
       filter: the UDE filter G_f(s).
-      Mx0: (m,) nominal Cartesian inertia [kg], the UDE controller's only model.
+      Mx0: (m,) or a scalar (every axis), nominal Cartesian inertia [kg],
+        the UDE controller's only model.
       Md, Cd, Kd: impedance schedules of (4), scalar or per-axis (m,).
       q0, qdot0: (n_joints,) initial joint angles [rad] and rates [rad/s]
         ((2,) for the Table I arm).

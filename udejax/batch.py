@@ -38,8 +38,9 @@ __all__ = [
     "default_mesh",
 ]
 
-# The name of the mesh axis that a sweep's batch is split over.
 BATCH_AXIS = "batch"
+"""The name of the mesh axis that a sweep's batch is split over, a str
+(``default_mesh``, ``run_batch``'s ``mesh``)."""
 
 
 def _describe(value) -> str:
@@ -269,7 +270,7 @@ def simulate_batch(scenarios, check: bool = True, mesh: Mesh | None = None) -> T
     """Roll out a list of scenarios as one batch.
 
     Returns a Trajectory whose fields have a leading batch axis:
-    ``t (B, N)``, ``x (B, N, 2)``, ..., ``diverged (B,)``, member i being
+    ``t (B, N)``, ``x (B, N, m)``, ..., ``diverged (B,)``, member i being
     what ``simulate(scenarios[i])`` gives (to rounding). With ``check``, every
     member is validated first (``check_scenario``, ``check_step_size``), as
     one batch: the ValueError is the one the lowest-index failing member

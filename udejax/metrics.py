@@ -10,7 +10,7 @@ whose normal that is; ``peak_contact_force`` and ``max_wall_deformation``
 take a ``HalfSpace`` of any normal.
 
 Batches: a Trajectory with leading batch axes ``B...`` (``f`` of shape
-``(B..., N, 2)``, as ``simulate_batch`` or ``jax.vmap(simulate)`` return)
+``(B..., N, m)``, as ``simulate_batch`` or ``jax.vmap(simulate)`` return)
 gives one value per member, of shape ``(B..., *shape)``, the same as mapping
 the metric over the members. Without this, reductions such as ``max`` or
 ``argmax`` would run over the whole batch and return one number for all of
@@ -187,10 +187,10 @@ def contact_phase(traj, dwell: float = 0.1) -> tuple[jax.Array, jax.Array]:
     return last_entry > last_exit, traj.t - last_entry
 
 
-# A contact counts as held once the arm stays on the wall this long [s] past
-# its impact transients (a flailing arm that crosses the wall for a few
-# milliseconds does not hold it).
 MIN_STEADY_TIME = 0.1
+"""A float [s]: a contact counts as held once the arm stays on the wall this
+long past its impact transients (``ContactChatter.steady_time``, ``holds``);
+a flailing arm that crosses the wall for a few milliseconds does not hold it."""
 
 
 class ContactChatter(NamedTuple):
@@ -299,8 +299,8 @@ def contact_chatter(traj, settle: float = 0.1, trend_window: float = 0.1,
 
 @_per_member
 def noncontact_rms_error(traj) -> jax.Array:
-    """``(2,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
-    phase, per axis. NaN if the arm is never free."""
+    """``(m,)`` [m]: RMS of the tracking error e = x - x_d over the noncontact
+    phase, per task axis. NaN if the arm is never free."""
     free = ~in_contact(traj)[:, None]
     n = jnp.sum(free)
     return jnp.sqrt(jnp.sum(jnp.where(free, traj.e**2, 0.0), axis=0) / n)
@@ -308,8 +308,8 @@ def noncontact_rms_error(traj) -> jax.Array:
 
 @_per_member
 def free_rms_error(traj, dwell: float = 0.1) -> jax.Array:
-    """``(2,)`` [m]: RMS of the tracking error over the samples outside every
-    contact phase (``contact_phase``), per axis. NaN if there are none.
+    """``(m,)`` [m]: RMS of the tracking error over the samples outside every
+    contact phase (``contact_phase``), per task axis. NaN if there are none.
 
     Unlike ``noncontact_rms_error``, which takes every sample with f = 0,
     this leaves out the flights of a bounce or of chatter, where the arm is
@@ -368,8 +368,10 @@ def _tied_max_jvp(primals, tangents):
 
 @_per_member
 def velocity_target(traj) -> jax.Array:
-    """``(N, 2)`` [m/s]: the velocity the target impedance settles to, ẋ_d out
-    of contact, and (0, ẋ_d2) against the wall (x1 is held by it)."""
+    """``(N, m)`` [m/s]: the velocity the target impedance settles to, ẋ_d out
+    of contact, and ẋ_d with its x1 entry set to 0 in contact ((0, ẋ_d2) in
+    the plane): x1 is held by the paper's wall, whose normal it is. Against
+    a ``HalfSpace`` of another normal it still zeroes x1."""
     touching = in_contact(traj)[:, None]
     pinned = traj.xd_dot.at[:, 0].set(0.0)
     return jnp.where(touching, pinned, traj.xd_dot)
@@ -377,8 +379,9 @@ def velocity_target(traj) -> jax.Array:
 
 @_per_member
 def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
-    """``(2, 2)`` [m/s]: peak |ẋ - velocity_target| within ``window`` [s] after
-    contact entries (row 0) and exits (row 1), per axis (columns).
+    """``(2, m)`` [m/s]: peak |ẋ - velocity_target| within ``window`` [s] after
+    contact entries (row 0) and exits (row 1), per task axis (columns); for
+    the paper's wall, as ``velocity_target`` is.
 
     This is the velocity transient of Figs. 4 and 7 (d)-(e): how far the
     arm's velocity strays from what the target impedance settles to when the
@@ -397,7 +400,7 @@ def velocity_overshoot(traj, window: float = 0.4) -> jax.Array:
 
 @_per_member
 def error_rate(traj) -> jax.Array:
-    """``(2,)`` [m/s]: mean |ė| = |ẋ - ẋ_d| over the noncontact phase, per axis.
+    """``(m,)`` [m/s]: mean |ė| = |ẋ - ẋ_d| over the noncontact phase, per task axis.
 
     It grows when the tracking error oscillates (Figs. 6 and 8 (d)-(e)).
     NaN if the arm is never free.
@@ -423,13 +426,13 @@ def force_variation(traj) -> jax.Array:
 
 @_per_member
 def control_rms(traj) -> jax.Array:
-    """``(2,)`` [N]: RMS of the Cartesian control F over the whole run."""
+    """``(m,)`` [N]: RMS of the Cartesian control F over the whole run, per task axis."""
     return jnp.sqrt(jnp.mean(traj.F**2, axis=0))
 
 
 @_per_member
 def control_peak(traj) -> jax.Array:
-    """``(2,)`` [N]: the largest |F| over the whole run."""
+    """``(m,)`` [N]: the largest |F| over the whole run, per task axis."""
     return jnp.max(jnp.abs(traj.F), axis=0)
 
 
@@ -438,17 +441,30 @@ SUMMARY_KEYS = (
     "error_rate", "force_variation", "impacts_per_contact", "rebounds", "control_rms", "control_peak",
     "first_contact", "diverged",
 )
+"""The keys of ``summary``'s dict, in its order: a tuple of str."""
 
 
 def summary(traj, wall) -> dict:
     """Every metric above by name, NaN where the run diverged.
 
-    Keys, in the order of ``SUMMARY_KEYS`` (a dict that passes through jit
-    comes back with sorted keys): ``rms_error`` (2,), ``max_deformation``, ``peak_force``,
-    ``overshoot_entry`` (2,), ``overshoot_exit`` (2,), ``error_rate`` (2,),
-    ``force_variation``, ``impacts_per_contact``, ``rebounds`` (of
-    ``contact_chatter``), ``control_rms`` (2,),
-    ``control_peak`` (2,), ``first_contact``, ``diverged``.
+    ``traj``: a Trajectory (batch axes allowed, as for every metric);
+    ``wall``: the ``Wall`` or ``HalfSpace`` it ran against. Keys, in the
+    order of ``SUMMARY_KEYS`` (a dict that passes through jit comes back
+    with sorted keys), each ``()`` unless shown, m the task axes:
+
+    - ``rms_error`` (m,) [m]: ``noncontact_rms_error``;
+    - ``max_deformation`` [m]: ``max_wall_deformation``;
+    - ``peak_force`` [N]: ``peak_contact_force``;
+    - ``overshoot_entry``, ``overshoot_exit`` (m,) [m/s]: the rows of
+      ``velocity_overshoot``;
+    - ``error_rate`` (m,) [m/s]: ``error_rate``;
+    - ``force_variation`` [N/s]: ``force_variation``;
+    - ``impacts_per_contact`` [-]: ``impacts_per_contact``;
+    - ``rebounds`` [-]: re-strikes per contact phase, of ``contact_chatter``;
+    - ``control_rms``, ``control_peak`` (m,) [N]: ``control_rms``,
+      ``control_peak``;
+    - ``first_contact`` [s]: ``first_contact_time``;
+    - ``diverged``: bool, ``Trajectory.diverged``.
 
     Compiled once per shape of ``traj`` (one program, where the metrics
     called one by one would compile each of their operations).

@@ -232,6 +232,10 @@ def plot_convergence(result, grid_cost: float | None = None):
     """J per iteration for every start, the best so far, the paper's J (and
     the grid's best); returns the matplotlib Figure.
 
+    ``result``: a ``udejax.tune.TuningResult``, of which its ``history`` is
+    drawn. ``grid_cost``: the grid search's best J [-], drawn as a line
+    (None: no line).
+
     Iterates with a non-zero Theorem 1 penalty are marked with a cross: the
     best-so-far line passes over them even where their J is lower, since a
     certified iterate is preferred to any uncertified one."""
@@ -309,7 +313,8 @@ _SCHEDULE_UNITS = {"Kd": "N/m", "Cd": "N s/m"}  # of a tuned schedule's value
 
 
 def parameter_lines(result) -> list:
-    """The before/after box: each schedule parameter and α with its unit, and J."""
+    """The before/after box of a ``udejax.tune.TuningResult``, as a list of
+    str: each schedule parameter and α with its unit, and J [-]."""
 
     joint = result.target not in _SCHEDULE_UNITS  # "Kd+Cd": a dict of parameters per schedule
     lines = []
@@ -343,7 +348,8 @@ def plot_before_after(result):
     """The starting schedule against the tuned one (one rollout each) on
     the scenario tuned: the position along the surface's normal, the
     noncontact errors along and across it, the normal force and the
-    schedules. On the paper's wall these are x1, e1, e2 and f1."""
+    schedules. On the paper's wall these are x1, e1, e2 and f1. ``result``:
+    a ``udejax.tune.TuningResult``; returns the matplotlib Figure."""
     import matplotlib.pyplot as plt
 
     base = result.base()

@@ -22,13 +22,15 @@ from ..controller import StateSpace, computed_torque, control, control_inputs, n
 from ..plant import contact_force
 from . import kernel
 
-# A joint rate beyond this [rad/s] (25 000 rpm) counts as divergence.
 MAX_JOINT_RATE = 1e3
+"""A joint rate beyond this, a float [rad/s] (about 9 500 rpm), counts as
+divergence: the rollout is flagged ``diverged`` from that step on."""
 
 
 class State(NamedTuple):
     """Integrated state. q, qdot: (n_joints,) [rad, rad/s] (2 for the Table I
-    arm); z: (m, n) controller, one row per task axis (m = 2 for the paper)."""
+    arm); z: (m, d) controller state, one row per task axis (m = 2 for the
+    paper), d the order of the controller's realization (``controller_blocks``)."""
 
     q: jax.Array
     qdot: jax.Array
@@ -46,7 +48,8 @@ class Trajectory:
     e: (N, m) tracking error x - x_d [m].
     f: (N, m) contact force on the arm [N]. F: (N, m) Cartesian control [N].
     tau: (N, n_joints) joint torques Jᵀ F [N m] (with a redundant arm's
-    posture torque). z: (N, m, n) controller states.
+    posture torque). z: (N, m, d) controller states, d the order of the
+    controller's realization.
     diverged: () bool, True if the rollout blew up (non-finite state or a
     joint rate above MAX_JOINT_RATE); every sample from then on is NaN.
     """
@@ -88,7 +91,10 @@ def measure(s, q, qdot, mode=None):
 def closed_loop(s, blocks: StateSpace, t, y: State, mode=None):
     """Right-hand side of the closed loop: ``(ẏ, outputs)``.
 
-    ``outputs`` holds x, ẋ, f, F (m,) and τ (n_joints,) at (t, y). ``mode``: the
+    ``s``: the Scenario; ``blocks``: its ``controller_blocks(s)``; ``t``: time
+    [s]; ``y``: the ``State`` at t. ``ẏ`` is a ``State`` of the rates: q̇
+    [rad/s], q̈ [rad/s²] (n_joints,) and ż (m, d). ``outputs`` holds x [m],
+    ẋ [m/s], f [N], F [N] (m,) and τ [N m] (n_joints,) at (t, y). ``mode``: the
     wall's contact mode (``plant.normal_force``); None for the law as written.
     """
     x, xdot, J, f = measure(s, y.q, y.qdot, mode)
@@ -138,7 +144,9 @@ def rk4_step(rate, y, dt):
 
 
 def initial_state(s, blocks: StateSpace) -> State:
-    """State at t = 0: the scenario's q0, qdot0 and the controller's start."""
+    """State at t = 0: the scenario's q0, qdot0 (n_joints,) [rad, rad/s] and
+    the controller's start z (m, d), d the order of ``blocks``
+    (``controller_blocks(s)``): zero, or at rest for ``Scenario.start="rest"``."""
     n = blocks.A.shape[0]
     dtype = jnp.result_type(s.q0)
     if s.start == "zero" or n == 0:

@@ -121,10 +121,10 @@ def check_kronander_billard(Md, Cd, Kd, t_final: float, *, points_per_period: in
     """The Kronander–Billard conditions for schedules on [0, t_final].
 
     ``Md`` must be constant in time (a ``constant`` schedule, or one whose
-    Ṁ_d and M̈_d vanish on the grid); ``Md, Cd, Kd`` are scalar or per-axis
-    ``(n,)`` schedules in kg, N s/m, N/m. The conditions are sampled on the
-    grid of ``stability_times`` and each bound is refined between samples,
-    as ``check_stability`` does for Theorem 1.
+    Ṁ_d and M̈_d vanish on the grid); ``Md, Cd, Kd`` are scalar or per task
+    axis ``(m,)`` schedules in kg, N s/m, N/m; ``t_final`` [s]. The
+    conditions are sampled on the grid of ``stability_times`` and each bound
+    is refined between samples, as ``check_stability`` does for Theorem 1.
 
     Raises ValueError if M_d varies (naming where), for full-matrix
     schedules, or for the input errors of ``check_stability``.
@@ -202,8 +202,9 @@ class FloquetReport:
     ``log_max_multiplier`` = ln |μ| does not). ``decay_rate`` [1/s]:
     −ln |μ| / T, the slowest mode's mean rate of decay (negative: growth).
     ``axis``: the task axis of that multiplier (per-axis schedules; None for
-    scalar or full-matrix ones). ``multipliers``: (2n,) complex, each
-    axis's pair in turn for per-axis schedules, scaled by their common
+    scalar or full-matrix ones). ``multipliers``: (2k,) complex, k the
+    schedules' number of axes (1 for scalar ones), each axis's pair in turn
+    for per-axis schedules, scaled by their common
     factor exp(``log_scale``) (so that none underflows). ``steps``: Magnus
     steps over the period.
     """
@@ -294,7 +295,9 @@ _GAUSS = (0.5 - math.sqrt(3) / 6, 0.5 + math.sqrt(3) / 6)  # two-point Gauss nod
 @functools.partial(jax.jit, static_argnames=("steps", "n", "matrix"))
 def monodromy(Md, Cd, Kd, period, *, steps: int, n: int, matrix: bool):
     """Φ(T) of (4) over ``period`` T [s] by ``steps`` fourth-order Magnus steps:
-    ``(Φ / scale, ln scale)``, Φ: (n, 2, 2) or (1, 2n, 2n), ln scale per block.
+    ``(Φ / scale, ln scale)``, Φ: (n, 2, 2) or (1, 2n, 2n), ln scale per block
+    ((n,) or (1,)). ``n``: the schedules' number of axes (1 for scalar
+    ones); ``matrix``: whether any is a full ``(n, n)`` matrix (static both).
 
     Each step: Ω = h/2 (A₁ + A₂) + (√3/12) h² [A₂, A₁] at the Gauss nodes,
     Φ ← exp(Ω) Φ, then Φ is divided by its largest entry. Pure JAX: it vmaps
@@ -376,7 +379,7 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
     periodic schedules: its Floquet multipliers over one common period.
 
     ``Md, Cd, Kd``: concrete constant or sinusoid schedules (scalar,
-    per-axis ``(n,)`` or full ``(n, n)``) in kg, N s/m, N/m, whose
+    per task axis ``(m,)`` or full ``(m, m)``) in kg, N s/m, N/m, whose
     frequencies are commensurate (``common_period``). ``period`` [s]: give it
     to use another period (any schedule type, the caller vouching that each
     schedule repeats over it). ``steps``: Magnus steps over the period
@@ -435,10 +438,11 @@ class CertificateMap:
     frequency, the other schedules held.
 
     ``target``: "Kd" or "Cd". ``amplitudes: (A,)`` in the target's unit;
-    ``frequencies: (F,)`` [rad/s]; ``offset`` and ``phase`` of the target,
-    held. ``theorem1: (A, F)`` bool, certified over one common period (for
-    periodic schedules that is every horizon); a schedule that Theorem 1
-    refuses (not positive definite somewhere) counts as not certified.
+    ``frequencies: (F,)`` [rad/s]; ``offset`` (the target's unit) and
+    ``phase`` [rad] of the target, held. ``theorem1: (A, F)`` bool,
+    certified over one common period (for periodic schedules that is every
+    horizon); a schedule that Theorem 1 refuses (not positive definite
+    somewhere) counts as not certified.
     ``log_multiplier: (A, F)``: ln of the largest Floquet multiplier's
     modulus over ``periods: (F,)`` [s]; ``floquet = log_multiplier < 0``,
     the exact verdict. ``decay_rate = -log_multiplier / period`` [1/s].
@@ -456,10 +460,12 @@ class CertificateMap:
 
     @property
     def floquet(self) -> np.ndarray:
+        """(A, F) bool: stable by the Floquet test, ``log_multiplier < 0``."""
         return self.log_multiplier < 0
 
     @property
     def decay_rate(self) -> np.ndarray:
+        """(A, F) [1/s]: ``-log_multiplier / period``, the slowest mode's mean decay rate."""
         return -self.log_multiplier / self.periods[None, :]
 
     @property
@@ -468,10 +474,12 @@ class CertificateMap:
         return self.floquet & ~self.theorem1
 
     def save(self, path: str) -> None:
+        """Write the map to ``path`` (.npz)."""
         np.savez(path, **{f.name: np.asarray(getattr(self, f.name)) for f in dataclasses.fields(self)})
 
     @classmethod
     def load(cls, path: str) -> CertificateMap:
+        """Read a map written by ``save``."""
         with np.load(path) as z:
             kw = {f.name: z[f.name] for f in dataclasses.fields(cls)}
         kw["target"] = str(kw["target"])

@@ -111,7 +111,8 @@ def contact_matrix(blocks: StateSpace, Mx, Mx0, Md, Cd, Kd, stiffness, damping, 
 @jax.jit
 def contact_pose(s, t) -> jax.Array:
     """Joint angles ``(2,)`` [rad] of the arm on the wall at the reference's
-    height at time t: x = (x_w, x_d2(t)), on the elbow branch of ``s.q0``."""
+    height at time ``t`` [s]: x = (x_w, x_d2(t)), on the elbow branch of
+    ``s.q0``. Table I's ``Arm`` and the paper's ``Wall`` only."""
     if not isinstance(s.arm, Arm):
         # The pose comes from the Table I arm's closed-form inverse
         # kinematics, which another plant need not have.
@@ -127,8 +128,9 @@ def contact_pose(s, t) -> jax.Array:
 @jax.jit
 def normal_inertia(arm, q) -> jax.Array:
     """[kg]: the arm's true Cartesian inertia along the wall's normal x1,
-    M_x11(q) of (2). About 2.5 kg at first contact in the paper's scenario
-    (2.0 kg by the end of the contact phase), against M_x0 = 0.15."""
+    M_x11(q) of (2), a scalar, at ``q: (2,)`` [rad] of Table I's ``Arm``.
+    About 2.5 kg at first contact in the paper's scenario (2.0 kg by the end
+    of the contact phase), against M_x0 = 0.15."""
     return cartesian_dynamics(arm, q, jnp.zeros_like(q))[0][0, 0]
 
 
@@ -156,14 +158,15 @@ def _eigenvalues(s, t, on, normal_only):
 
 @functools.partial(jax.jit, static_argnames=("wall", "normal_only"))
 def contact_modes(s, t, wall: bool = True, normal_only: bool = False) -> jax.Array:
-    """Eigenvalues [1/s] of the linearised loop of scenario ``s`` frozen at time t.
+    """Eigenvalues [1/s] of the linearised loop of scenario ``s`` frozen at time ``t`` [s].
 
     Pose ``contact_pose(s, t)``; schedules M_d(t), C_d(t), K_d(t); the
     scenario's filter, feedback mode and M_x0. ``wall=False`` removes the
     wall (k_w = b_w = 0): the same loop in free space. ``normal_only`` keeps
     the normal axis alone with the 1-DOF mass M_x11. Returns ``(d,)``
-    complex, d = 2k + k n. jit-compiled; works under vmap (eigenvalues need
-    a CPU).
+    complex, d = 2k + k n as in ``contact_matrix``: k = 2 axes (1 with
+    ``normal_only``), n the controller's states per axis. jit-compiled;
+    works under vmap (eigenvalues need a CPU).
     """
     return _eigenvalues(s, t, 1.0 if wall else 0.0, normal_only)
 
@@ -229,7 +232,8 @@ def rk4_max_step(lam) -> jax.Array:
 
 @jax.jit
 def contact_stability(s, times) -> ContactStability:
-    """The linearised loop of ``s`` at each of ``times: (m,)`` [s], summarised.
+    """The linearised loop of ``s`` at each of ``times: (K,)`` [s], summarised
+    over the K instants in one ``ContactStability``.
 
     jit-compiled; vmap it over a stacked Scenario (``stack_scenarios``) for
     a grid. ``times`` usually comes from ``contact_times(s)``.

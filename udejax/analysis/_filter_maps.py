@@ -103,6 +103,14 @@ AXES = {
                lambda s, v, mx11: s.replace(Kd=_scaled(s.Kd, v, "Kd")),
                "the offset of K_d(t), its amplitude scaled with it"),
 }
+"""The parameters a map can sweep, ``{name: Axis}``: each ``Axis`` has a
+``label``, a ``unit`` (a str), ``about`` (a sentence) and ``apply``, which
+sets the value on a scenario. "T" [s]: the first-order filter's T; "T1"
+[s]: the Butterworth filter's T1, (32); "kw" [N/m] and "bw" [N s/m]: the
+wall's stiffness and damping; "mismatch" [-]: M_x0,1 / M_x11, the nominal
+inertia along the normal over the arm's true one at first contact; "Md"
+[kg], "Cd" [N s/m], "Kd" [N/m]: the offset of a sinusoid (its amplitude
+scaled with it) or the value of a constant schedule."""
 
 # Fields of a FilterMap that are (ny, nx) arrays, saved and loaded by name.
 
@@ -111,7 +119,8 @@ class FilterMap:
     """A chatter and tracking map over two parameters, with the linear prediction.
 
     x_name, y_name: keys of ``AXES``. x_values (nx,), y_values (ny,): the grid.
-    From the simulation, each (ny, nx) (``rms_error`` (ny, nx, 2)):
+    From the simulation, each (ny, nx) (``rms_error`` and ``noncontact_rms``
+    (ny, nx, 2), per axis of the paper's plane, where every map runs):
       rebounds, ripple, frequency [Hz], steady_time [s]: ``contact_chatter``
         (inf or NaN where diverged).
       rms_error [m]: ``free_rms_error`` per axis, the tracking error outside
@@ -122,9 +131,9 @@ class FilterMap:
       stable (bool), growth [1/s], damping [-], mode_frequency [Hz],
       free_growth [1/s], max_step [s]; normal_growth [1/s]: the growth of
       the 1-DOF model along the normal alone.
-    times (m,) [s]: the instants the linear model is frozen at.
+    times (n_times,) [s]: the instants the linear model is frozen at.
     t_final, dt [s]: the horizon and step of the rollouts.
-    seconds: wall time of the batched rollout and its metrics.
+    seconds [s]: wall time of the batched rollout and its metrics.
     """
 
     x_name: str

@@ -414,8 +414,8 @@ def check_stability(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
                     min_points: int = 2001) -> StabilityReport:
     """Check Theorem 1 offline for impedance schedules on [0, t_final].
 
-    ``Md, Cd, Kd``: concrete schedules of the package (scalar, per-axis
-    ``(n,)`` or full symmetric ``(n, n)``), in kg, N s/m, N/m; ``t_final``
+    ``Md, Cd, Kd``: concrete schedules of the package (scalar, per task axis
+    ``(m,)`` or full symmetric ``(m, m)``), in kg, N s/m, N/m; ``t_final``
     [s]. Time derivatives, M̈_d included, come from autodiff.
 
     Method: the conditions are sampled on ``stability_times`` (see its rule:

@@ -37,7 +37,12 @@ from ._law import impedance
 
 
 def impedance_acceleration(scenario, t, x, xdot, f) -> jnp.ndarray:
-    """``a: (m,)`` [m/s²]: the ẍ that makes (4) hold at (t, x, ẋ, f)."""
+    """``a: (m,)`` [m/s²]: the ẍ that makes (4) hold at (t, x, ẋ, f).
+
+    ``t`` [s]; ``x, xdot: (m,)`` measured position [m] and velocity [m/s];
+    ``f: (m,)`` measured contact force [N]. The scenario's schedules and
+    reference give M_d, C_d, K_d and x_d, ẋ_d, ẍ_d at t.
+    """
     xd, vd, ad = reference_derivatives(scenario.reference, t)
     md, cd, kd = impedance(scenario, t)
     return ad + (f - cd * (xdot - vd) - kd * (x - xd)) / md  # (4)

@@ -165,7 +165,8 @@ def first_order(T=0.01) -> Filter:
 
 
 def butterworth(T1=0.001) -> Filter:
-    """The second-order Butterworth filter (32): 1/((T1 s)² + √2 T1 s + 1)."""
+    """The second-order Butterworth filter (32): 1/((T1 s)² + √2 T1 s + 1),
+    T1 [s] (its bandwidth is 1/T1 [rad/s])."""
     T1 = _time_constant(T1, "T1", "butterworth")
     one = jnp.ones_like(T1)
     den = jnp.stack([T1**2, jnp.sqrt(2.0) * T1, one])
@@ -211,7 +212,9 @@ def _checked(filt: Filter, where: str) -> Filter:
 class StateSpace:
     """A multi-input, single-output LTI system ż = A z + B u, y = C z + D u.
 
-    A: (n, n), B: (n, m), C: (n,), D: (m,). The first ``n - n_integrators``
+    A: (n, n), B: (n, m), C: (n,), D: (m,), with n here the system's order
+    and m its number of inputs (not the joints and task axes of an arm).
+    The first ``n - n_integrators``
     states are the non-integrating modes (A's leading block is invertible);
     the last ``n_integrators`` states form a chain of integrators (A's
     trailing block is nilpotent). ``inputs`` names the m input channels.
@@ -308,7 +311,7 @@ def _pad_left(p, n):
 
 
 def _observer_form(a, rems):
-    """Observable canonical form of Σ_j rems[j](s)/a(s), a monic, deg rems < deg a."""
+    """Observable canonical form of ``Σ_j rems[j](s) / a(s)``, a monic, deg rems < deg a."""
     n = a.shape[0] - 1
     if n == 0:
         return jnp.zeros((0, 0), a.dtype), jnp.zeros((0, len(rems)), a.dtype), jnp.zeros((0,), a.dtype)
@@ -320,11 +323,18 @@ def _observer_form(a, rems):
 
 
 def realize(den_common, numerators, integrators: int, inputs: tuple = ()) -> StateSpace:
-    """Realize y = Σ_j numerators[j](s)/den_common(s) · u_j as a StateSpace.
+    """Realize ``y = Σ_j numerators[j](s) / den_common(s) · u_j`` as a StateSpace.
 
-    ``den_common`` has exactly ``integrators`` roots at s = 0 (its trailing
-    coefficients are treated as zero); each numerator has degree ≤ that of
-    ``den_common``. Splits a(s) = s^k r(s) and writes each proper remainder in
+    ``den_common: (d + 1,)``: the common denominator a(s) of order d, its
+    coefficients highest power first; the leading one must be non-zero (the
+    realization divides by it). It has exactly ``integrators`` = k roots at
+    s = 0: its last k coefficients are treated as zero. ``numerators``: a
+    sequence of c coefficient vectors, one per input u_j, each highest power
+    first and of length ≤ d + 1 (degree ≤ d; a shorter one is zero-padded on
+    the left). ``inputs``: the c inputs' names. Returns A: (d, d), B: (d, c),
+    C: (d,), D: (c,), with the k integrators as the last states.
+
+    Splits a(s) = s^k r(s) and writes each proper remainder in
     partial fractions p_j/r + q_j/s^k, so that the integrators are explicit.
     """
     k = integrators
@@ -370,11 +380,16 @@ def realize(den_common, numerators, integrators: int, inputs: tuple = ()) -> Sta
 def ude_blocks(filt: Filter, feedback: str = "full", tau_d=1e-4) -> StateSpace:
     """The UDE law's filter part as one MISO system per axis.
 
+    ``filt``: the UDE filter G_f, of order n_f. ``tau_d`` [s]: the roll-off
+    time of (17), a scalar; unused by (16). The one ``StateSpace`` returned
+    is applied on every task axis alike.
+
     ``feedback="full"``, (16): inputs ``(u1, M_d ẋ)`` with transfers
-    ``(H1, -H2)``, where u1 = f + M_d ẍ_d - C_d ė - K_d e.
+    ``(H1, -H2)``, where u1 = f + M_d ẍ_d - C_d ė - K_d e; n_f states.
 
     ``feedback="output"``, (17): inputs ``(u1', C_d e, M_d x)`` with transfers
-    ``(H1, -H3/(τ_d s + 1), -H4)``, where u1' = f + M_d ẍ_d - K_d e.
+    ``(H1, -H3/(τ_d s + 1), -H4)``, where u1' = f + M_d ẍ_d - K_d e;
+    n_f + 1 states.
 
     The output y gives the control F = M_x0 M_d⁻¹ y.
     """

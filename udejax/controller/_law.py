@@ -30,13 +30,14 @@ from .._linalg import solve_spd
 from .._pytree import as_float, pytree_dataclass
 from ..schedules import reference_derivatives
 
-# "ude": the UDE law (16)/(17), which knows only M_x0; "computed_torque": the
-# model-based baseline of _baseline.py, which inverts (2) with ``model``.
 CONTROLLERS = ("ude", "computed_torque")
+"""The values ``Scenario.controller`` takes, a tuple of str: "ude", the UDE
+law (16)/(17), which knows only M_x0; "computed_torque", the model-based
+baseline (``computed_torque``), which inverts (2) with ``Scenario.model``."""
 
 
 def impedance(scenario, t):
-    """``(M_d, C_d, K_d)`` at time t, each broadcast to ``(m,)`` [kg, N s/m, N/m].
+    """``(M_d, C_d, K_d)`` at time ``t`` [s], each broadcast to ``(m,)`` [kg, N s/m, N/m].
 
     The matrix form's one place that reads the schedules per axis: the UDE
     laws, the computed-torque baseline, the sampled-data path and the
@@ -48,8 +49,9 @@ def impedance(scenario, t):
 
 
 def law_inputs(feedback, target, reference, x, xdot, f):
-    """The signals the UDE blocks filter, from arrays: ``(k, m)``, m = 2 for
-    (16), 3 for (17).
+    """The signals the UDE blocks filter, from arrays: ``(k, 2)`` for (16),
+    ``(k, 3)`` for (17), one row per axis, one column per input of
+    ``ude_blocks``.
 
     Args:
       feedback: "full" (16) or "output" (17).
@@ -68,9 +70,10 @@ def law_inputs(feedback, target, reference, x, xdot, f):
 
 
 def law_output(blocks, mx0, md, z, u):
-    """The UDE blocks on the inputs ``u: (k, m)`` at state ``z: (k, n)``:
+    """The UDE blocks on the inputs ``u: (k, c)`` (``law_inputs``: c = 2 for
+    (16), 3 for (17)) at state ``z: (k, d)``, d the order of ``blocks``:
     ``(F, zdot)``, F = M_x0 M_d⁻¹ (C z + D u): (k,) [N] with ``mx0, md:
-    (k,)`` [kg], and zdot = A z + B u: (k, n) (for (Φ, Γ) in place of (A,
+    (k,)`` [kg], and zdot = A z + B u: (k, d) (for (Φ, Γ) in place of (A,
     B), the next sample's state; see ``control``)."""
     zdot = z @ blocks.A.T + u @ blocks.B.T
     y = z @ blocks.C + u @ blocks.D
@@ -78,7 +81,9 @@ def law_output(blocks, mx0, md, z, u):
 
 
 def control_inputs(scenario, t, x, xdot, f):
-    """The signals the UDE blocks filter, ``(k, m)`` on the k task axes; m = 2 for (16), 3 for (17)."""
+    """The signals the UDE blocks filter at time ``t`` [s], from the measured
+    ``x, xdot, f: (m,)`` [m, m/s, N] (``xdot`` unused by (17)): ``(m, 2)``
+    for (16), ``(m, 3)`` for (17), one row per task axis (``law_inputs``)."""
     return law_inputs(scenario.feedback, impedance(scenario, t),
                       reference_derivatives(scenario.reference, t), x, xdot, f)
 
@@ -92,11 +97,12 @@ def control(scenario, blocks, t, z, x, xdot, f):
         exact-ZOH discretisation, (Φ, Γ) in place of (A, B), for which the
         second output is the next sample's state z[k+1] = Φ z[k] + Γ u[k]
         instead of ż (the sampled-data path).
-      t: time [s]. z: (k, n) controller state. x: (k,) position [m].
+      t: time [s]. z: (k, d) controller state, k the task axes and d the
+        order of ``blocks``. x: (k,) position [m].
       xdot: (k,) velocity [m/s]; unused by (17). f: (k,) contact force [N].
 
     Returns:
-      ``(F, zdot)``: F (k,) Cartesian control force [N]; zdot (k, n).
+      ``(F, zdot)``: F (k,) Cartesian control force [N]; zdot (k, d).
     """
     u = control_inputs(scenario, t, x, xdot, f)
     md, _, _ = impedance(scenario, t)
@@ -126,7 +132,8 @@ def posture(rest, stiffness=10.0, damping=2.0) -> Posture:
 
 def null_space_torque(p: Posture, J, q, qdot):
     """``τ_n = N (-K_n (q - q_r) - D_n q̇): (n,)`` [N m], with
-    N = I - Jᵀ (J Jᵀ)⁻¹ J the projector onto the null space of ``J: (m, n)``.
+    N = I - Jᵀ (J Jᵀ)⁻¹ J the projector onto the null space of ``J: (m, n)``,
+    at the joint state ``q, qdot: (n,)`` [rad, rad/s].
 
     N is the orthogonal projector of the Moore–Penrose pseudo-inverse, the
     one that needs no model of the arm, as the UDE controller has none.

@@ -41,8 +41,10 @@ class Sampling:
 def sampled_control(period: float = 1e-3, delay: float = 0.0, noise_x=0.0, noise_xdot=0.0, noise_f=0.0,
             torque_limit=math.inf, key=0) -> Sampling:
     """A ``Sampling``: controller every ``period`` [s] (1 kHz by default),
-    measurements ``delay`` [s] late, noise standard deviations, torque limit
-    (scalar, or per joint (n,)) [N m], and ``key``: an int seed or a PRNG key."""
+    measurements ``delay`` [s] late, the noise's standard deviations
+    ``noise_x`` [m], ``noise_xdot`` [m/s] and ``noise_f`` [N] (scalars, on
+    each axis), ``torque_limit`` (scalar, or per joint (n,)) [N m], and
+    ``key``: an int seed or a PRNG key."""
     for name, value, low in (("period", period, "> 0"), ("delay", delay, ">= 0")):
         ok = isinstance(value, (int, float, np.number)) and math.isfinite(value) and (
             value > 0 if low == "> 0" else value >= 0)

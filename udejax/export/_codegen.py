@@ -52,13 +52,15 @@ from ..plant import Arm, draw_plants, plant_batch
 from ..schedules import Blend, Circle, Constant, PlaneCircle, Sampled, Sinusoid, blend
 from ..tune import TuningResult
 
-# Published joint limits, for ``limits=PRESETS[name]``.
-# Franka Emika Panda (Franka Control Interface documentation, "Robot and
-# interface specifications"): torque 87 N m on joints 1-4 and 12 N m on
-# joints 5-7, torque rate 1000 N m/s on every joint.
 PRESETS = {
     "panda": dict(torque=(87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0), torque_rate=(1000.0,) * 7),
 }
+"""Published joint limits by robot, for ``export_c(..., limits=name)``:
+``{name: {"torque": (n,) [N m], "torque_rate": (n,) [N m/s]}}``, one
+value per joint, as tuples of floats. "panda", the Franka Emika Panda
+(Franka Control Interface documentation, "Robot and interface
+specifications"): torque 87 N m on joints 1-4 and 12 N m on joints 5-7,
+torque rate 1000 N m/s on every joint."""
 
 
 class ExportError(ValueError):
@@ -612,8 +614,9 @@ def _certificate(s: Scenario) -> dict:
     return out
 
 
-# The blend times tried, shortest first, for the smallest certified one [s].
 BLEND_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0)
+"""The blend times T_b [s] tried, shortest first, for the smallest one that
+Theorem 1 certifies (``smallest_certified_blend``), a tuple of floats."""
 # Fields two scenarios must share for one exported controller to switch
 # between their schedules: everything but M_d, C_d and K_d.
 _SHARED = ("filter", "feedback", "Mx0", "tau_d", "start", "reference", "dt")
@@ -628,8 +631,9 @@ def _same(a, b) -> bool:
 def blended_scenario(before: Scenario, after: Scenario, start: float, duration: float) -> Scenario:
     """``after`` with each schedule that differs from ``before``'s replaced
     by the C² ``blend`` from ``before``'s to ``after``'s, from ``start`` [s]
-    over ``duration`` [s]. The two must share everything else
-    (``_SHARED``: one filter, one law, one reference)."""
+    over ``duration`` [s]. The two must share everything else: one filter,
+    one law, one reference (the fields ``filter``, ``feedback``, ``Mx0``,
+    ``tau_d``, ``start``, ``reference`` and ``dt``)."""
     for field in _SHARED:
         if not _same(getattr(before, field), getattr(after, field)):
             raise ExportError(f"export_c: blend_from: Scenario.{field} differs between the two controllers; "

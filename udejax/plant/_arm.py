@@ -234,54 +234,64 @@ def link2_moments(arm: Arm) -> tuple:
 
 
 def forward_kinematics(arm: Plant, q) -> jax.Array:
-    """End-effector position ``x`` [m] at joint angles ``q``: ``arm.forward_kinematics(q)``."""
+    """End-effector position ``x: (m,)`` [m] at joint angles ``q: (n,)`` [rad]:
+    ``arm.forward_kinematics(q)``, for any ``Plant``."""
     return arm.forward_kinematics(q)
 
 
 def jacobian(arm: Plant, q) -> jax.Array:
-    """Jacobian ``J`` with ẋ = J(q) q̇ [m/rad]: ``arm.jacobian(q)``."""
+    """Jacobian ``J: (m, n)`` [m/rad] at ``q: (n,)`` [rad], with ẋ = J(q) q̇:
+    ``arm.jacobian(q)``, for any ``Plant``."""
     return arm.jacobian(q)
 
 
 def jacobian_dot(arm: Plant, q, qdot) -> jax.Array:
-    """Time derivative ``J̇: (m, n)`` along the motion q̇ [m/(rad s)], by autodiff."""
+    """Time derivative ``J̇: (m, n)`` [m/(rad s)] at ``q`` along the motion
+    ``qdot``, both ``(n,)`` [rad, rad/s], by autodiff; for any ``Plant``."""
     return jax.jvp(arm.jacobian, (q,), (qdot,))[1]
 
 
 def mass_matrix(arm: Plant, q) -> jax.Array:
-    """Joint-space inertia ``M(q)`` [kg m²] of (1): ``arm.mass_matrix(q)``."""
+    """Joint-space inertia ``M(q): (n, n)`` [kg m²] of (1) at ``q: (n,)`` [rad]:
+    ``arm.mass_matrix(q)``, for any ``Plant``."""
     return arm.mass_matrix(q)
 
 
 def coriolis_matrix(arm: Arm, q, qdot) -> jax.Array:
-    """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s]: ``arm.coriolis_matrix``."""
+    """Coriolis/centrifugal matrix ``C(q, q̇): (2, 2)`` [kg m²/s] at ``q, qdot:
+    (2,)`` [rad, rad/s]: ``arm.coriolis_matrix``, Table I's ``Arm`` only."""
     return arm.coriolis_matrix(q, qdot)
 
 
 def gravity(arm: Arm, q) -> jax.Array:
-    """Gravity torque ``G(q): (2,)`` [N m]: ``arm.gravity(q)``."""
+    """Gravity torque ``G(q): (2,)`` [N m] at ``q: (2,)`` [rad]:
+    ``arm.gravity(q)``, Table I's ``Arm`` only."""
     return arm.gravity(q)
 
 
 def friction_torque(arm: Arm, qdot) -> jax.Array:
-    """Joint viscous friction B q̇ ``: (2,)`` [N m]: ``arm.friction_torque(qdot)``."""
+    """Joint viscous friction B q̇ ``: (2,)`` [N m] at ``qdot: (2,)`` [rad/s]:
+    ``arm.friction_torque(qdot)``, Table I's ``Arm`` only."""
     return arm.friction_torque(qdot)
 
 
 def forward_dynamics(arm: Plant, q, qdot, tau) -> jax.Array:
-    """Joint acceleration ``q̈`` [rad/s²] from (1) for the total joint torque
-    ``tau`` [N m]: ``arm.forward_dynamics(q, qdot, tau)``."""
+    """Joint acceleration ``q̈: (n,)`` [rad/s²] from (1) at ``q, qdot: (n,)``
+    [rad, rad/s] for the total joint torque ``tau: (n,)`` [N m] (the
+    actuators' plus the contact force's Jᵀ f):
+    ``arm.forward_dynamics(q, qdot, tau)``, for any ``Plant``."""
     return arm.forward_dynamics(q, qdot, tau)
 
 
 def kinetic_energy(arm: Plant, q, qdot) -> jax.Array:
-    """½ q̇ᵀ M(q) q̇ [J]."""
+    """Kinetic energy ½ q̇ᵀ M(q) q̇, a scalar [J], at ``q, qdot: (n,)``
+    [rad, rad/s]; for any ``Plant``."""
     return 0.5 * qdot @ arm.mass_matrix(q) @ qdot
 
 
 def potential_energy(arm: Arm, q) -> jax.Array:
-    """Gravitational potential energy [J], zero at the shoulder's height,
-    payload included."""
+    """Gravitational potential energy, a scalar [J], at ``q: (2,)`` [rad],
+    zero at the shoulder's height, payload included; Table I's ``Arm`` only."""
     lc1 = arm.l1 / 2
     mass2, moment2, _ = link2_moments(arm)
     y1 = lc1 * jnp.sin(q[0])
@@ -290,7 +300,8 @@ def potential_energy(arm: Arm, q) -> jax.Array:
 
 
 def cartesian_dynamics(arm: Arm, q, qdot):
-    """The Cartesian quantities of (2): ``(M_x, C_x, G_x)``.
+    """The Cartesian quantities of (2): ``(M_x, C_x, G_x)``, at ``q, qdot:
+    (2,)`` [rad, rad/s] of Table I's ``Arm`` (J must be square).
 
     ``M_x = J⁻ᵀ M J⁻¹ : (2, 2)`` [kg], ``C_x = J⁻ᵀ (C - M J⁻¹ J̇) J⁻¹ : (2, 2)``
     [kg/s] and ``G_x = J⁻ᵀ (G + B q̇) : (2,)`` [N]: joint friction is folded

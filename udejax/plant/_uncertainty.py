@@ -20,10 +20,12 @@ from .._pytree import as_float
 from ._arm import table1_arm
 from ._wall import paper_wall
 
-# (low, high) of each drawn quantity; "stiffness" [N/m] is log-uniform, the
-# rest uniform. Mass scales are dimensionless, the payload is in kg.
 PLANT_RANGES = {"m1_scale": (0.8, 1.2), "m2_scale": (0.8, 1.2), "payload": (0.0, 1.0),
                 "stiffness": (300.0, 3000.0)}
+"""``{name: (low, high)}`` of each quantity ``draw_plants`` draws:
+``m1_scale`` and ``m2_scale`` [-], factors on Table I's link masses;
+``payload`` [kg] at the end-effector; the wall's ``stiffness`` [N/m],
+log-uniform. The others are uniform."""
 _TABLE1_MASSES = (2.00, 0.85)  # m1, m2 of Table I [kg]
 
 

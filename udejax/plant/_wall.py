@@ -25,14 +25,20 @@ def in_contact(depth, push):
 
 
 def contact_mode(depth, push, mode=None):
-    """The mode a right-hand side uses: the law's (``in_contact``) for
-    ``mode`` None or -1, else the mode held (1 or True in contact, 0 out)."""
+    """The mode a right-hand side uses, a bool array: the law's (``depth`` δ
+    > 0 [m] and ``push`` k δ + b δ̇ > 0 [N], as ``penetration`` gives them)
+    for ``mode`` None or -1, else the mode held (1 or True in contact, 0
+    out). Elementwise, in the broadcast shape of its arguments (scalars for
+    one rollout)."""
     law = in_contact(depth, push)
     return law if mode is None else jnp.where(mode < 0, law, mode > 0)
 
 
 def switching_value(depth, push):
-    """g = min(δ, k_w δ + b_w δ̇): contact iff g > 0; the root that is bracketed."""
+    """g = min(δ, k_w δ + b_w δ̇) from ``depth`` δ [m] and ``push`` [N]
+    (``penetration``), elementwise: contact iff g > 0; the root that is
+    bracketed. g is δ [m] or push [N], whichever is smaller, so only its
+    sign and its zero mean anything."""
     return jnp.minimum(depth, push)
 
 
@@ -73,7 +79,12 @@ class HalfSpace:
 def half_space(normal, offset, stiffness=1000.0, damping=1.0, friction=0.0, slip_velocity=1e-3) -> HalfSpace:
     """A half-space n·x > offset of the task space, its normal scaled to unit
     length; the other defaults are the paper wall's. ``half_space((1, 0),
-    1.16)`` is the paper's wall."""
+    1.16)`` is the paper's wall.
+
+    ``normal``: (2,) or (3,), any length but 0; ``offset`` [m];
+    ``stiffness`` k [N/m]; ``damping`` b [N s/m]; ``friction`` μ [-];
+    ``slip_velocity`` v_ε [m/s].
+    """
     n = as_float(normal)
     if n.ndim != 1 or n.shape[0] not in (2, 3):
         raise ValueError(f"half_space: normal must have shape (2,) or (3,), got {n.shape}")
@@ -85,7 +96,9 @@ def half_space(normal, offset, stiffness=1000.0, damping=1.0, friction=0.0, slip
 
 
 def engaged_at(env, x, depth=1e-9):
-    """The surface moved along its normal so that ``x`` is ``depth`` [m] inside it."""
+    """The surface moved along its normal so that ``x: (m,)`` [m] is ``depth``
+    [m] inside it: ``env``, a ``Wall`` or a ``HalfSpace``, with its
+    ``position`` (a Wall's) or its ``offset`` (a HalfSpace's) set so."""
     if isinstance(env, HalfSpace):
         return env.replace(offset=env.normal @ x - depth)
     return env.replace(position=x[0] - depth)
@@ -102,21 +115,24 @@ def paper_wall(**overrides) -> Wall:
 
 
 def surface(wall, x, xdot):
-    """``(δ, δ̇)``: the depth δ = n·x - offset [m] (x1 - position for the
-    paper's wall) and its rate n·ẋ [m/s]."""
+    """``(δ, δ̇)``, scalars: the depth δ = n·x - offset [m] (x1 - position
+    for the paper's wall) and its rate n·ẋ [m/s], at the end-effector's
+    ``x, xdot: (m,)`` [m, m/s]; ``wall``: a ``Wall`` or a ``HalfSpace``."""
     if isinstance(wall, HalfSpace):
         return wall.normal @ x - wall.offset, wall.normal @ xdot
     return x[0] - wall.position, xdot[0]
 
 
 def penetration(wall, x, xdot):
-    """``(δ, push)``: the depth δ [m] and k δ + b δ̇ [N] (``surface``)."""
+    """``(δ, push)``, scalars: the depth δ [m] and k δ + b δ̇ [N] at ``x,
+    xdot: (m,)`` [m, m/s] (``surface``), for a ``Wall`` or a ``HalfSpace``."""
     depth, rate = surface(wall, x, xdot)
     return depth, wall.stiffness * depth + wall.damping * rate
 
 
 def normal_force(wall, x, xdot, mode=None) -> jax.Array:
-    """Normal force f_n [N] that the wall (a ``Wall`` or ``HalfSpace``) exerts; ``x, xdot: (m,)``.
+    """Normal force f_n [N], a scalar, that the wall (a ``Wall`` or ``HalfSpace``)
+    exerts at ``x, xdot: (m,)`` [m, m/s].
 
     ``mode=None`` (or -1): the law as written, f_n = max(0, push) while
     δ > 0, else 0. Otherwise the contact mode held through an integration

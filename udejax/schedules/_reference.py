@@ -54,7 +54,8 @@ class PlaneCircle:
 
 @pytree_dataclass
 class FunctionReference:
-    """A reference from a JAX-traceable ``fn(t) -> (2,)`` [m] (static)."""
+    """A reference from a JAX-traceable ``fn(t) -> (m,)`` [m] (static), t [s]
+    a scalar and m the task space's dimension."""
 
     fn: Callable = static_field()
 
@@ -63,7 +64,8 @@ class FunctionReference:
 
 
 def circle(center=(1.0, 1.0), radius=0.2, frequency=jnp.pi / 2) -> Circle:
-    """The paper's reference (28), by default; each argument can be changed."""
+    """The paper's reference (28), by default; each argument can be changed:
+    ``center: (2,)`` [m], ``radius`` [m], ``frequency`` ω [rad/s]."""
     return Circle(as_float(center), as_float(radius), as_float(frequency))
 
 
@@ -73,7 +75,8 @@ def circle_in_plane(center, radius=0.2, frequency=jnp.pi / 2, plane=((1.0, 0.0, 
     vertical plane under MuJoCo's gravity along -z). The first vector sets
     where x_d starts (center - radius u); the second, made orthogonal to
     it, the direction of travel. With u = e1 and v = e2 in the plane, this
-    is ``circle``."""
+    is ``circle``. ``center: (m,)`` [m]; ``radius`` [m]; ``frequency`` ω
+    [rad/s]; ``plane``: two ``(m,)`` directions, of any length, not parallel."""
     c = as_float(center)
     u, v = (as_float(w) for w in plane)
     if not (u.shape == v.shape == c.shape and c.ndim == 1):
@@ -88,7 +91,8 @@ def circle_in_plane(center, radius=0.2, frequency=jnp.pi / 2, plane=((1.0, 0.0, 
 
 
 def reference_derivatives(ref, t):
-    """``(x_d, ẋ_d, ẍ_d)`` at time t, each ``(m,)`` [m, m/s, m/s²]."""
+    """``(x_d, ẋ_d, ẍ_d)`` of the reference ``ref`` at time ``t`` [s], each
+    ``(m,)`` [m, m/s, m/s²]."""
 
     def velocity(tt):
         return jax.jvp(ref, (tt,), (jnp.ones_like(tt),))

@@ -22,14 +22,20 @@ from .._pytree import as_float, pytree_dataclass, static_field
 
 
 class Schedule:
-    """Base class: a time-varying impedance parameter."""
+    """Base class: a time-varying impedance parameter.
+
+    ``schedule(t)``, at a time ``t`` [s] (a scalar), is its value: a scalar,
+    ``(m,)`` (one entry per task axis) or, for the offline checks of
+    Theorem 1 only, ``(m, m)``, in the unit of the quantity (kg for M_d,
+    N s/m for C_d, N/m for K_d).
+    """
 
     def __call__(self, t):  # pragma: no cover - every subclass overrides it
         raise NotImplementedError(type(self).__name__)
 
     @property
     def shape(self) -> tuple:
-        """Shape of one value: ``()``, ``(n,)`` or ``(n, n)``."""
+        """Shape of one value: ``()``, ``(m,)`` (per task axis) or ``(m, m)``."""
         return jax.eval_shape(self, jnp.zeros(())).shape
 
     def minimum(self, t_final: float) -> tuple[float, float]:
@@ -66,7 +72,8 @@ def _grid_minimum(schedule, ts: np.ndarray) -> tuple[float, float]:
 
 
 def derivatives(schedule, t, order: int = 1):
-    """Value and time derivatives of ``schedule`` at ``t``, by forward-mode AD.
+    """Value and time derivatives of ``schedule`` at the time ``t`` [s], a
+    scalar, by forward-mode AD.
 
     Returns a tuple ``(s(t), ṡ(t), ..., s^(order)(t))``, each of the
     schedule's value shape; the k-th entry is in [unit / s^k].
@@ -89,7 +96,9 @@ def _time_derivative(f):
 
 @pytree_dataclass
 class Constant(Schedule):
-    """``s(t) = value``."""
+    """``s(t) = value``: ``value`` a scalar, ``(m,)`` (one entry per task
+    axis) or ``(m, m)``, in the unit of the quantity (kg for M_d, N s/m for
+    C_d, N/m for K_d)."""
 
     value: jax.Array
 
@@ -97,6 +106,8 @@ class Constant(Schedule):
         return self.value + 0.0 * t
 
     def minimum(self, t_final):
+        """``(value, 0.0)``: the smallest entry (smallest eigenvalue for a
+        matrix), at any time; t = 0 [s] is reported."""
         v = _smallest(np.asarray(self.value)[None])
         return float(v[0]), 0.0
 
@@ -106,7 +117,9 @@ class Sinusoid(Schedule):
     """``s(t) = amplitude · sin(frequency · t + phase) + offset``.
 
     ``frequency`` is angular [rad/s], as the paper writes it: (31) is
-    ``sinusoid(10.0, np.pi / 2, 20.0)``. Each field is a scalar or per-axis.
+    ``sinusoid(10.0, np.pi / 2, 20.0)``. ``amplitude`` and ``offset`` are in
+    the unit of the quantity, ``phase`` in [rad]. Each field is a scalar or
+    per task axis ``(m,)``.
     """
 
     amplitude: jax.Array
@@ -118,6 +131,9 @@ class Sinusoid(Schedule):
         return self.amplitude * jnp.sin(self.frequency * t + self.phase) + self.offset
 
     def minimum(self, t_final):
+        """``(offset - |amplitude|, t)``: the lowest value over the axes, which
+        every period reaches (whatever ``t_final``), and the first time
+        t ≥ 0 [s] at which it is reached."""
         # offset - |amplitude| is reached within every period; the schedule
         # "can reach" it, so we report it rather than the horizon's minimum.
         a = np.abs(np.asarray(self.amplitude))
@@ -134,6 +150,7 @@ class Sinusoid(Schedule):
         return float(low_i), float(t_at)
 
     def fastest_period(self):
+        """2π / max |frequency| [s]; inf if every frequency is 0."""
         w = np.abs(np.asarray(self.frequency)).max()
         return float(2 * np.pi / w) if w > 0 else float("inf")
 
@@ -142,9 +159,10 @@ class Sinusoid(Schedule):
 class Sampled(Schedule):
     """A natural cubic spline through user samples ``(times[k], values[k])``.
 
-    ``times: (K,)`` strictly increasing [s]; ``values: (K,)`` or ``(K, n)``.
-    The spline is C², so Ṁ_d and M̈_d exist everywhere inside the samples.
-    Before the first or after the last sample it holds the end value.
+    ``times: (K,)`` strictly increasing [s]; ``values: (K,)`` or ``(K, m)``,
+    in the unit of the quantity. The spline is C², so Ṁ_d and M̈_d exist
+    everywhere inside the samples. Before the first or after the last sample
+    it holds the end value.
     ``curvature`` holds the spline's second derivatives at the knots; it is
     computed by ``sampled`` and not meant to be set by hand.
     """
@@ -170,18 +188,22 @@ class Sampled(Schedule):
         )
 
     def minimum(self, t_final):
+        """``(value, time [s])``: the smallest value on a grid of 17 points per
+        knot interval and 2001 over [0, t_final]."""
         ts = np.asarray(self.times)
         fine = np.linspace(ts[:-1], ts[1:], 17, axis=1).reshape(-1)
         fine = np.concatenate([fine, np.linspace(0.0, float(t_final), 2001)])
         return _grid_minimum(self, np.sort(fine))
 
     def fastest_period(self):
+        """Twice the smallest knot spacing [s]."""
         return float(2 * np.min(np.diff(np.asarray(self.times))))
 
 
 @pytree_dataclass
 class FromFunction(Schedule):
-    """A schedule given by a JAX-traceable function ``fn(t) -> value``.
+    """A schedule given by a JAX-traceable function ``fn(t) -> value``, of
+    the time t [s] (a scalar) to a scalar, ``(m,)`` or ``(m, m)`` value.
 
     The function is static structure: its internals cannot be vmapped over.
     ``period`` [s] tells checks how finely to sample it (default: 0.1 s).
@@ -194,10 +216,13 @@ class FromFunction(Schedule):
         return as_float(self.fn(t))
 
     def minimum(self, t_final):
+        """``(value, time [s])``: the smallest value on a uniform grid over
+        [0, t_final], of at least 4001 points and 20 per ``period``."""
         n = max(4001, int(np.ceil(20 * float(t_final) / self.period)) + 1)
         return _grid_minimum(self, np.linspace(0.0, float(t_final), n))
 
     def fastest_period(self):
+        """``period`` [s], as declared."""
         return float(self.period)
 
 
@@ -232,6 +257,7 @@ class Blend(Schedule):
         return lo + b * (hi - lo)
 
     def fastest_period(self):
+        """The shortest of ``before``'s, ``after``'s and 2 ``duration`` [s]."""
         # The switch is a half-wave of 2 T_b: a check's grid takes its
         # points per period across it, and the step must resolve it.
         return min(self.before.fastest_period(), self.after.fastest_period(), 2.0 * float(self.duration))
@@ -258,7 +284,8 @@ def _finite(where: str, **arrays) -> None:
 
 
 def constant(value) -> Constant:
-    """A constant schedule: scalar, per-axis ``(n,)`` or matrix ``(n, n)``."""
+    """A constant schedule: scalar, per task axis ``(m,)`` or matrix ``(m, m)``,
+    in the unit of the quantity (kg, N s/m or N/m)."""
     value = as_float(value)
     _finite("constant", value=value)
     return Constant(value)
@@ -267,7 +294,9 @@ def constant(value) -> Constant:
 def sinusoid(amplitude, frequency, offset, phase=0.0) -> Sinusoid:
     """``amplitude · sin(frequency · t + phase) + offset``, frequency in rad/s.
 
-    Every argument is a scalar or per-axis ``(n,)``; they broadcast together.
+    Every argument is a scalar or per task axis ``(m,)``; they broadcast
+    together. ``amplitude`` and ``offset`` are in the unit of the quantity,
+    ``phase`` in [rad].
     """
     a, w, b, p = (as_float(v) for v in (amplitude, frequency, offset, phase))
     _finite("sinusoid", amplitude=a, frequency=w, offset=b, phase=p)
@@ -283,7 +312,7 @@ def sampled(times, values) -> Sampled:
     """A C² natural cubic spline through samples.
 
     ``times: (K,)`` strictly increasing [s], K ≥ 2; ``values: (K,)`` or
-    ``(K, n)``.
+    ``(K, m)``, in the unit of the quantity.
     """
     ts = as_float(times)
     ys = as_float(values)
@@ -317,7 +346,8 @@ def _natural_spline_curvature(ts, ys):
 
 
 def from_function(fn: Callable, period: float = 0.1) -> FromFunction:
-    """A schedule from a JAX-traceable ``fn(t) -> value``.
+    """A schedule from a JAX-traceable ``fn(t) -> value``: t [s] a scalar,
+    the value a scalar, ``(m,)`` or ``(m, m)`` in the unit of the quantity.
 
     ``period`` [s] is the shortest time scale on which ``fn`` varies; checks
     sample at least 20 points per period.

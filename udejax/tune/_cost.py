@@ -72,10 +72,11 @@ def trajectory_terms(traj, problem: TuningProblem, wall=None):
 
 
 def risk_weights(costs, cvar: float) -> jax.Array:
-    """``(N,)`` weights that average the worst ``ceil(cvar · N)`` of ``costs (N,)``
-    (1/k on each of them, 0 elsewhere; ``cvar = 1``: the plain mean). Held
-    constant under differentiation: the gradient is that of the mean of the
-    plants that are worst at this point (a subgradient of the CVaR)."""
+    """``(P,)`` weights that average the worst k = ``ceil(cvar · P)`` of
+    ``costs (P,)``, one per plant (1/k on each of them, 0 elsewhere;
+    ``cvar = 1``: the plain mean). Held constant under differentiation: the
+    gradient is that of the mean of the plants that are worst at this point
+    (a subgradient of the CVaR)."""
     n = jnp.shape(costs)[0]
     k = max(1, math.ceil(cvar * n - 1e-9))
     worst = jnp.argsort(-jnp.where(jnp.isnan(costs), jnp.inf, costs))[:k]

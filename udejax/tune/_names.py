@@ -10,17 +10,33 @@ from __future__ import annotations
 import dataclasses
 
 PARAMETERS = ("amplitude", "frequency", "offset", "phase")
+"""The sinusoid parameters a problem can tune (``TuningProblem.tune``), a
+tuple of str, in θ's order: amplitude and offset in the schedule's unit
+(N/m for K_d, N s/m for C_d), frequency [rad/s], phase [rad]."""
 TARGETS = ("Kd", "Cd")
-# Both schedules tuned at once, K_d's entries first in θ.
 JOINT = "Kd+Cd"
+"""The ``TuningProblem.target`` that tunes both schedules at once, a str;
+K_d's entries come first in θ."""
 FORCE_METRICS = ("force", "deformation")
+"""The values of ``TuningProblem.force_metric``, a tuple of str: "force",
+the peak normal contact force [N]; "deformation", the deepest wall
+penetration [m]."""
 GRADIENT_MODES = ("forward", "grad")
-# The scenarios a problem can tune on: the paper's (Table I's analytic arm,
-# the fast path) and the 7-DOF panda's (``udejax.plant.models.scenario``).
+"""How ``tune_schedule`` takes ∂J/∂θ (``gradient_mode``), a tuple of str:
+"forward", forward mode with the tuned directions as members of one batch
+(``udejax.forward_gradient``); "grad", reverse mode (``jax.value_and_grad``)."""
 ARMS = ("table1", "panda")
+"""The scenarios a problem can tune on (``TuningProblem.arm``), a tuple of
+str: "table1", the paper's (Table I's analytic arm, the fast path);
+"panda", the 7-DOF panda's (``udejax.plant.models.scenario``)."""
 DEFAULT_TUNE = ("amplitude", "frequency")
-# The stability tests the penalty can hold the schedules to.
+"""The parameters tuned by default (``TuningProblem.tune``), a tuple of str
+from ``PARAMETERS``."""
 CERTIFICATES = ("theorem1", "floquet")
+"""The stability tests the penalty can hold the schedules to
+(``TuningProblem.certificate``), a tuple of str: "theorem1", Theorem 1's
+sufficient conditions; "floquet", the exact test of the homogeneous target
+impedance (4) over the horizon."""
 # The schedule forms a problem tunes: a sinusoid, or "spline:K" (K knots).
 SINUSOID = "sinusoid"
 # Index of each schedule parameter within its schedule's block of θ.

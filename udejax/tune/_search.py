@@ -199,6 +199,7 @@ class TuningResult:
         return self.base().replace(**self.replacements())
 
     def to_dict(self) -> dict:
+        """The result as a dict of plain values (``tune`` a list), what ``save`` writes."""
         d = dataclasses.asdict(self)
         d["tune"] = list(self.tune)
         return d
@@ -210,6 +211,7 @@ class TuningResult:
 
     @classmethod
     def load(cls, path: str) -> "TuningResult":
+        """Read a result written by ``save``, ignoring fields it does not know."""
         with open(path) as fh:
             d = json.load(fh)
         d["tune"] = tuple(d["tune"])
@@ -455,8 +457,9 @@ def _load_state(path, config, opt, starts):
 
 @dataclasses.dataclass(frozen=True)
 class GridResult:
-    """``grid_search``: the best grid point's ``params``, ``cost`` (J with the
-    penalty at the best α of a log grid), ``rollouts`` (grid size), ``seconds``."""
+    """``grid_search``: the best grid point's ``params``, ``cost`` (J [-] with
+    the penalty at the best α of a log grid), ``rollouts`` (grid size),
+    ``seconds`` [s] (wall time)."""
 
     params: dict
     cost: float

@@ -16,9 +16,14 @@ from .. import half_space, mjcf_arm
 # The package folder that holds the model files.
 _FOLDER = Path(__file__).resolve().parent
 NAMES = ("table1", "panda")
+"""The names of the shipped MJCF models, a tuple of str (``path``,
+``scenario``): "table1", the Table I arm as MJCF; "panda", the 7-DOF
+Franka Emika Panda."""
 
-# The panda's ready pose [rad], the manufacturer's (the model's keyframe "home").
 PANDA_HOME = (0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4)
+"""The panda's ready pose, joint angles ``(7,)`` [rad] as a tuple of floats:
+the manufacturer's (the model's keyframe "home"), where the "panda"
+scenario starts and its posture rests."""
 # The panda scenario's circle: radius [m], and how far it passes the surface [m]
 # (the paper's circle passes its wall by 4 cm too: radius 0.2 m about x1 = 1,
 # wall at 1.16 m).
