@@ -302,7 +302,11 @@ def test_reference_builds_strictly(tmp_path):
     for module in ("udejax", *PUBLIC):
         mod = importlib.import_module(module)
         page = tmp_path / "site" / ("" if module == "udejax" else page_name(module)) / "index.html"
-        ids = anchors(page.read_text())
+        html = page.read_text()
+        ids = anchors(html)
+        # No docstring means a quote: a wrapped line that starts with ">"
+        # (as in "δ\n> 0") would be read as one, and garble its text.
+        assert "<blockquote" not in html, module
         assert module in ids
         for name in KNOWN[module]:
             assert f"{module}.{name}" in ids, (module, name)

@@ -282,8 +282,8 @@ def check_scenario(s: Scenario, numeric: bool = True) -> None:
     """Raise ValueError, naming the field, for a scenario that cannot run.
 
     Shapes and static settings are always checked. With ``numeric=True`` and
-    concrete values, so are the values: positive masses, schedules that stay
-    > 0 over the horizon, a stable strictly proper filter, a reachable
+    concrete values, so are the values: positive masses, schedules that
+    stay above 0 over the horizon, a stable strictly proper filter, a reachable
     reference, and for ``start="rest"`` a controller whose non-integrating
     modes are all stable. Under jit/vmap/grad the value checks are skipped;
     the rollout's ``diverged`` flag covers them there (a rest start with an

@@ -14,8 +14,8 @@ scalar and per-axis schedules and as one 2n-state system for full matrices.
 
       D(t) − α M ≻ 0    and    K̇(t) + α Ḋ(t) − 2α K(t) ≺ 0
 
-  (D is C_d here). They follow from V = ½ (ė + αe)ᵀ M (ė + αe)
-  + ½ eᵀ (K + αD − α²M) e, positive definite when K ≻ 0 and D − αM ≻ 0,
+  (D is C_d here). They follow from
+  V = ½ (ė + αe)ᵀ M (ė + αe) + ½ eᵀ (K + αD − α²M) e, positive definite when K ≻ 0 and D − αM ≻ 0,
   whose derivative along the system is
   −ėᵀ(D − αM)ė + ½ eᵀ(K̇ + αḊ − 2αK)e. For constant M_d they
   are Theorem 1's P1 and P2 with Ṁ_d = M̈_d = 0, and Theorem 1's β is

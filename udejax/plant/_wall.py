@@ -25,8 +25,8 @@ def in_contact(depth, push):
 
 
 def contact_mode(depth, push, mode=None):
-    """The mode a right-hand side uses, a bool array: the law's (``depth`` δ
-    > 0 [m] and ``push`` k δ + b δ̇ > 0 [N], as ``penetration`` gives them)
+    """The mode a right-hand side uses, a bool array: the law's
+    (``depth`` δ > 0 [m] and ``push`` k δ + b δ̇ > 0 [N], as ``penetration`` gives them)
     for ``mode`` None or -1, else the mode held (1 or True in contact, 0
     out). Elementwise, in the broadcast shape of its arguments (scalars for
     one rollout)."""
