@@ -28,7 +28,7 @@ hinge and slide joints (several to a body allowed):
 - b(q, q̇), recursive Newton–Euler with q̈ = 0 and the base accelerated
   by −g: Coriolis, centrifugal and gravity torques, less the passive ones
   (joint damping and springs);
-- q̈ from M q̈ = τ − b by an LDLᵀ factorisation, unrolled.
+- q̈ from M q̈ = τ − b by an LDLᵀ factorisation, unrolled (``_linalg.ldl_solve``).
 
 These are textbook forms (R. Featherstone, *Rigid Body Dynamics
 Algorithms*, 2008, chapters 5 and 6, here in one fixed frame). The pair
