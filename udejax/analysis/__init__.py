@@ -3,7 +3,8 @@ and largest stable RK4 step), stability and chatter maps over two parameters
 (``filter_map``, with ``AXES`` the parameters it can vary), Theorem 1 as
 an offline certificate and a penalty, and two more tests of the target
 impedance beside it (Kronander–Billard for a constant inertia, and the
-exact Floquet test for periodic schedules).
+exact Floquet test for periodic schedules, with its largest multiplier as
+a traceable number, ``floquet_log_multiplier``, for a cost to use).
 
 The names here are re-exported from private modules; this module holds no logic.
 """

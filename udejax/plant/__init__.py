@@ -1,7 +1,9 @@
 """The arm and the wall: the ``Plant`` interface a rollout's arm implements,
 Table I's 2-link planar arm (kinematics, joint-space dynamics (1), Cartesian
 dynamics (2), energies) and the compliant, push-only Kelvin–Voigt wall with
-its contact force; random plants around Table I (``draw_plants``).
+its contact force and the pieces of its law (``surface``, ``penetration``,
+``contact_mode``, ``switching_value``, which the rollout's contact events
+use); random plants around Table I (``draw_plants``).
 ``mjcf_arm`` builds an arm from an MJCF model, through MuJoCo MJX (the
 optional extra ``udejax[mjx]``).
 
