@@ -31,7 +31,7 @@ from ._lazy import exports as _exports
 
 # Every name below, and the public submodules, imported on first use
 # (``_lazy``): ``import udejax`` itself imports no JAX.
-_lazy_getattr, _lazy_dir = _exports(__name__, {
+__getattr__ = _exports(__name__, {
     "._cache": ("enable_compilation_cache",),
     "._cases": ("Case", "section_iv_cases"),
     "._engine": ("Trajectory", "check_step_size"),
@@ -44,7 +44,7 @@ _lazy_getattr, _lazy_dir = _exports(__name__, {
     ".metrics": ("noncontact_rms_error", "peak_contact_force", "summary"),
     ".plant": ("Arm", "Wall", "mjcf_arm", "paper_wall", "table1_arm"),
     ".schedules": ("Circle", "Schedule", "circle", "constant", "from_function", "sampled", "sinusoid"),
-}, submodules=("analysis", "batch", "controller", "export", "metrics", "plant", "schedules", "tune", "plotting"))
+}, submodules=("analysis", "batch", "controller", "export", "metrics", "plant", "schedules", "tune", "plotting"))[0]
 
 __version__ = "0.1.0"
 
@@ -67,10 +67,6 @@ __all__ = [
     # submodules (and ``plotting``, left out so that ``from udejax import *`` does not load matplotlib)
     "analysis", "batch", "controller", "export", "metrics", "plant", "schedules", "tune",
 ]
-
-
-def __getattr__(name):
-    return _lazy_getattr(name)
 
 
 def __dir__():

@@ -2,13 +2,14 @@
 udejax module exports lazily.
 
 Some of udejax's modules (``udejax`` itself, ``udejax.tune``,
-``udejax.controller``) give names through a module ``__getattr__``
-(``udejax/_lazy.py``), and ``udejax.tune.__all__`` is built by an
-expression: static analysis sees neither. For each module of the package
-that defines a ``__getattr__``, this imports it, takes its ``__all__``, and
-adds each name there that the sources do not bind, as an alias of the object
-the name resolves to, at the path where that object is defined. Everything
-else, docstrings and signatures included, is still read from the sources.
+``udejax.controller``, ``udejax.plant``) give names through a module
+``__getattr__`` (``udejax/_lazy.py``), and ``udejax.tune.__all__`` is built
+by an expression: static analysis sees neither. For each public module of
+the package that has a ``__getattr__`` once imported, this takes its
+``__all__`` and adds each name there that the sources do not bind, as an
+alias of the object the name resolves to, at the path where that object is
+defined. Everything else, docstrings and signatures included, is still read
+from the sources.
 """
 
 from __future__ import annotations
@@ -53,9 +54,13 @@ class LazyExports(griffe.Extension):
 
     def on_package(self, *, pkg: griffe.Module, **kwargs) -> None:
         for module in list(_modules(pkg)):
-            if "__getattr__" not in module.members:
+            # Public modules only (the private ones have no page), and the
+            # module's own ``__getattr__``, however its source binds it.
+            if any(part.startswith("_") for part in module.path.split(".")):
                 continue
             runtime = importlib.import_module(module.path)
+            if "__getattr__" not in vars(runtime):
+                continue
             module.exports = list(runtime.__all__)
             for name in module.exports:
                 if name not in module.members:

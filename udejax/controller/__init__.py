@@ -42,15 +42,7 @@ from ._sampling import (
 )
 
 _ENGINE = ("MAX_JOINT_RATE", "State", "closed_loop", "controller_blocks", "initial_state")
-_lazy_getattr, _lazy_dir = _exports(__name__, {".._engine": _ENGINE})
-
-
-def __getattr__(name):
-    return _lazy_getattr(name)
-
-
-def __dir__():
-    return _lazy_dir()
+__getattr__, __dir__ = _exports(__name__, {".._engine": _ENGINE})
 
 
 __all__ = [

@@ -48,15 +48,7 @@ from ._wall import (
     switching_value as switching_value,
 )
 
-_lazy_getattr, _lazy_dir = _exports(__name__, {}, submodules=("models",))
-
-
-def __getattr__(name):
-    return _lazy_getattr(name)
-
-
-def __dir__():
-    return _lazy_dir()
+__getattr__, __dir__ = _exports(__name__, {}, submodules=("models",))
 
 
 __all__ = [

@@ -27,15 +27,7 @@ _LAZY = {
                       "risk_weights", "rollout_cost"),
     "._problem": ("TuningProblem",),
 }
-_lazy_getattr, _lazy_dir = _exports(__name__, _LAZY)
-
-
-def __getattr__(name):
-    return _lazy_getattr(name)
-
-
-def __dir__():
-    return _lazy_dir()
+__getattr__, __dir__ = _exports(__name__, _LAZY)
 
 
 __all__ = ["ARMS", "CERTIFICATES", "DEFAULT_TUNE", "FORCE_METRICS", "GRADIENT_MODES", "JOINT", "PARAMETERS",
