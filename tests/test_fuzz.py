@@ -432,10 +432,12 @@ def _schedules(p):
 @example((0.0, 1.0, 0.0, 0.1, 1.0, 1.0, 1.0, math.pi / 2, 20.0))
 # Negative C_d and K_d (a nightly run): the largest multiplier overflowed exp (OverflowError).
 @example((0.0, -1.0, math.exp(-6.0), -1.0, -1.0, -1.0, -1.0, 0.5, -1.0))
-def test_check_stability_and_floquet_name_a_hostile_schedule(p):
+def test_the_stability_checks_name_a_hostile_schedule(p):
     Md, Cd, Kd = _schedules(p)
     checks = ((lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
-              (lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"))
+              (lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"),
+              # With M_d held constant, which Kronander-Billard asks.
+              (lambda: u.analysis.check_kronander_billard(S.constant(Md.offset), Cd, Kd, 4.0), "alpha_max"))
     for check, verdict in checks:
         try:
             report = check()

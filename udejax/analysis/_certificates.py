@@ -47,10 +47,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._progress import Progress
-from .._pytree import check_finite_leaves, is_concrete
+from .._pytree import is_concrete
 from ..schedules import Constant, Sinusoid
 from ._stability import (
     canonical,
+    check_finite_schedules,
     check_stability,
     check_t_final,
     coefficients_at,
@@ -136,6 +137,7 @@ def check_kronander_billard(Md, Cd, Kd, t_final: float, *, points_per_period: in
                          "matrices; use check_stability or check_floquet")
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_kronander_billard needs concrete schedules")
+    check_finite_schedules(Md, Cd, Kd)  # before their periods size the grid
     grid = stability_times(Md, Cd, Kd, t_final, points_per_period=points_per_period, min_points=min_points)
     coef_at = functools.partial(coefficients_at, Md, Cd, Kd)
     c = coef_at(grid)
@@ -391,8 +393,7 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
     n, matrix = layout(Md, Cd, Kd)
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_floquet needs concrete schedules; under vmap use monodromy")
-    for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
-        check_finite_leaves(schedule, name)
+    check_finite_schedules(Md, Cd, Kd)
     period = common_period(Md, Cd, Kd) if period is None else check_t_final(period)
     # (4) is solved for ẍ through M_d⁻¹: a singular or negative inertia has
     # no Floquet test to run (Theorem 1 refuses it alike).

@@ -293,6 +293,14 @@ def stability_times(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     return np.linspace(0.0, t_final, intervals + 1)
 
 
+def check_finite_schedules(Md, Cd, Kd) -> None:
+    """Raise ValueError, naming the schedule and its leaf, for a non-finite
+    parameter of concrete ``Md``, ``Cd`` or ``Kd``: an inf frequency would
+    otherwise size a grid of no points, or a NaN one report NaN bounds."""
+    for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
+        check_finite_leaves(schedule, name)
+
+
 def check_t_final(t_final) -> float:
     try:
         t_final = float(t_final)
@@ -437,8 +445,7 @@ def check_stability(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     if not is_concrete(Md, Cd, Kd):
         raise ValueError("check_stability needs concrete schedules; under jit, vmap or grad "
                          "use stability_penalty or alpha_interval")
-    for name, schedule in (("Md", Md), ("Cd", Cd), ("Kd", Kd)):
-        check_finite_leaves(schedule, name)  # before its period sizes the grid
+    check_finite_schedules(Md, Cd, Kd)  # before their periods size the grid
     grid = stability_times(Md, Cd, Kd, t_final, points_per_period=points_per_period,
                            min_points=min_points)
 
