@@ -44,8 +44,6 @@ BATCH_AXIS = "batch"
 
 
 def _describe(value) -> str:
-    if dataclasses.is_dataclass(value):
-        return f"a {type(value).__name__}"
     if value is None or isinstance(value, (str, int, float, bool)):
         return repr(value)
     return f"a {type(value).__name__}"

@@ -340,19 +340,9 @@ def log_max_multiplier(Phi, log_scale):
     return jnp.max(logs), jnp.argmax(logs)
 
 
-def _magnus_steps(Md, Cd, Kd, period: float, n: int, matrix: bool, *, per_rate: float = 4.0,
-                  per_period: int = 64, min_steps: int = 512) -> int:
-    """Magnus steps over ``period`` [s]: enough that h |λ(A(t))| ≤ 1/``per_rate``
-    at every sampled t, that the fastest schedule gets ``per_period`` steps
-    per period, and at least ``min_steps``."""
-    ts = np.linspace(0.0, period, 2049)
-    A = np.asarray(jax.vmap(lambda t: _state_matrix(Md, Cd, Kd, t, n, matrix))(jnp.asarray(ts)))
-    rate = float(np.max(np.abs(np.linalg.eigvals(A))))
-    fastest = min(float(getattr(s, "fastest_period", lambda: math.inf)()) for s in (Md, Cd, Kd))
-    steps = max(min_steps, math.ceil(per_rate * rate * period))
-    if math.isfinite(fastest):
-        steps = max(steps, math.ceil(per_period * period / fastest))
-    return int(steps)
+# Magnus steps: at most 1/_PER_RATE of the fastest rate |λ(A(t))| per step,
+# _PER_PERIOD steps per period of the fastest schedule, and _MIN_STEPS.
+_PER_RATE, _PER_PERIOD, _MIN_STEPS = 4.0, 64, 512
 
 
 def floquet_steps(Md, Cd, Kd, period: float) -> int:
@@ -361,7 +351,14 @@ def floquet_steps(Md, Cd, Kd, period: float) -> int:
     fastest schedule, and at least 512. ``Md, Cd, Kd`` as for
     ``check_floquet``, concrete."""
     n, matrix = layout(Md, Cd, Kd)
-    return _magnus_steps(Md, Cd, Kd, period, n, matrix)
+    ts = np.linspace(0.0, period, 2049)
+    A = np.asarray(jax.vmap(lambda t: _state_matrix(Md, Cd, Kd, t, n, matrix))(jnp.asarray(ts)))
+    rate = float(np.max(np.abs(np.linalg.eigvals(A))))
+    fastest = min(s.fastest_period() for s in (Md, Cd, Kd))
+    steps = max(_MIN_STEPS, math.ceil(_PER_RATE * rate * period))
+    if math.isfinite(fastest):
+        steps = max(steps, math.ceil(_PER_PERIOD * period / fastest))
+    return int(steps)
 
 
 def floquet_log_multiplier(Md, Cd, Kd, period, *, steps: int) -> jax.Array:
@@ -402,9 +399,9 @@ def check_floquet(Md, Cd, Kd, *, period: float | None = None, steps: int | None 
         raise ValueError(f"Md must be positive definite over the period: its smallest value is "
                          f"{low:.6g} at t = {t_low:.4g} s")
     if steps is None:
-        steps = _magnus_steps(Md, Cd, Kd, period, n, matrix)
+        steps = floquet_steps(Md, Cd, Kd, period)
         if steps > max_steps:
-            name, fastest = min(((k, float(getattr(v, "fastest_period", lambda: math.inf)()))
+            name, fastest = min(((k, v.fastest_period())
                                  for k, v in (("Md", Md), ("Cd", Cd), ("Kd", Kd))), key=lambda kv: kv[1])
             raise ValueError(
                 f"steps: the schedules need {steps:.3g} Magnus steps over the period of {period:.4g} s, "
@@ -525,7 +522,7 @@ def certificate_map(Md, Cd, Kd, target: str, amplitudes, frequencies, *, progres
         # The period of a cell whose sinusoid varies (a zero amplitude is a
         # constant, which repeats over any period, so it serves them all).
         period = common_period(**cells[int(np.argmax(np.abs(amplitudes)))])
-        steps = max(_magnus_steps(**c, period=period, n=1, matrix=False) for c in cells)
+        steps = max(floquet_steps(**c, period=period) for c in cells)
 
         def one(a, w=w, period=period, steps=steps):
             Phi, log_scale = monodromy(**member(a, w), period=jnp.asarray(period), steps=steps, n=1, matrix=False)

@@ -280,8 +280,8 @@ def stability_times(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
     t_final = check_t_final(t_final)
     if not points_per_period >= 4:
         raise ValueError(f"points_per_period must be >= 4, got {points_per_period}")
-    periods = [getattr(s, "fastest_period", lambda: math.inf)() for s in (Md, Cd, Kd)]
-    fastest = min(float(p) for p in periods)
+    layout(Md, Cd, Kd)  # each a Schedule, named if not
+    fastest = min(float(s.fastest_period()) for s in (Md, Cd, Kd))
     intervals = max(min_points - 1, 1)
     if math.isfinite(fastest):
         intervals = max(intervals, math.ceil(points_per_period * t_final / fastest))
