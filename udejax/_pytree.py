@@ -63,10 +63,12 @@ def short_repr(values) -> str:
 
 
 def check_finite_leaves(tree, where: str) -> None:
-    """Raise ValueError for a non-finite floating leaf of a concrete
-    ``tree``, naming it: ``where`` and the leaf's path (``Scenario.Kd`` and
-    ``.frequency``, say)."""
+    """Raise ValueError for a non-finite floating leaf of ``tree``, naming
+    it: ``where`` and the leaf's path (``Scenario.Kd`` and ``.frequency``,
+    say). A traced leaf has no value to check and is passed over."""
     for path, leaf in jax.tree_util.tree_flatten_with_path(tree)[0]:
+        if isinstance(leaf, jax.core.Tracer):
+            continue
         arr = np.asarray(leaf)
         if np.issubdtype(arr.dtype, np.floating) and not np.all(np.isfinite(arr)):
             raise ValueError(f"{where}{jax.tree_util.keystr(path)}: must be finite, got {short_repr(arr)}")

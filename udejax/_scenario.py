@@ -164,8 +164,7 @@ class Scenario:
             xdot0 = _as_numbers(xdot0, "Scenario.xdot0")
             if xdot0.shape != (new.arm.task_dim,):
                 raise ValueError(f"Scenario.xdot0: expected shape ({new.arm.task_dim},), got {xdot0.shape}")
-            if is_concrete(xdot0) and not np.all(np.isfinite(np.asarray(xdot0))):
-                raise ValueError(f"Scenario.xdot0: must be finite, got {np.asarray(xdot0).tolist()}")
+            check_finite_leaves(xdot0, "Scenario.xdot0")
             J = jacobian(new.arm, new.q0)
             if J.shape[0] != J.shape[1]:
                 raise ValueError(
@@ -196,8 +195,7 @@ def _initial_joints(arm, x0, q_branch):
             f"Scenario.arm is a {type(arm).__name__}; give q0 instead")
     if x0.shape != (2,):
         raise ValueError(f"Scenario.x0: expected shape (2,), got {x0.shape}")
-    if is_concrete(x0) and not np.all(np.isfinite(np.asarray(x0))):
-        raise ValueError(f"Scenario.x0: must be finite, got {np.asarray(x0).tolist()}")
+    check_finite_leaves(x0, "Scenario.x0")
     if is_concrete(arm, x0):
         _check_reachable(arm, np.asarray(x0)[None], "Scenario.x0")
     # Same elbow branch as the pose it replaces (q2 <= 0 for the paper's pose).
@@ -645,9 +643,8 @@ def _check_nominal_and_initial(s: Scenario) -> None:
         raise ValueError(f"Scenario.Mx0: nominal inertia must be > 0, got {mx0.tolist()}")
     if s.feedback == "output" and not (np.isfinite(float(s.tau_d)) and float(s.tau_d) > 0):
         raise ValueError(f"Scenario.tau_d: must be finite and > 0 [s], got {float(s.tau_d)}")
-    for name, arr in (("q0", s.q0), ("qdot0", s.qdot0)):
-        if not np.all(np.isfinite(np.asarray(arr))):
-            raise ValueError(f"Scenario.{name}: must be finite, got {np.asarray(arr).tolist()}")
+    check_finite_leaves(s.q0, "Scenario.q0")
+    check_finite_leaves(s.qdot0, "Scenario.qdot0")
 
 
 def _check_filter_values(s: Scenario) -> None:
