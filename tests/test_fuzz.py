@@ -288,25 +288,134 @@ HORIZONS = st.sampled_from((T_FINAL, 0.6, 16.0, 1e4, 0.0, -1.0, math.nan, math.i
 STEPS = st.sampled_from((1e-4, 2e-4, 1e-6, 1e-9, 1e-12, 0.0, -1e-4, math.nan, math.inf))
 STRIDES = st.sampled_from((1, 10, 7, 0, -1, 10**9))
 
+# The limits as docs/model.md states them ("Three limits keep a slip from
+# hanging or aliasing"), written down here rather than read from udejax, so
+# that the oracle below does not share a slip with the code it judges.
+STEP_LIMIT = 10**9  # RK4 steps, t_final / dt
+RECORD_LIMIT = 4 * 2**30  # bytes of record per rollout
+# One sample of Table I's arm (n = 2 joints, m = 2 task axes) in float64: t;
+# q, qdot, tau (n each); x, xdot, xd, xd_dot, e, f, F (m each).
+SAMPLE_BYTES = (1 + 3 * 2 + 7 * 2) * 8  # 168
+# Every schedule (29)-(31) and the circle (28) of the paper's scenario
+# varies at pi/2 rad/s, a period of 4 s: it must span at least 4 steps, and
+# is warned about when it spans fewer than two record intervals.
+PAPER_PERIOD = 4.0
+STEPS_PER_PERIOD = 4
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+
+def static_violations(t_final, dt, record_every) -> set:
+    """The fields among t_final, dt and record_every that break a rule of
+    the static settings (empty: the settings are valid). A rule that cannot
+    be judged (the step count of an invalid dt) is skipped.
+
+    The rules: t_final a finite number > 0; dt a number in (0, t_final],
+    t_final a whole number of steps (to rounding: 1e-9 of the count); at
+    most STEP_LIMIT steps; record_every an int >= 1 that divides the step
+    count; at most RECORD_LIMIT bytes of record, SAMPLE_BYTES for each
+    sample, the initial one included.
+    """
+    bad = set()
+    horizon = _is_number(t_final) and 0 < t_final < math.inf
+    stride = isinstance(record_every, int) and not isinstance(record_every, bool) and record_every >= 1
+    if not horizon:
+        bad.add("t_final")
+    if not stride:
+        bad.add("record_every")
+    if not (_is_number(dt) and 0 < dt and (not horizon or dt <= t_final)):
+        bad.add("dt")
+    if bad & {"t_final", "dt"}:
+        return bad
+    steps = t_final / dt
+    if steps > STEP_LIMIT:
+        bad.add("dt")
+    if not math.isfinite(steps):
+        return bad
+    n = round(steps)
+    if abs(steps - n) > 1e-9 * steps:
+        bad.add("dt")
+        return bad
+    if stride and (n % record_every or (n // record_every + 1) * SAMPLE_BYTES > RECORD_LIMIT):
+        bad.add("record_every")
+    return bad
+
 
 @budget(60, deadline=1000)
 @given(HORIZONS, STEPS, STRIDES)
 @example(0.6, 1e-12, 10)  # hung: 6e11 steps were neither refused nor bounded
 @example(math.inf, 1e-4, 1)  # OverflowError, counting the steps of an infinite horizon
+# Just inside and just past each bound.
+@example(0.05, 0.05, 1)  # dt = t_final: one step
+@example(0.05, 0.05 * (1 + 1e-15), 1)  # dt a rounding past t_final
+@example(1e-300, 1e-300, 1)  # a tiny horizon is a horizon
+@example(1e300, 1e297, 1000)  # and a huge one, in few steps
+@example(0, 1e-4, 10)  # an int 0 is not > 0
+@example(1, 1, 1)  # ints are numbers
+@example(True, 1e-4, 10)  # a bool is not
+@example(0.05, 0.02, 1)  # 2.5 steps
+@example(1.0, 1e-4 * (1 + 5e-10), 1)  # 5e-10 of a step from whole: rounding
+@example(1.0, 1e-4 * (1 + 2e-9), 1)  # 2e-9 of the count: not whole
+@example(0.05, 1e-4, 5)  # divides the 500 steps
+@example(0.05, 1e-4, 3)  # does not
+@example(0.05, 1e-4, True)  # a bool is not an int here
+@example(0.05, 1e-4, 10.0)  # nor a float
+@example(1e9, 1.0, 100)  # exactly STEP_LIMIT steps
+@example(1e9 + 1, 1.0, 77)  # one step more (77 divides it; 1.3e7 samples fit)
+@example(25565280.0, 1.0, 1)  # 25565281 samples x 168 B = 4294967208 B, within 4 GiB
+@example(25565281.0, 1.0, 1)  # one sample more: 4294967376 B (within at 144 B a sample)
+@example(2556.5281, 1e-4, 1)  # the same count at the default step
+@example(16.0, 1.0, 2)  # 4 steps a period, a record interval of half the period
+@example(16.0, 16 / 15, 1)  # under 4 steps a period: refused by the value check
+@example(12.0, 1.0, 3)  # 3 s between samples of a 4 s period: warned about
 def test_static_settings_are_refused_or_bounded_at_once(t_final, dt, record_every):
-    """Horizon, step and record stride either give a scenario within the
-    stated limits or are refused, naming the field, in well under a second
-    (the deadline): nothing is traced before they are checked."""
+    """Horizon, step and record stride are refused, naming a field they
+    break, exactly when they break a stated rule (``static_violations``);
+    and in well under a second (the deadline): nothing is traced before
+    they are checked. A scenario built from them is within the stated
+    limits, and the value check refuses it exactly when a period of the
+    paper's schedules spans fewer than 4 steps, and warns exactly when it
+    spans fewer than two record intervals."""
+    bad = static_violations(t_final, dt, record_every)
     try:
         s = u.paper_scenario(t_final=t_final, dt=dt, record_every=record_every)
     except Exception as err:  # noqa: BLE001
         assert_named(err)
-        assert str(err).startswith(("Scenario.t_final", "Scenario.dt", "Scenario.record_every")), err
+        assert bad, f"refused valid settings {(t_final, dt, record_every)}: {err}"
+        named = re.match(r"^Scenario\.(t_final|dt|record_every)\b", str(err))
+        assert named and named.group(1) in bad, f"names no field of {sorted(bad)}: {err}"
         return
-    # The stated limits: 1e9 steps, and 4 GiB of record (a lower bound of 8
-    # bytes for each of t and the arm's 3 + 14 values per sample).
-    assert 1 <= s.n_steps <= 10**9
-    assert s.n_records * 8 * 18 <= 4 * 2**30
+    assert not bad, f"accepted settings that break the rules for {sorted(bad)}"
+    # The stated limits: 1e9 steps, and 4 GiB of record at 168 bytes a sample.
+    assert 1 <= s.n_steps <= STEP_LIMIT
+    assert s.n_records * SAMPLE_BYTES <= RECORD_LIMIT
+    assert s.n_records == s.n_steps // record_every + 1
+    unresolved = PAPER_PERIOD < STEPS_PER_PERIOD * dt
+    aliased = PAPER_PERIOD < 2 * record_every * dt
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            u.check_scenario(s)
+        except ValueError as err:
+            assert unresolved, f"refused {(t_final, dt, record_every)}: {err}"
+            assert re.match(r"^Scenario\.(Md|Cd|Kd|reference\.frequency): varies with a period of 4 s", str(err)), err
+            return
+    assert not unresolved, f"dt = {dt} s resolves a period of 4 s in fewer than 4 steps, unrefused"
+    alias = [w for w in caught if issubclass(w.category, RuntimeWarning) and "samples alias" in str(w.message)]
+    assert bool(alias) == aliased, [str(w.message) for w in caught]
+
+
+# Found writing the oracle above: a step so small that t_final / dt
+# overflows to inf (t_final = 0.05 s, dt = 5e-324 s) counts its steps with
+# int(round(inf)) before the step limit is checked, and raises OverflowError
+# instead of naming Scenario.dt. Strict: it fails once the code is fixed.
+@pytest.mark.xfail(strict=True, raises=OverflowError, reason="n_steps rounds an infinite step count")
+@pytest.mark.parametrize("dt", [5e-324, 1e-310])
+def test_a_step_too_small_to_count_is_refused_naming_dt(dt):
+    with pytest.raises(ValueError, match=r"^Scenario\.dt: "):
+        u.paper_scenario(t_final=0.05, dt=dt)
 
 
 def test_a_horizon_too_long_names_the_limit_and_its_memory():
