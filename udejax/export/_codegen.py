@@ -152,7 +152,14 @@ def _array(values) -> str:
 
 
 def _per_axis(values, m: int) -> np.ndarray:
+    """``(m,)``: one value per task axis (or joint), a scalar broadcast."""
     return np.broadcast_to(np.asarray(values, dtype=float), (m,))
+
+
+def _table1(s: Scenario) -> bool:
+    """Whether the scenario's arm is Table I's two-link arm, whose Jacobian
+    the C builds in (``<name>_jacobian``, ``<name>_step``)."""
+    return isinstance(s.arm, Arm) and int(s.arm.task_dim) == 2 and int(s.arm.n_joints) == 2
 
 
 def _schedule_c(name: str, fn: str, sched, m: int) -> str:
@@ -240,15 +247,17 @@ def _sources(s: Scenario, name: str, rate: float, torque, torque_rate, version: 
     C, D = np.asarray(blocks.C, float), np.asarray(blocks.D, float)
     rest = None
     if s.start == "rest" and nz > blocks.n_integrators:
+        # (k, nu): z1 = rest · u0 at the first sample, k the non-integrating
+        # states. The rest state is linear in u0, so that of each unit input
+        # is a column; NaN (refused by _c) where those modes are not stable.
         k = nz - blocks.n_integrators
-        A, B = np.asarray(blocks.A, float), np.asarray(blocks.B, float)
-        rest = -np.linalg.solve(A[:k, :k], B[:k])  # (k, nu): z1 = rest · u0 at the first sample
+        rest = np.asarray(blocks.rest_state(np.eye(nu)), float)[:, :k].T
     N, NZ = name.upper(), max(nz, 1)
     posture = s.posture
     posture_args = f"const double q[{n_joints}], const double qdot[{n_joints}], " if posture is not None else ""
     posture_doc = ("\n   plus the posture torque N (-K_n (q - q_r) - D_n qdot) [N m] in the null space of J\n"
                    "   (q [rad], qdot [rad/s] measured), N = I - J^T (J J^T)^-1 J,") if posture is not None else ""
-    table1 = isinstance(s.arm, Arm) and m == 2 and n_joints == 2
+    table1 = _table1(s)
     header = f"""/* {name}.h: the UDE variable impedance controller, exported by udejax {version}.
 
    C99, libm only; no allocation, no globals beyond constant tables.
@@ -344,9 +353,7 @@ int {name}_step({name}_state *s, const double q[2], const double x[2], const dou
     tables += f"static const double DU[{nu}] = {_array(D)};\n"
     posture_c = posture_add = ""
     if posture is not None:
-        rest_q = np.broadcast_to(np.asarray(posture.rest, float), (n_joints,))
-        kn = np.broadcast_to(np.asarray(posture.stiffness, float), (n_joints,))
-        dn = np.broadcast_to(np.asarray(posture.damping, float), (n_joints,))
+        rest_q, kn, dn = (_per_axis(v, n_joints) for v in (posture.rest, posture.stiffness, posture.damping))
         tables += (f"static const double Q_REST[{n_joints}] = {_array(rest_q)};\n"
                    f"static const double K_N[{n_joints}] = {_array(kn)};\n"
                    f"static const double D_N[{n_joints}] = {_array(dn)};\n")
@@ -523,7 +530,8 @@ def sampled_scenario(scenario: Scenario, rate: float) -> Scenario:
     sample by sample, when fed the rollout's own x, ẋ and f."""
     period = 1.0 / rate
     steps = period / scenario.dt
-    if abs(steps - round(steps)) > 1e-9 * steps or round(steps) < 1:
+    # The tolerance of check_scenario's own test of a sampling period.
+    if abs(steps - round(steps)) > 1e-9 * max(1.0, abs(steps)) or round(steps) < 1:
         raise ExportError(f"export_c: rate: the period 1/rate = {period:g} s is not a whole number of the "
                           f"scenario's steps dt = {scenario.dt:g} s")
     return scenario.replace(sampling=sampled_control(period=period), record_every=int(round(steps)))
@@ -764,7 +772,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         certificate["switch"] = switch
     with open(paths[".json"], "w") as fh:
         # Strict JSON: no limit is null, not Infinity (which strict parsers refuse).
-        json.dump(_strict(manifest), fh, indent=2, default=_jsonable, allow_nan=False)
+        json.dump(_strict(manifest), fh, indent=2, allow_nan=False)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
         fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
@@ -772,24 +780,17 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
 
 
 def _strict(obj):
-    """``obj`` with every non-finite float replaced by None."""
+    """``obj`` as plain JSON values: NumPy and JAX arrays and scalars as
+    lists and numbers, and every non-finite float replaced by None."""
     if isinstance(obj, dict):
         return {k: _strict(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [_strict(v) for v in obj]
     if isinstance(obj, (float, np.floating)):
         return float(obj) if math.isfinite(obj) else None
-    if isinstance(obj, np.ndarray):
-        return _strict(obj.tolist())
+    if isinstance(obj, (np.generic, np.ndarray)) or hasattr(obj, "__array__"):
+        return _strict(np.asarray(obj).tolist())
     return obj
-
-
-def _jsonable(v):
-    if isinstance(v, (np.generic, np.ndarray)):
-        return np.asarray(v).tolist()
-    if hasattr(v, "__array__"):
-        return np.asarray(v).tolist()
-    raise TypeError(type(v).__name__)
 
 
 def _describe(s: Scenario) -> dict:
@@ -826,7 +827,7 @@ def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list
         + (" (the filter state is set from the first measurement)." if s.start == "rest" else "."),
         "- **Inputs:** x [m] and ẋ [m/s] of the end effector, and f [N], the contact force on the arm,",
         f"  on {int(s.arm.task_dim)} task axes; for the torque, J(q) [m/rad] row-major"
-        + (f", or q [rad] with `{name}_step` (Table I's arm)." if isinstance(s.arm, Arm) else "."),
+        + (f", or q [rad] with `{name}_step` (Table I's arm)." if _table1(s) else "."),
         "- **Safety:** the torque is clipped to its limit, and from the second sample on held within",
         "  the torque-rate limit of the last command; the return value says when either acted, or",
         "  when an input was not finite (then the last force and the filter state hold, and the",
