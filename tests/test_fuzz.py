@@ -193,8 +193,27 @@ _PAPER = dict(structure="paper", filter_T=0.01, T2=10.0, Md=(5e-4, math.pi / 2, 
               tau_d=1e-4, noise_x=0.0, torque_limit=math.inf, period=1e-3)
 
 
+# The paper's values in each structure: benign, so each must run, and stay finite.
+_PAPER_OF = {structure: {**_PAPER, "structure": structure} for structure in STRUCTURES}
+
+
+def _benign(spec: dict) -> bool:
+    """No value of ``spec`` is one of the HOSTILE ones: every value was drawn
+    from its stated range."""
+    numbers = [v for k, v in spec.items() if k != "structure"]
+    flat = [x for v in numbers for x in (v if isinstance(v, tuple) else (v,))]
+    return all(math.isfinite(x) and x not in HOSTILE for x in flat)
+
+
 @budget(120)
 @given(specs())
+@example(_PAPER_OF["paper"])
+@example(_PAPER_OF["constant_kd"])
+@example(_PAPER_OF["output"])
+@example(_PAPER_OF["internal_model"])
+@example(_PAPER_OF["computed_torque"])
+@example(_PAPER_OF["sampled"])
+@example(_PAPER_OF["spline"])
 @example({**_PAPER, "Kd": (1.0, math.inf, 20.0)})
 @example({**_PAPER, "Kd": (1.0, 1e12, 20.0)})
 @example({**_PAPER, "filter_T": math.nan})
@@ -212,6 +231,21 @@ _PAPER = dict(structure="paper", filter_T=0.01, T2=10.0, Md=(5e-4, math.pi / 2, 
 @example({**_PAPER, "structure": "output", "filter_T": 2.5e-3, "tau_d": math.inf})
 def test_simulate_names_the_field_or_returns_an_honest_trajectory(spec):
     result = outcome(spec)
+    # Refusing everything would name every field: what must run, runs.
+    if spec in _PAPER_OF.values():
+        assert not isinstance(result, Exception), f"the paper's values ({spec['structure']}) are refused: {result}"
+        assert not bool(result[1].diverged), f"the paper's values ({spec['structure']}) diverge"
+    elif _benign(spec):
+        # Values from their ranges run and stay finite, but for output
+        # feedback (17): there a short tau_d gives a mode too fast for
+        # dt = 1e-4 s, which the step check names (a third of the draws), and
+        # the fastest filters (T1 near 2e-4 s) are kicked off by the zero
+        # start (see tests/test_simulate.py) and flagged diverged.
+        if isinstance(result, Exception):
+            assert spec["structure"] == "output" and re.match(
+                r"^Scenario\.dt: \S+ s is too large; the fastest closed-loop mode", str(result)), result
+        else:
+            assert spec["structure"] == "output" or not bool(result[1].diverged), f"{spec} diverged"
     if isinstance(result, Exception):
         return
     s, traj, caught = result
