@@ -288,7 +288,9 @@ def test_a_fast_schedule_below_the_record_rate_is_warned_about():
     s = u.paper_scenario(t_final=T_FINAL, Kd=S.sinusoid(1.0, 5e3, 20.0))
     with pytest.warns(RuntimeWarning, match=r"Scenario\.Kd: varies with a period of 0\.00126 s"):
         u.check_scenario(s)
-    u.check_scenario(s.replace(record_every=1))  # sampled every step: no warning needed
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # sampled every step: no warning needed, none given
+        u.check_scenario(s.replace(record_every=1))
     with pytest.raises(ValueError, match=r"Scenario\.reference\.frequency: varies with a period"):
         u.check_scenario(s.replace(Kd=S.constant(20.0), reference=u.circle(frequency=3e4)))
 
@@ -313,7 +315,7 @@ def test_a_value_of_the_wrong_kind_is_refused_naming_its_field(field):
         with pytest.raises((ValueError, TypeError)) as info:
             u.simulate(u.paper_scenario(**{"t_final": T_FINAL, field: junk}))
         assert_named(info.value)
-        assert field in str(info.value).split(":")[0] or str(info.value).startswith(field), info.value
+        assert re.match(rf"^Scenario\.{field}\b", str(info.value)), info.value
 
 
 # ----------------------------------------------------- the static settings
