@@ -13,7 +13,7 @@ import pytest
 from exported import CC, Controller, relative
 
 import udejax as u
-from udejax import export, schedules as S
+from udejax import controller as C, export, schedules as S
 
 T_FINAL = 2.0  # the first wall contact is at t = 1.591 s
 START = 0.5
@@ -62,6 +62,18 @@ def test_a_switch_needs_one_filter_and_a_start_time(tmp_path):
     base, heavy = _md_switch()
     with pytest.raises(export.ExportError, match=r"blend_from: Scenario\.filter differs"):
         export.blended_scenario(base.replace(filter=u.first_order(0.02)), heavy, START, 0.1)
+    # The posture torque and the law are the controller's too.
+    rest = C.posture([0.3, 1.2])
+    for before, after, field in ((base.replace(posture=rest), heavy, "posture"),
+                                 (base.replace(posture=rest), heavy.replace(posture=C.posture([0.3, 1.1])), "posture"),
+                                 (base.replace(controller="computed_torque"), heavy, "controller")):
+        with pytest.raises(export.ExportError, match=rf"blend_from: Scenario\.{field} differs"):
+            export.blended_scenario(before, after, START, 0.1)
+    with pytest.raises(export.ExportError, match=r"blend_from: Scenario\.controller differs"):
+        export.export_c(heavy, tmp_path, blend_from=base.replace(controller="computed_torque"), blend_start=START)
+    # The plant's step is not: the blended scenario is the second one's, dt included.
+    s = export.blended_scenario(base.replace(dt=2e-4), heavy, START, 0.1)
+    assert s.dt == heavy.dt and isinstance(s.Md, S.Blend)
     with pytest.raises(export.ExportError, match=r"blend_start: give the time"):
         export.export_c(heavy, tmp_path, blend_from=base)
     with pytest.raises(export.ExportError, match=r"blend_start: the switch \[1\.95, 2\.05\] s must lie"):

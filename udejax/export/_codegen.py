@@ -626,8 +626,10 @@ BLEND_TIMES = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5
 """The blend times T_b [s] tried, shortest first, for the smallest one that
 Theorem 1 certifies (``smallest_certified_blend``), a tuple of floats."""
 # Fields two scenarios must share for one exported controller to switch
-# between their schedules: everything but M_d, C_d and K_d.
-_SHARED = ("filter", "feedback", "Mx0", "tau_d", "start", "reference", "dt")
+# between their schedules: everything of the controller but M_d, C_d and K_d.
+# Not the plant's (arm, wall, dt, ...): the blended scenario is the second
+# one's, and the export samples it at its own rate, whatever either's sampling.
+_SHARED = ("controller", "filter", "feedback", "Mx0", "tau_d", "start", "reference", "posture")
 
 
 def _same(a, b) -> bool:
@@ -639,9 +641,10 @@ def _same(a, b) -> bool:
 def blended_scenario(before: Scenario, after: Scenario, start: float, duration: float) -> Scenario:
     """``after`` with each schedule that differs from ``before``'s replaced
     by the C² ``blend`` from ``before``'s to ``after``'s, from ``start`` [s]
-    over ``duration`` [s]. The two must share everything else: one filter,
-    one law, one reference (the fields ``filter``, ``feedback``, ``Mx0``,
-    ``tau_d``, ``start``, ``reference`` and ``dt``)."""
+    over ``duration`` [s]. The two must share the rest of the controller:
+    one law, one filter, one reference, one posture (the fields
+    ``controller``, ``filter``, ``feedback``, ``Mx0``, ``tau_d``, ``start``,
+    ``reference`` and ``posture``); the plant and the step are ``after``'s."""
     for field in _SHARED:
         if not _same(getattr(before, field), getattr(after, field)):
             raise ExportError(f"export_c: blend_from: Scenario.{field} differs between the two controllers; "
@@ -696,9 +699,12 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     "paper") to start from and switch away from, at ``blend_start`` [s]
     (t = k / rate), over ``blend_time`` [s] (default: the smallest of
     ``BLEND_TIMES`` that Theorem 1 certifies), by a C² blend of each
-    schedule that differs. A blend time shorter than the smallest certified
-    one is refused, naming it. The torque and torque-rate limits are
-    checked on the rollout through the switch.
+    schedule that differs (the rest of the two controllers must be the
+    same: ``blended_scenario``). A blend time shorter than the smallest
+    certified one is refused, naming it, as is a longer one that Theorem 1
+    does not certify. The torque and torque-rate limits are checked on the
+    rollout through the switch. Without a switch, an export that Theorem 1
+    does not certify is written, the certificate saying so.
 
     Writes ``<name>.h``, ``<name>.c``, ``<name>.json`` (parameters,
     certificate, margins, udejax's version; no absolute paths) and
