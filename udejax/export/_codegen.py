@@ -597,10 +597,12 @@ def _window_margins(traj, period: float, start: float, end: float) -> dict:
             for j in range(rate.shape[1])}
 
 
-def _certificate(s: Scenario) -> dict:
+def _certificate(s: Scenario, report=None) -> dict:
     """Theorem 1 over the horizon, and the Floquet test when the schedules
-    are periodic, for the manifest."""
-    report = check_stability(s.Md, s.Cd, s.Kd, s.t_final)
+    are periodic, for the manifest. ``report``: Theorem 1's StabilityReport
+    for these schedules over ``s.t_final``, if already computed."""
+    if report is None:
+        report = check_stability(s.Md, s.Cd, s.Kd, s.t_final)
     out = dict(theorem1=dict(feasible=report.feasible, alpha_min=report.alpha_min, alpha_max=report.alpha_max,
                              alpha_best=report.alpha_best, margin=report.margin, t_final=s.t_final))
     def floquet(Md, Cd, Kd) -> dict:
@@ -665,19 +667,26 @@ def smallest_certified_blend(before: Scenario, after: Scenario, start: float,
     certifies the switch from ``before``'s schedules to ``after``'s at
     ``start`` [s], over ``after``'s horizon; and each time's verdict
     ``{T_b: feasible}`` up to it. None if none of them is certified."""
+    smallest, verdicts, _ = _certified_blend(before, after, start, times)
+    return smallest, verdicts
+
+
+def _certified_blend(before: Scenario, after: Scenario, start: float, times=BLEND_TIMES):
+    """``smallest_certified_blend``'s ``(smallest, verdicts)``, and the
+    StabilityReport that certified the smallest (None with it)."""
     verdicts = {}
     for duration in sorted(times):
         if start + duration > after.t_final:
             break
         s = blended_scenario(before, after, start, duration)
         try:
-            ok = check_stability(s.Md, s.Cd, s.Kd, s.t_final).feasible
+            report = check_stability(s.Md, s.Cd, s.Kd, s.t_final)
         except ValueError:  # not positive definite through the switch
-            ok = False
-        verdicts[duration] = bool(ok)
-        if ok:
-            return duration, verdicts
-    return None, verdicts
+            report = None
+        verdicts[duration] = bool(report is not None and report.feasible)
+        if verdicts[duration]:
+            return duration, verdicts, report
+    return None, verdicts, None
 
 
 def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_controller", limits=None,
@@ -720,7 +729,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
     check_scenario(scenario)
     _check_covered(scenario)
     torque, torque_rate, preset = _limits(limits, int(scenario.arm.n_joints))
-    switch = None
+    switch = report = None
     if blend_from is not None:
         if blend_start is None:
             raise ExportError("export_c: blend_start: give the time [s] at which the switch begins")
@@ -729,7 +738,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
             before, before_origin = scenario.replace(Md=paper.Md, Cd=paper.Cd, Kd=paper.Kd), dict(kind="paper")
         else:
             before, before_origin = _scenario_of(blend_from)
-        smallest, verdicts = smallest_certified_blend(before, scenario, float(blend_start))
+        smallest, verdicts, report = _certified_blend(before, scenario, float(blend_start))
         if smallest is None:
             raise ExportError(f"export_c: blend_time: no blend time of {sorted(verdicts)} s is certified by "
                               f"Theorem 1 for the switch at t = {blend_start:g} s")
@@ -738,10 +747,11 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
             raise ExportError(f"export_c: blend_time: {duration:g} s is shorter than the smallest certified "
                               f"blend time, {smallest:g} s (Theorem 1 over the switch at t = {blend_start:g} s)")
         scenario = blended_scenario(before, scenario, float(blend_start), duration)
-        report = check_stability(scenario.Md, scenario.Cd, scenario.Kd, scenario.t_final)
-        if not report.feasible:
-            raise ExportError(f"export_c: blend_time: {duration:g} s is not certified by Theorem 1 "
-                              f"(margin {report.margin:.3g}); the smallest certified is {smallest:g} s")
+        if duration != smallest:  # else the search's report is this scenario's
+            report = check_stability(scenario.Md, scenario.Cd, scenario.Kd, scenario.t_final)
+            if not report.feasible:
+                raise ExportError(f"export_c: blend_time: {duration:g} s is not certified by Theorem 1 "
+                                  f"(margin {report.margin:.3g}); the smallest certified is {smallest:g} s")
         switch = dict(origin=before_origin, start=float(blend_start), blend_time=duration,
                       smallest_certified=smallest, verdicts={f"{k:g}": v for k, v in verdicts.items()})
     sampled = sampled_scenario(scenario, float(rate))
@@ -758,7 +768,7 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         raise ExportError("export_c: refused, the simulated controller exceeds its limits: "
                           + "; ".join(violations) + " (force=True writes it anyway)", violations)
     header, source_c = _sources(scenario, name, float(rate), torque, torque_rate, VERSION)
-    certificate = _certificate(scenario)
+    certificate = _certificate(scenario, report)
     os.makedirs(out_dir, exist_ok=True)
     paths = {ext: os.path.join(out_dir, f"{name}{ext}") for ext in (".h", ".c", ".json")}
     with open(paths[".h"], "w") as fh:
