@@ -1,7 +1,8 @@
 """The certified online switch: a C² blend from one controller's schedules
 to another's, certified by Theorem 1 at export and exported to C.
 
-Cost: about 3 s (a 2 s sampled-data rollout compiled once, one C build).
+Cost: about 3 s (a 2 s sampled-data rollout of the switch's structure
+compiled once, the paper's for the controller before it, two C builds).
 """
 
 import json
@@ -80,26 +81,74 @@ def test_a_switch_needs_one_filter_and_a_start_time(tmp_path):
         export.blended_scenario(base, heavy, 1.95, 0.1)
 
 
+def _kd_cd_switch():
+    """The paper's controller, and a tuned one with other K_d and C_d
+    sinusoids (M_d the same): Theorem 1 certifies the switch at START over
+    5 ms and refuses 1 and 2 ms."""
+    base = u.paper_scenario(t_final=T_FINAL)
+    return base, base.replace(Kd=S.sinusoid(9.0306, 3.0729, 20.0), Cd=S.sinusoid(0.3, 2.0, 1.2))
+
+
+# The blend time the switch is exported with: 20 controller samples, 19 of
+# them strictly inside the switch, so that the C's quintic is tested through it.
+T_SWITCH = 0.02
+
+
+def _sampled(s):
+    """``s`` sampled at 1 kHz and recorded at every sample, as the export runs it."""
+    return s.replace(sampling=C.sampled_control(period=1e-3), record_every=round(1e-3 / s.dt))
+
+
 @pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
 def test_the_exported_switch_commands_the_torques_of_the_blended_rollout(tmp_path):
-    base = u.paper_scenario(t_final=T_FINAL)
-    tuned = base.replace(Kd=S.sinusoid(9.0306, 3.0729, 20.0), Cd=S.sinusoid(0.3, 2.0, 1.2))
-    done = export.export_c(tuned, tmp_path, blend_from=base, blend_start=START)
+    base, tuned = _kd_cd_switch()
+    # By default, the smallest certified blend time.
+    default = json.loads(open(export.export_c(tuned, tmp_path / "default", blend_from=base,
+                                              blend_start=START).manifest).read())["switch"]
+    assert default["blend_time"] == default["smallest_certified"] == 0.005
+    assert default["verdicts"] == {"0.001": False, "0.002": False, "0.005": True}
+    done = export.export_c(tuned, tmp_path / "out", blend_from=base, blend_start=START, blend_time=T_SWITCH)
     manifest = json.loads(open(done.manifest).read())
     switch = manifest["switch"]
-    assert switch["start"] == START and switch["blend_time"] == switch["smallest_certified"]
-    assert manifest["certificate"]["theorem1"]["feasible"]
-    blended = export.blended_scenario(base, tuned, START, switch["blend_time"])
-    traj = u.simulate(export.sampled_scenario(blended, 1000.0))
+    assert switch["start"] == START and switch["blend_time"] == T_SWITCH
+    assert switch["smallest_certified"] == default["smallest_certified"] and switch["verdicts"] == default["verdicts"]
+    assert manifest["certificate"]["theorem1"]["feasible"] is True
+    # The expected rollout, built here from the blends of K_d and C_d (M_d is the same).
+    blended = tuned.replace(Kd=S.blend(base.Kd, tuned.Kd, START, T_SWITCH),
+                            Cd=S.blend(base.Cd, tuned.Cd, START, T_SWITCH))
+    traj = u.simulate(_sampled(blended))
+    t = np.asarray(traj.t)
+    assert ((t > START) & (t < START + T_SWITCH)).sum() >= 3
     _, got, status = Controller(done).drive(traj)
     assert not status.any()  # OK on every sample: no limit acts, no input is bad
     want = np.asarray(traj.tau)
     assert relative(got, want) <= 1e-12  # of each joint's peak torque over the run, at every sample
+    # Before the switch the C commands what the controller before it commands:
+    # base's schedules, each as a blend from itself to itself (exactly itself,
+    # lo + b (lo - lo)), so that its rollout is the program compiled above.
+    same = base.replace(Kd=S.blend(base.Kd, base.Kd, START, T_SWITCH), Cd=S.blend(base.Cd, base.Cd, START, T_SWITCH))
+    before = np.asarray(u.simulate(_sampled(same)).tau)
+    assert relative(got[t < START], before[t < START]) <= 1e-12
+    assert np.abs(want[t > START + T_SWITCH] - before[t > START + T_SWITCH]).max() > 1.0  # and after it, not
     # The switch's torque rate, as the manifest reports it, is the rollout's.
     rate = np.abs(np.diff(want, axis=0)) * 1000.0
-    t = np.asarray(traj.t)[1:]
-    inside = (t >= START) & (t <= START + switch["blend_time"] + 1e-3)
+    inside = (t[1:] >= START) & (t[1:] <= START + T_SWITCH + 1e-3)
     assert switch["margins"]["joint 1"]["torque_rate"] == pytest.approx(rate[inside, 0].max(), rel=1e-12)
+
+
+def test_an_export_that_theorem_1_does_not_certify_is_written_and_says_so(tmp_path):
+    """Exported as a scenario of its own (no ``blend_from``, so no search for
+    a certified blend time), the 1 ms switch of K_d and C_d that Theorem 1
+    refuses: the export records the failed certificate rather than refuse it."""
+    base, tuned = _kd_cd_switch()
+    s = export.blended_scenario(base, tuned, START, 0.001)
+    assert not u.check_stability(s.Md, s.Cd, s.Kd, T_FINAL).feasible
+    done = export.export_c(s, tmp_path)
+    manifest = json.loads(open(done.manifest).read())
+    t1 = manifest["certificate"]["theorem1"]
+    assert t1["feasible"] is False and t1["margin"] < 0 and t1["t_final"] == T_FINAL
+    assert done.certificate["theorem1"]["feasible"] is False
+    assert f"- **Certificate:** Theorem 1 does NOT hold over {T_FINAL:g} s" in open(done.readme).read()
 
 
 def test_a_blend_runs_under_jit_and_vmap():

@@ -515,12 +515,26 @@ def test_batches_and_vmap_equal_member_by_member_rollouts(specs_):
         assert bool(batch.diverged[i]) == bool(one.diverged)
 
 
+# Three members of the paper's structure that differ.
+_PAPER_BATCH = [_PAPER, {**_PAPER, "Kd": (10.0, math.pi / 2, 30.0)}, {**_PAPER, "x0": (0.85, 1.0)}]
+# The Scenario field each of the next test's hostile values lands in.
+BAD_FIELDS = {"Mx0": "Mx0", "payload": "arm.payload", "wall_damping": "wall.damping", "Kd": "Kd"}
+
+
 @budget(12)
-@given(batches(), st.integers(0, 2), st.sampled_from(("Mx0", "payload", "wall_damping", "Kd")),
-       st.sampled_from(HOSTILE))
+@given(batches(), st.integers(0, 2), st.sampled_from(tuple(BAD_FIELDS)), st.sampled_from(HOSTILE))
+# A value the checks accept (a 1e12 kg payload, which the UDE carries): the batch runs.
+@example(_PAPER_BATCH, 1, "payload", 1e12)
+# A member past the first refused: the batch names it, and its field.
+@example(_PAPER_BATCH, 2, "Mx0", -1.0)
 def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
     """One hostile member: the batch refuses it naming the member and the
-    field, or (for a value the checks accept) runs and flags it alone."""
+    field, or (for a value the checks accept) runs and flags it alone.
+
+    Held to the members run alone: the batch refuses exactly when one of
+    them is refused, with the lowest such member's own error, prefixed
+    ``scenario i: ``; and where it runs, each other member is its own
+    rollout."""
     specs_ = [dict(s) for s in specs_]
     if field == "Mx0":
         specs_[bad]["Mx0"] = (value, 0.15)
@@ -535,14 +549,44 @@ def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
     except ValueError as err:
         assert_named(err)
         return
+    alone = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        for m in members:
+            try:
+                alone.append(u.simulate(m))
+            except ValueError as err:
+                alone.append(err)
+    refused = [i for i, r in enumerate(alone) if isinstance(r, ValueError)]
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             batch = u.simulate_batch(members)
         except ValueError as err:
-            assert re.match(r"^scenario \d: Scenario\.", str(err)), err
+            assert refused, f"the batch refuses members that each run alone: {err}"
+            first = refused[0]
+            assert str(err) == f"scenario {first}: {alone[first]}", err
+            if first == bad:
+                # The hostile field, or for 1e12 (a gain, a damping or an
+                # inertia ratio that large) the step it makes too large.
+                named = BAD_FIELDS[field] if value != 1e12 else rf"({BAD_FIELDS[field]}|dt)"
+                assert re.match(rf"^scenario {bad}: Scenario\.{named}\b", str(err)), err
             return
+    assert not refused, f"the batch runs, but member {refused} alone is refused: {alone[refused[0]]}"
     assert_trajectory_honest(u.unstack(batch)[bad], caught)
+    for i, one in enumerate(alone):
+        if i == bad:
+            continue
+        # A benign member diverges alone only where its own values do (a
+        # filter fast enough for the zero start to kick it off, for (17)).
+        assert bool(batch.diverged[i]) == bool(one.diverged), f"member {i} beside bad member {bad}: diverged"
+        # To rounding, as in the test above (F moves by 2e-12 of its size).
+        for name in ("x", "xdot", "F", "f", "tau"):
+            want = np.asarray(getattr(one, name))
+            scale = max(1.0, float(np.abs(want).max()))
+            tol = (1e-12 if name in ("x", "xdot") else 1e-10) * scale
+            np.testing.assert_allclose(np.asarray(getattr(batch, name))[i], want, rtol=0, atol=tol,
+                                       err_msg=f"member {i} beside bad member {bad}, {name}")
 
 
 def test_a_batch_of_mixed_structure_names_the_field_and_both_types():
