@@ -113,6 +113,7 @@ def test_the_exported_switch_commands_the_torques_of_the_blended_rollout(tmp_pat
     assert switch["start"] == START and switch["blend_time"] == T_SWITCH
     assert switch["smallest_certified"] == default["smallest_certified"] and switch["verdicts"] == default["verdicts"]
     assert manifest["certificate"]["theorem1"]["feasible"] is True
+    assert "switch" not in manifest["certificate"] and done.switch == switch  # one record of the switch
     # The expected rollout, built here from the blends of K_d and C_d (M_d is the same).
     blended = tuned.replace(Kd=S.blend(base.Kd, tuned.Kd, START, T_SWITCH),
                             Cd=S.blend(base.Cd, tuned.Cd, START, T_SWITCH))

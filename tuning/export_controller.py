@@ -132,7 +132,7 @@ def report(export, out: str) -> None:
               f"({_margin(m['torque'], m['torque_limit'], 'N m')})\n"
               f"  {' ' * len(joint)}  torque rate {m['torque_rate']:.4g} N m/s at t = {m['torque_rate_at']:.3f} s "
               f"({_margin(m['torque_rate'], m['torque_rate_limit'], 'N m/s')})")
-    switch = export.certificate.get("switch")
+    switch = export.switch
     if switch:
         shortest = switch["smallest_certified"]
         print(f"  switch at t = {switch['start']:g} s over {switch['blend_time']:g} s (the smallest certified "

@@ -81,9 +81,11 @@ class Export:
     simulated peak torque [N m] and torque rate [N m/s] against the limits;
     ``violations``: the limits exceeded (empty unless ``force=True``);
     ``certificate``: what the manifest records of Theorem 1 and the
-    Floquet test (and of the switch, with ``blend_from``); ``robust``: for
-    a robust tuning result, the worst peaks over its training plants, else
-    None."""
+    Floquet test; ``robust``: for a robust tuning result, the worst peaks
+    over its training plants, else None; ``switch``: with ``blend_from``,
+    what the manifest records of the switch (its start, blend time, the
+    smallest certified one and each one's verdict, and the peak torque
+    rate through it), else None."""
 
     header: str
     source: str
@@ -93,6 +95,7 @@ class Export:
     violations: list
     certificate: dict
     robust: dict | None = None
+    switch: dict | None = None
 
 
 # ------------------------------------------------------------------ source
@@ -779,20 +782,21 @@ def export_c(source, out_dir: str, *, rate: float = 1000.0, name: str = "ude_con
         udejax=VERSION, name=name, rate_hz=float(rate), period_s=1.0 / rate, origin=origin,
         scenario=_describe(scenario), limits=dict(preset=preset, torque=torque.tolist(),
                                                   torque_rate=torque_rate.tolist()),
-        margins=margins, robust_margins=robust, violations=violations, forced=bool(violations),
-        certificate=certificate, switch=switch,
+        margins=margins, robust_margins=robust, violations=violations,
+        # bool(violations), since without force=True an export with violations
+        # is refused; the manifest keeps it, documented, for a reader of the file.
+        forced=bool(violations), certificate=certificate, switch=switch,
     )
     if switch is not None:
-        window = _window_margins(traj, 1.0 / rate, switch["start"], switch["start"] + switch["blend_time"])
-        manifest["switch"]["margins"] = window
-        certificate["switch"] = switch
+        switch["margins"] = _window_margins(traj, 1.0 / rate, switch["start"], switch["start"] + switch["blend_time"])
     with open(paths[".json"], "w") as fh:
         # Strict JSON: no limit is null, not Infinity (which strict parsers refuse).
         json.dump(_strict(manifest), fh, indent=2, allow_nan=False)
     readme = os.path.join(out_dir, "README.md")
     with open(readme, "w") as fh:
-        fh.write(_readme(scenario, name, float(rate), margins, violations, certificate))
-    return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate, robust)
+        fh.write(_readme(scenario, name, float(rate), margins, violations, certificate, switch))
+    return Export(paths[".h"], paths[".c"], paths[".json"], readme, margins, violations, certificate, robust,
+                  switch)
 
 
 def _strict(obj):
@@ -829,7 +833,8 @@ def _describe(s: Scenario) -> dict:
     )
 
 
-def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list, certificate: dict) -> str:
+def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list, certificate: dict,
+            switch: dict | None) -> str:
     t1 = certificate["theorem1"]
     fl = certificate["floquet"]
     lines = [
@@ -852,9 +857,9 @@ def _readme(s: Scenario, name: str, rate: float, margins: dict, violations: list
         + (f"; Floquet: {'stable' if fl['feasible'] else 'NOT stable'}, largest multiplier"
            f" {fl['max_multiplier']:.4g} over {fl['period']:g} s." if "feasible" in fl else
            "; the Floquet test does not apply (the schedules are not periodic)."),
-        *([f"- **Switch:** at t = {certificate['switch']['start']:g} s over {certificate['switch']['blend_time']:g} s,"
-           f" the smallest blend time Theorem 1 certifies being {certificate['switch']['smallest_certified']:g} s."]
-          if certificate.get("switch") else []),
+        *([f"- **Switch:** at t = {switch['start']:g} s over {switch['blend_time']:g} s,"
+           f" the smallest blend time Theorem 1 certifies being {switch['smallest_certified']:g} s."]
+          if switch else []),
         "",
         "Peak torque and torque rate of the simulated controller, per joint:",
         "",
