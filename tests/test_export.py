@@ -16,23 +16,28 @@ every sample.
 Costs: the quick tests share the 2 s paper export (the first wall contact
 is at t = 1.591 s, so 2 s includes the impact); each other case is a
 rollout of another structure, which JAX compiles afresh (about 2.5 s each
-on a 2-core machine from an empty cache), so only the joint and the spline
-tuning results join it in the quick tier and the rest are slow.
+on a 2-core machine from an empty cache), so only the joint tuning result
+(sinusoids: the paper's structure) joins it in the quick tier; the rest,
+the spline result and the robust check on a tuning result's training
+plants (a batch, a program of its own) included, are slow.
 """
 
 import ctypes
+import dataclasses
 import json
 import math
 import re
 import subprocess
 from pathlib import Path
 
+import jax
 import numpy as np
 import pytest
 from exported import BAD_INPUT, CC, CFLAGS, OK, RATE_LIMITED, TORQUE_LIMITED, Controller, relative
 
 import udejax as u
 from udejax import controller as C, export, schedules as S
+from udejax.plant import draw_plants, plant_batch
 from udejax.tune import TuningResult
 
 HARNESS = Path(__file__).resolve().parent / "export_harness"
@@ -338,6 +343,63 @@ def test_an_export_over_the_torque_limit_is_refused(paper, tmp_path):
     assert float(hit[2]) == pytest.approx(at, abs=1e-4)
     assert float(hit[3]) == pytest.approx(peak - 90.0, rel=1e-3)
     assert "joint 2" not in msg
+
+
+# About 3 s from an empty cache (1.1 s warm): the export rolls the two plants
+# out as one batch, a program of its own to compile.
+@pytest.mark.slow
+def test_a_robust_results_limits_are_checked_on_each_of_its_training_plants(build, tmp_path):
+    """A robust tuning result (the joint one, with 2 training plants drawn
+    from seed 3) is also rolled out on each of its plants. With joint 1's
+    torque limit between the nominal plant's peak and the worst plant's, the
+    export is refused for that plant alone, naming it; forced, it records
+    each joint's worst peaks over the plants, which are those of each
+    plant's own rollout (``u.simulate``, one plant at a time)."""
+    plants, seed = 2, 3
+    nominal = build("joint_result")
+    result, _ = joint_result(QUICK_T)
+    path = tmp_path / "robust" / "result.json"
+    path.parent.mkdir()
+    dataclasses.replace(result, plants=plants, seed=seed).save(str(path))
+    arms, walls = plant_batch(draw_plants(plants, seed))
+    peaks, rates = [], []
+    for i in range(plants):
+        def pick(v, i=i):
+            # A plant's scalars as Python floats, weakly typed as the nominal
+            # plant's are: its rollout is then the nominal's compiled program.
+            return jax.numpy.asarray(v[i].item()) if v.ndim == 1 else v[i]
+        s = nominal.scenario.replace(arm=jax.tree_util.tree_map(pick, arms), wall=jax.tree_util.tree_map(pick, walls))
+        traj = u.simulate(export.sampled_scenario(s, nominal.rate))
+        peaks.append(np.abs(np.asarray(traj.tau)).max(axis=0))
+        rates.append(peak_rate(traj, nominal.rate)[0])
+    peaks, rates = np.array(peaks), np.array(rates)
+    nominal_peak = np.abs(np.asarray(nominal.traj.tau)).max(axis=0)
+    # Plant 0 alone peaks above the nominal plant on joint 1 (92.1 against 89.7 N m).
+    assert peaks[1, 0] < nominal_peak[0] < peaks[0, 0]
+    limit = (0.5 * (nominal_peak[0] + peaks[0, 0]), 2.0 * peaks[:, 1].max())
+    out = tmp_path / "refused"
+    with pytest.raises(export.ExportError) as err:
+        export.export_c(str(path), str(out), limits=dict(torque=limit))
+    msg = str(err.value)
+    hit = re.search(rf"plant 0: joint 1: torque (\S+) N m at t = \S+ s exceeds its limit {limit[0]:.4g} N m by "
+                    rf"(\S+) N m", msg)
+    assert hit, msg
+    assert float(hit[1]) == pytest.approx(peaks[0, 0], rel=1e-3)
+    assert float(hit[2]) == pytest.approx(peaks[0, 0] - limit[0], rel=1e-3)
+    assert len(err.value.violations) == 1 and err.value.violations[0].startswith("plant 0: joint 1: torque ")
+    assert "plant 1" not in msg and not out.exists()
+    exp = export.export_c(str(path), str(tmp_path / "forced"), limits=dict(torque=limit), force=True)
+    assert exp.violations == err.value.violations
+    assert exp.margins["joint 1"]["torque"] == pytest.approx(nominal_peak[0], rel=1e-12)
+    assert exp.robust["plants"] == plants and exp.robust["seed"] == seed
+    assert sorted(exp.robust["worst"]) == ["joint 1", "joint 2"]
+    for j in (0, 1):
+        worst = exp.robust["worst"][f"joint {j + 1}"]
+        # The batch against each plant alone: rounding (measured: 4e-14 of each
+        # joint's peak torque, at any sample).
+        assert worst["torque"] == pytest.approx(peaks[:, j].max(), rel=1e-12)
+        assert worst["torque_rate"] == pytest.approx(rates[:, j].max(), rel=1e-12)
+    assert json.loads(Path(exp.manifest).read_text())["robust_margins"] == exp.robust
 
 
 def forced(paper, folder, **limits) -> Controller:

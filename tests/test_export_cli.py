@@ -21,6 +21,7 @@ needs a panda export, 7.5 s even over 0.2 s, so it is slow.
 """
 
 import contextlib
+import dataclasses
 import importlib.util
 import io
 import json
@@ -95,6 +96,16 @@ def test_the_paper_export_prints_its_certificate_and_margins(paper_export):
                 f"(limit 5e+04 N m/s: margin {5e4 - m['torque_rate']:.4g} N m/s") in stdout
     assert f"wrote {out}/ude_controller.h, ude_controller.c, ude_controller.json, README.md" in stdout
     assert export.violations == []
+
+
+def test_the_report_of_a_robust_run_gives_the_worst_peaks_over_its_plants(cli, paper_export, capsys):
+    # The export's robust record as export_c gives it for a robust run
+    # (tests/test_export.py checks its numbers); here, how the script prints it.
+    export, _, out = paper_export
+    worst = {"joint 1": dict(torque=92.1129, torque_rate=40143.4), "joint 2": dict(torque=50.5319, torque_rate=12384.8)}
+    cli.report(dataclasses.replace(export, robust=dict(plants=2, seed=3, worst=worst)), str(out))
+    assert ("\n  worst over the 2 training plants (seed 3): joint 1 92.11 N m, 4.014e+04 N m/s; "
+            "joint 2 50.53 N m, 1.238e+04 N m/s\n") in capsys.readouterr().out
 
 
 def test_a_refused_export_exits_2_naming_the_joint_and_the_time(cli, tmp_path, monkeypatch, capsys):

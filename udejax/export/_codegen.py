@@ -570,14 +570,13 @@ def _robust_margins(sampled: Scenario, plants: int, seed, period: float, torque,
     ``plants``, drawn again from its ``seed``): per joint, the worst peak
     torque and torque rate over the plants, and each plant's violations,
     prefixed ``plant i:``."""
+    # The plants udejax.tune trains on (its private training_plants is this call).
     arms, walls = plant_batch(draw_plants(int(plants), seed))
-    def member(i):
-        pick = lambda v: v[i]  # noqa: E731
-        return sampled.replace(arm=jax.tree_util.tree_map(pick, arms), wall=jax.tree_util.tree_map(pick, walls))
-
-    members = [member(i) for i in range(int(plants))]
+    members = [sampled.replace(arm=arm, wall=wall) for arm, wall in unstack((arms, walls))]
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # a diverged plant is reported below
+        # A diverged plant is reported below, naming it; any other warning stands.
+        warnings.filterwarnings("ignore", message=r"udejax\.simulate_batch: member\(s\) .* diverged",
+                                category=RuntimeWarning)
         trajs = unstack(simulate_batch(members))
     worst, violations = {}, []
     for i, traj in enumerate(trajs):
