@@ -61,8 +61,8 @@ class Controller:
         self._buffer = ctypes.create_string_buffer(max(4096, ctypes.sizeof(State)))
         self.state = State.from_buffer(self._buffer)
         self.lib = ctypes.CDLL(str(compile_shared(export_)))
-        for fn in ("init", "force", "torque", "step", "jacobian", "set_torque"):
-            # _step and _jacobian are Table I's arm's only.
+        for fn in ("init", "set_torque", "force", "torque", "step"):
+            # _step is Table I's arm's only.
             setattr(self, "_" + fn, getattr(self.lib, f"{self.name}_{fn}", None))
         self.init()
 
@@ -80,6 +80,11 @@ class Controller:
         """An output array, NaN until the C writes it, so that an entry it
         leaves unwritten shows."""
         return self._arg(np.full(size, np.nan))
+
+    def set_torque(self, tau_now):
+        """``<name>_set_torque``: the robot's torque [N m] now, after ``init``."""
+        arg = self._arg(tau_now)
+        self._set_torque(ctypes.byref(self.state), arg[1])
 
     def force(self, x, xdot, f):
         """``(F, status)`` of one sample of ``<name>_force``."""

@@ -22,7 +22,6 @@ the spline result and the robust check on a tuning result's training
 plants (a batch, a program of its own) included, are slow.
 """
 
-import ctypes
 import dataclasses
 import json
 import math
@@ -210,6 +209,28 @@ def test_the_c_commands_what_the_sampled_path_commands_over_16_s(build, name):
     # About 3-5 s each: the 16 s rollout is compiled afresh for each case,
     # and 16001 samples (160001 at 10 kHz) go through ctypes.
     check_equivalent(build(name, 16.0), rounding_bound(name, 16.0))
+
+
+# About 15 s: the panda's sampled-data rollout compiles the MJCF path.
+@pytest.mark.slow
+def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(tmp_path):
+    s = u.plant.models.scenario("panda", t_final=0.5)
+    done = export.export_c(s, tmp_path)
+    ctl = Controller(done)
+    traj = u.simulate(export.sampled_scenario(s, 1000.0))
+    Js = np.asarray(jax.vmap(s.arm.jacobian)(traj.q))  # what the host's model library gives
+    q, qdot, x, xdot, f = (np.asarray(getattr(traj, k)) for k in ("q", "qdot", "x", "xdot", "f"))
+    got = np.empty((traj.t.shape[0], 7))
+    for k in range(traj.t.shape[0]):
+        F, _ = ctl.force(x[k], xdot[k], f[k])
+        got[k], _ = ctl.torque(Js[k], F, q[k], qdot[k])
+    want = np.asarray(traj.tau)
+    assert relative(got, want) <= 1e-12
+    # The posture term matters: without it the torques would differ.
+    jtf = np.einsum("kaj,ka->kj", Js, np.asarray(traj.F))
+    assert np.abs(jtf - want).max() > 1e-3
+    with pytest.raises(export.ExportError, match=r"refused, the simulated controller exceeds its limits: joint"):
+        export.export_c(u.plant.models.scenario("panda", t_final=2.0), tmp_path / "limited", limits="panda")
 
 
 def test_a_certified_export_is_certified(paper):
@@ -466,12 +487,14 @@ def test_a_known_starting_torque_rate_limits_the_first_command_too(paper, tmp_pa
     where without it the first command is free (joint 2 jumps to ~38 N m)."""
     ctl = forced(paper, tmp_path, torque_rate=1000.0)
     ctl.init()
-    now = np.zeros(2)
-    ctl.lib.ude_controller_set_torque(ctypes.byref(ctl.state), now.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+    ctl.set_torque(np.zeros(2))
     traj = paper.traj
     F, tau, status = ctl.step(*(np.asarray(getattr(traj, k))[0] for k in ("q", "x", "xdot", "f")))
-    assert status == RATE_LIMITED and np.abs(tau).max() == pytest.approx(1000.0 / paper.rate)
+    step = 1000.0 / paper.rate
+    assert status == RATE_LIMITED and np.abs(tau).max() == pytest.approx(step)
     assert abs(float(traj.tau[0, 1])) > 10.0  # what the free first command would have been
+    # Each joint's command: the free one, held within one step of the torque given (zero).
+    np.testing.assert_allclose(tau, np.clip(np.asarray(traj.tau[0]), -step, step), rtol=1e-12, atol=0)
 
 
 def test_a_non_finite_input_gives_bad_input_and_holds_the_last_force(paper):

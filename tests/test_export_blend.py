@@ -159,25 +159,3 @@ def test_a_blend_runs_under_jit_and_vmap():
     assert values.shape == (11,) and float(values[0]) == pytest.approx(0.001, rel=1e-9)
     assert float(values[-1]) == pytest.approx(0.01, rel=1e-12)
 
-
-# About 15 s: the panda's sampled-data rollout compiles the MJCF path.
-@pytest.mark.slow
-@pytest.mark.skipif(CC is None, reason="no C compiler (cc) on this machine")
-def test_the_pandas_exported_controller_with_its_posture_torque_is_the_rollouts(tmp_path):
-    s = u.plant.models.scenario("panda", t_final=0.5)
-    done = export.export_c(s, tmp_path)
-    ctl = Controller(done)
-    traj = u.simulate(export.sampled_scenario(s, 1000.0))
-    Js = np.asarray(jax.vmap(s.arm.jacobian)(traj.q))  # what the host's model library gives
-    q, qdot, x, xdot, f = (np.asarray(getattr(traj, k)) for k in ("q", "qdot", "x", "xdot", "f"))
-    got = np.empty((traj.t.shape[0], 7))
-    for k in range(traj.t.shape[0]):
-        F, _ = ctl.force(x[k], xdot[k], f[k])
-        got[k], _ = ctl.torque(Js[k], F, q[k], qdot[k])
-    want = np.asarray(traj.tau)
-    assert relative(got, want) <= 1e-12
-    # The posture term matters: without it the torques would differ.
-    jtf = np.einsum("kaj,ka->kj", Js, np.asarray(traj.F))
-    assert np.abs(jtf - want).max() > 1e-3
-    with pytest.raises(export.ExportError, match=r"refused, the simulated controller exceeds its limits: joint"):
-        export.export_c(u.plant.models.scenario("panda", t_final=2.0), tmp_path / "limited", limits="panda")
