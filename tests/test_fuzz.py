@@ -613,6 +613,11 @@ def _schedules(p):
             S.Sinusoid(f(p[6]), f(p[7]), f(p[8]), zero))
 
 
+# The paper's schedules (29)-(31), at pi/2 rad/s: one common period of 4 s,
+# the horizon below, over which Theorem 1 certifies them.
+PAPER_SCHEDULES = (5e-4, math.pi / 2, 1e-3, 0.5, math.pi / 2, 1.0, 10.0, math.pi / 2, 20.0)
+
+
 @budget(30)
 @given(SCHEDULES)
 # Sized its grid by a period of 2π/inf = 0 s: ZeroDivisionError.
@@ -621,13 +626,23 @@ def _schedules(p):
 @example((0.0, 1.0, 0.0, 0.1, 1.0, 1.0, 1.0, math.pi / 2, 20.0))
 # Negative C_d and K_d (a nightly run): the largest multiplier overflowed exp (OverflowError).
 @example((0.0, -1.0, math.exp(-6.0), -1.0, -1.0, -1.0, -1.0, 0.5, -1.0))
+# Commensurate and certified, so that the implication below is met at
+# least once: the paper's schedules, whose period is the horizon.
+@example(PAPER_SCHEDULES)
 def test_the_stability_checks_name_a_hostile_schedule(p):
+    """Each check names a hostile schedule or gives a finite verdict; and
+    Theorem 1 being sufficient, where it certifies schedules over a horizon
+    that covers their common period, their Floquet multipliers are inside
+    the unit circle. (The strategy meets this in about a third of its
+    draws: frequencies drawn at their range's ends are commensurate.)"""
     Md, Cd, Kd = _schedules(p)
-    checks = ((lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
-              (lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"),
+    checks = (("theorem 1", lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
+              ("floquet", lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"),
               # With M_d held constant, which Kronander-Billard asks.
-              (lambda: u.analysis.check_kronander_billard(S.constant(Md.offset), Cd, Kd, 4.0), "alpha_max"))
-    for check, verdict in checks:
+              ("kronander-billard", lambda: u.analysis.check_kronander_billard(S.constant(Md.offset), Cd, Kd, 4.0),
+               "alpha_max"))
+    reports = {}
+    for name, check, verdict in checks:
         try:
             report = check()
         except ValueError as err:
@@ -635,3 +650,32 @@ def test_the_stability_checks_name_a_hostile_schedule(p):
             continue
         assert isinstance(report.feasible, bool)
         assert np.isfinite(getattr(report, verdict)), f"{verdict} = {getattr(report, verdict)}"
+        reports[name] = report
+    floquet = reports.get("floquet")
+    if floquet is None:
+        return
+    assert floquet.feasible == (floquet.log_max_multiplier < 0)
+    theorem = reports.get("theorem 1")
+    if floquet.period > 4.0:  # the horizon above stops short of a period
+        try:
+            theorem = u.check_stability(Md, Cd, Kd, floquet.period)
+        except ValueError as err:  # not positive definite over the longer horizon
+            assert_named(err)
+            theorem = None
+    if theorem is not None and theorem.feasible:
+        assert floquet.log_max_multiplier < 0, (
+            f"Theorem 1 certifies {p} over {max(4.0, floquet.period):.4g} s, but its largest Floquet "
+            f"multiplier over the period {floquet.period:.4g} s is e^{floquet.log_max_multiplier:.4g}")
+
+
+def test_an_unstable_schedule_is_neither_certified_nor_stable_by_floquet():
+    """The control for the implication above: a schedule it would catch.
+    M_d = 1 kg, C_d = 0.02 N s/m and K_d = 1 + 0.6 sin 2t N/m pump (4) at
+    twice its natural frequency of 1 rad/s (a Mathieu equation, in its first
+    resonance tongue): its multipliers leave the unit circle, and Theorem 1
+    does not certify it."""
+    Md, Cd, Kd = _schedules((1e-3, 2.0, 1.0, 0.0, 2.0, 0.02, 0.6, 2.0, 1.0))
+    floquet = u.analysis.check_floquet(Md, Cd, Kd)
+    assert floquet.period == pytest.approx(math.pi)
+    assert not floquet.feasible and floquet.log_max_multiplier > 0.3  # measured: 0.434
+    assert not u.check_stability(Md, Cd, Kd, floquet.period).feasible
