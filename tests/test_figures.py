@@ -195,20 +195,29 @@ def test_section_iv_off_scale_note_gives_the_runs_peak_not_the_windows():
         "off scale, peak -8.36 mm at 0.00 s"
 
 
+# The contact phases of ``_wall_run`` [s], entry to exit.
+PHASES = ((0.85, 1.15), (2.85, 3.15))
+
+
+def _in_phase(t, start, end):
+    """Samples ``t`` [s] of the phase [start, end), to rounding of the 1 ms grid."""
+    return (t >= start - 1e-9) & (t < end - 1e-9)
+
+
 def _wall_run(exits=(-8e-3, -8e-3), t_final=4.0):
     """A made-up rollout against a wall at x1 = 1.16 m, sampled every 1 ms:
     x_d goes round a circle every 2 s, beyond the wall from 0.8 to 1.2 s in
-    each lap; contact phases on [0.85, 1.15) and [2.85, 3.15) s, each with
-    a 3 ms flight after its impact (f = 0, e1 = -3 mm); at each exit e1 is
-    ``exits[i]`` [m] and decays in 50 ms."""
+    each lap; contact phases on [0.85, 1.15) and [2.85, 3.15) s (PHASES),
+    each with a 3 ms flight after its impact (f = 0, e1 = -3 mm); at each
+    exit e1 is ``exits[i]`` [m] and decays in 50 ms."""
     from types import SimpleNamespace
 
     t = np.arange(0.0, t_final, 1e-3)
     xd = np.stack([1.0 - 0.2 * np.cos(np.pi * t), 1.0 + 0.2 * np.sin(np.pi * t)], axis=-1)
     e = np.stack([1e-5 * np.sin(t), 1e-5 * np.cos(t)], axis=-1)
     touching = np.zeros(t.size, bool)
-    for (start, end), dip in zip(((0.85, 1.15), (2.85, 3.15)), exits):
-        phase = (t >= start - 1e-9) & (t < end - 1e-9)
+    for (start, end), dip in zip(PHASES, exits):
+        phase = _in_phase(t, start, end)
         e[phase, 0] = -3e-3
         touching |= phase & ~((t >= start + 0.010 - 1e-9) & (t < start + 0.013 - 1e-9))
         after = t >= end - 1e-9
@@ -226,18 +235,29 @@ def test_trajectory_error_panel_hides_whole_contact_phases():
 
     traj, scenario = _wall_run()
     a = plot_trajectory(traj, scenario).axes[2]
-    inside = np.asarray(u.metrics.contact_phase(traj)[0])
-    flights = inside & ~np.asarray(u.metrics.in_contact(traj))
+    # The phases as the run was built, not as udejax finds them (which the
+    # plot itself asks): 300 samples each.
+    inside = _in_phase(traj.t, *PHASES[0]) | _in_phase(traj.t, *PHASES[1])
+    assert inside.sum() == 600
+    np.testing.assert_array_equal(np.asarray(u.metrics.contact_phase(traj)[0]), inside)
+    flights = inside & ~np.any(traj.f != 0, axis=-1)
     assert flights.sum() == 6  # off the wall (f = 0) but within a phase: two flights of 3 ms
+    np.testing.assert_array_equal(flights, inside & ~np.asarray(u.metrics.in_contact(traj)))
     lines = [ln for ln in a.get_lines() if ln.get_label().startswith("$e_")]
     assert len(lines) == 2
+    # The RMS of e over the samples outside both phases, in mm.
+    want = 1e3 * np.sqrt(np.mean(traj.e[~inside] ** 2, axis=0))
     rms = 1e3 * np.asarray(u.metrics.free_rms_error(traj))
+    np.testing.assert_allclose(rms, want, rtol=1e-12)
     for i, line in enumerate(lines):
         v = np.asarray(line.get_ydata(), float)
         assert np.isnan(v[inside]).all()  # the flights' -3 mm are not drawn as tracking error
         assert np.isfinite(v[~inside]).all()
+        np.testing.assert_array_equal(v[~inside], 1e3 * traj.e[~inside, i])  # e in mm, as it is
         # What is drawn is what free_rms_error measures, and the legend says so.
+        np.testing.assert_allclose(np.sqrt(np.mean(v[~inside] ** 2)), want[i], rtol=1e-12)
         np.testing.assert_allclose(np.sqrt(np.mean(v[~inside] ** 2)), rms[i], rtol=1e-12)
+        assert line.get_label() == f"$e_{i + 1}$ (RMS {want[i]:.2f} mm)"
         assert line.get_label() == f"$e_{i + 1}$ (RMS {rms[i]:.2f} mm)"
     spans = sorted((p.get_x(), p.get_x() + p.get_width()) for p in a.patches)
     np.testing.assert_allclose(spans, [(0.85, 1.15), (2.85, 3.15)], atol=1e-9)
