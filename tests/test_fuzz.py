@@ -549,32 +549,39 @@ def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
     except ValueError as err:
         assert_named(err)
         return
-    alone = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        for m in members:
+    def alone(i):
+        """Member i run alone: its Trajectory, or the ValueError it raises."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
             try:
-                alone.append(u.simulate(m))
+                return u.simulate(members[i])
             except ValueError as err:
-                alone.append(err)
-    refused = [i for i, r in enumerate(alone) if isinstance(r, ValueError)]
+                return err
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             batch = u.simulate_batch(members)
         except ValueError as err:
-            assert refused, f"the batch refuses members that each run alone: {err}"
-            first = refused[0]
-            assert str(err) == f"scenario {first}: {alone[first]}", err
+            named = re.match(r"^scenario (\d): ", str(err))
+            assert named, err
+            first = int(named.group(1))
+            # The lowest member refused alone, with its own error: those
+            # before it run alone.
+            for i in range(first):
+                assert not isinstance(alone(i), ValueError), f"the batch names {first}, but {i} is refused: {err}"
+            assert str(err) == f"scenario {first}: {alone(first)}", err
             if first == bad:
                 # The hostile field, or for 1e12 (a gain, a damping or an
                 # inertia ratio that large) the step it makes too large.
                 named = BAD_FIELDS[field] if value != 1e12 else rf"({BAD_FIELDS[field]}|dt)"
                 assert re.match(rf"^scenario {bad}: Scenario\.{named}\b", str(err)), err
             return
-    assert not refused, f"the batch runs, but member {refused} alone is refused: {alone[refused[0]]}"
+    runs = [alone(i) for i in range(len(members))]
+    refused = [i for i, r in enumerate(runs) if isinstance(r, ValueError)]
+    assert not refused, f"the batch runs, but member {refused} alone is refused: {runs[refused[0]]}"
     assert_trajectory_honest(u.unstack(batch)[bad], caught)
-    for i, one in enumerate(alone):
+    for i, one in enumerate(runs):
         if i == bad:
             continue
         # A benign member diverges alone only where its own values do (a
