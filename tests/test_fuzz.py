@@ -633,15 +633,17 @@ PAPER_SCHEDULES = (5e-4, math.pi / 2, 1e-3, 0.5, math.pi / 2, 1.0, 10.0, math.pi
 @example((0.0, 1.0, 0.0, 0.1, 1.0, 1.0, 1.0, math.pi / 2, 20.0))
 # Negative C_d and K_d (a nightly run): the largest multiplier overflowed exp (OverflowError).
 @example((0.0, -1.0, math.exp(-6.0), -1.0, -1.0, -1.0, -1.0, 0.5, -1.0))
-# Commensurate and certified, so that the implication below is met at
-# least once: the paper's schedules, whose period is the horizon.
+# Commensurate and certified, so that the implication below is met: the
+# paper's schedules, whose period is the horizon, and a constant M_d with
+# C_d at 1 and K_d at 2 rad/s, whose period of 2π s outlasts it.
 @example(PAPER_SCHEDULES)
+@example((0.0, 1.0, 1e-3, 0.5, 1.0, 1.0, 10.0, 2.0, 20.0))
 def test_the_stability_checks_name_a_hostile_schedule(p):
     """Each check names a hostile schedule or gives a finite verdict; and
     Theorem 1 being sufficient, where it certifies schedules over a horizon
     that covers their common period, their Floquet multipliers are inside
-    the unit circle. (The strategy meets this in about a third of its
-    draws: frequencies drawn at their range's ends are commensurate.)"""
+    the unit circle. (About one draw in ten meets both: frequencies drawn
+    at the ends of their ranges are commensurate.)"""
     Md, Cd, Kd = _schedules(p)
     checks = (("theorem 1", lambda: u.check_stability(Md, Cd, Kd, 4.0), "margin"),
               ("floquet", lambda: u.analysis.check_floquet(Md, Cd, Kd), "log_max_multiplier"),
