@@ -4,6 +4,7 @@ import subprocess
 import sys
 
 import jax
+import jax.extend.core as jex
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -173,13 +174,33 @@ def test_a_batch_in_chunks_of_two_reassembles_its_members_in_order():
     scs = [base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)) for k in (12.0, 15.0, 20.0, 30.0, 40.0)]
     batch, batched = u.batch.share_scenarios(scs)
     with H.batch_chunk(2):  # read while tracing, so the jit is traced inside
-        traj = jax.jit(lambda b: H.jax_path_batch(b, batched))(batch)
+        traced = jax.jit(lambda b: H.jax_path_batch(b, batched)).trace(batch)
+    assert _ran_in_chunks(traced, 3, 2)
+    traj = traced.lower().compile()(batch)
     assert traj.x.shape == (5, base.n_records, 2) and traj.diverged.shape == (5,)
     for i, s in enumerate(scs):
         one = u.simulate(s)
         np.testing.assert_allclose(traj.x[i], one.x, rtol=0, atol=1e-14, err_msg=f"member {i}")
         np.testing.assert_allclose(traj.F[i], one.F, rtol=0, atol=1e-10, err_msg=f"member {i}")
     assert np.abs(np.asarray(traj.x[0] - traj.x[4])).max() > 0.1  # members differ
+
+
+def _scans(jaxpr):
+    """Every scan of ``jaxpr``, nested ones included: ``(length, input shapes)``."""
+    for eqn in jaxpr.eqns:
+        if eqn.primitive.name == "scan":
+            yield eqn.params["length"], [tuple(v.aval.shape) for v in eqn.invars]
+        for inner in jex.jaxprs_in_params(eqn.params):
+            yield from _scans(inner)
+
+
+def _ran_in_chunks(traced, chunks: int, size: int) -> bool:
+    """Whether the traced program maps over ``chunks`` chunks of ``size``
+    members, one after another: a scan of that length (``lax.map``) over
+    inputs split ``(chunks, size, ...)``. The rollout's own scans run over
+    steps, and whole batches, not split ones."""
+    return any(n == chunks and any(s[:2] == (chunks, size) for s in shapes)
+               for n, shapes in _scans(traced.jaxpr.jaxpr))
 
 
 # A few seconds, nearly all compiling the chunked batch and the single rollout.
@@ -193,7 +214,9 @@ def test_a_batch_of_several_chunks_matches_its_members():
     offsets = jnp.array([12.0, 15.0, 20.0, 30.0, 40.0])
     run = lambda k: u.simulate(base.replace(Kd=u.sinusoid(10.0, np.pi / 2, k)))  # noqa: E731
     with H.batch_chunk(2), H.on_the_jax_path():
-        batched = jax.jit(jax.vmap(run))(offsets)
+        traced = jax.jit(jax.vmap(run)).trace(offsets)
+    assert _ran_in_chunks(traced, 3, 2)
+    batched = traced.lower().compile()(offsets)
     assert batched.x.shape[0] == 5 and batched.diverged.shape == (5,)
     for i in range(5):
         np.testing.assert_allclose(batched.x[i], run(float(offsets[i])).x, atol=1e-12)
@@ -260,19 +283,39 @@ def test_beyond_its_forward_columns_the_jvp_rule_takes_the_scans_jvp():
         return u.simulate(base.replace(arm=arm, wall=wall, Mx0=mx0)).x[-1]
 
     assert sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves)) == H.FORWARD_COLUMNS + 1
-    _jvp_matches_differences(end, leaves, h=1e-5, floor=1e-3, rtol=1e-6)
+    tangent = _jvp_matches_differences(end, leaves, h=1e-5, floor=1e-3, rtol=1e-6)
+    # And it is that jvp, bit for bit: the forward columns' own agrees with
+    # it to rounding only (measured: 4e-18 and 7e-18 m apart, of 4e-3 m).
+    np.testing.assert_array_equal(tangent, _scan_jvp(base, ("arm", "wall", "Mx0"), leaves))
 
 
 def _jvp_matches_differences(end, leaves, h: float, floor: float, rtol: float):
     """``jax.jvp`` of ``end(*leaves)`` along 1 % of every leaf (zeros stay
     zero) against central differences of step ``h``; ``floor``: the least
-    |difference| that makes the comparison mean something."""
+    |difference| that makes the comparison mean something. Returns the
+    tangent."""
     direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)
     _, tangent = jax.jit(lambda p, t: jax.jvp(end, p, t))(leaves, direction)
     shift = lambda c: jax.tree_util.tree_map(lambda v, d: v + c * d, leaves, direction)  # noqa: E731
     fd = (end(*shift(h)) - end(*shift(-h))) / (2 * h)
     assert np.abs(np.asarray(fd)).min() > floor
     np.testing.assert_allclose(np.asarray(tangent), np.asarray(fd), rtol=rtol)
+    return np.asarray(tangent)
+
+
+def _scan_jvp(base, names, leaves):
+    """The tangent of x[-1] by the jvp rule's fallback, built by hand:
+    ``jax.jvp`` of the JAX path's scan (``H.jax_path_rollout``, without the
+    rollout's rules), the fields ``names`` of ``base`` set to ``leaves`` and
+    moved along 1 % of themselves, every other leaf's tangent a dense zero."""
+    direction = jax.tree_util.tree_map(lambda v: 0.01 * v, leaves)
+
+    def run(p, t):
+        s = base.replace(**dict(zip(names, p)))
+        ds = jax.tree_util.tree_map(jnp.zeros_like, base).replace(**dict(zip(names, t)))
+        return jax.jvp(H.jax_path_rollout, (s,), (ds,))[1].x[-1]
+
+    return np.asarray(jax.jit(run)(leaves, direction))
 
 
 @pytest.mark.slow
@@ -289,7 +332,8 @@ def test_the_jvp_rule_beyond_its_forward_columns_is_the_scans_own_jvp():
 
     k = sum(np.size(v) for v in jax.tree_util.tree_leaves(leaves))
     assert k > H.FORWARD_COLUMNS
-    _jvp_matches_differences(end, leaves, h=1e-6, floor=1e-4, rtol=1e-5)
+    tangent = _jvp_matches_differences(end, leaves, h=1e-6, floor=1e-4, rtol=1e-5)
+    np.testing.assert_array_equal(tangent, _scan_jvp(base, ("arm", "wall", "reference"), leaves))
 
 
 def _end_cost(k, a, t_final=0.3):
