@@ -535,6 +535,7 @@ def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
     them is refused, with the lowest such member's own error, prefixed
     ``scenario i: ``; and where it runs, each other member is its own
     rollout."""
+    benign = dict(specs_[bad])
     specs_ = [dict(s) for s in specs_]
     if field == "Mx0":
         specs_[bad]["Mx0"] = (value, 0.15)
@@ -571,11 +572,15 @@ def test_a_batch_names_its_bad_member_or_survives_it(specs_, bad, field, value):
             for i in range(first):
                 assert not isinstance(alone(i), ValueError), f"the batch names {first}, but {i} is refused: {err}"
             assert str(err) == f"scenario {first}: {alone(first)}", err
-            if first == bad:
-                # The hostile field, or for 1e12 (a gain, a damping or an
-                # inertia ratio that large) the step it makes too large.
-                named = BAD_FIELDS[field] if value != 1e12 else rf"({BAD_FIELDS[field]}|dt)"
-                assert re.match(rf"^scenario {bad}: Scenario\.{named}\b", str(err)), err
+            if first == bad and not re.match(rf"^scenario {bad}: Scenario\.{BAD_FIELDS[field]}\b", str(err)):
+                # Not the hostile field, but a value the checks accept: then
+                # the step check, for the step that 1e12 (a gain, a damping or
+                # an inertia ratio that large) makes too large, or for a
+                # member refused so without its hostile value (a short tau_d).
+                assert re.match(rf"^scenario {bad}: Scenario\.dt: \S+ s is too large", str(err)), err
+                if value != 1e12:
+                    without = outcome(benign)
+                    assert re.match(r"^Scenario\.dt: \S+ s is too large", str(without)), (err, without)
             return
     runs = [alone(i) for i in range(len(members))]
     refused = [i for i, r in enumerate(runs) if isinstance(r, ValueError)]
