@@ -682,6 +682,23 @@ def test_the_stability_checks_name_a_hostile_schedule(p):
             f"multiplier over the period {floquet.period:.4g} s is e^{floquet.log_max_multiplier:.4g}")
 
 
+# Found by a nightly run: C_d = 1 - sin t touches 0 at t = π/2, between the
+# grid's samples, so it passes the positive-definiteness check, and then
+# alpha_max = 0 makes the margin 0/0 = nan. Strict: it fails once the code
+# refuses the schedule or gives a finite margin.
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="the margin is nan for a C_d that touches 0")
+def test_a_damping_that_touches_zero_between_samples_is_refused_or_judged():
+    Md, Cd, Kd = _schedules((0.0, 0.0, 1.0, -1.0, 1.0, 1.0, -1.0, 0.5, 20.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's, dividing by the zero
+        try:
+            report = u.check_stability(Md, Cd, Kd, 4.0)
+        except ValueError as err:
+            assert_named(err)
+            return
+    assert np.isfinite(report.margin), report
+
+
 def test_an_unstable_schedule_is_neither_certified_nor_stable_by_floquet():
     """The control for the implication above: a schedule it would catch.
     M_d = 1 kg, C_d = 0.02 N s/m and K_d = 1 + 0.6 sin 2t N/m pump (4) at
