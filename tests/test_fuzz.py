@@ -444,10 +444,8 @@ def test_static_settings_are_refused_or_bounded_at_once(t_final, dt, record_ever
 
 
 # Found writing the oracle above: a step so small that t_final / dt
-# overflows to inf (t_final = 0.05 s, dt = 5e-324 s) counts its steps with
-# int(round(inf)) before the step limit is checked, and raises OverflowError
-# instead of naming Scenario.dt. Strict: it fails once the code is fixed.
-@pytest.mark.xfail(strict=True, raises=OverflowError, reason="n_steps rounds an infinite step count")
+# overflows to inf (t_final = 0.05 s, dt = 5e-324 s) was counted with
+# int(round(inf)) before the step limit was checked, and raised OverflowError.
 @pytest.mark.parametrize("dt", [5e-324, 1e-310])
 def test_a_step_too_small_to_count_is_refused_naming_dt(dt):
     with pytest.raises(ValueError, match=r"^Scenario\.dt: "):
@@ -683,20 +681,15 @@ def test_the_stability_checks_name_a_hostile_schedule(p):
 
 
 # Found by a nightly run: C_d = 1 - sin t touches 0 at t = π/2, between the
-# grid's samples, so it passes the positive-definiteness check, and then
-# alpha_max = 0 makes the margin 0/0 = nan. Strict: it fails once the code
-# refuses the schedule or gives a finite margin.
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="the margin is nan for a C_d that touches 0")
-def test_a_damping_that_touches_zero_between_samples_is_refused_or_judged():
+# grid's samples, so it passed the positive-definiteness check on the grid,
+# and then alpha_max = 0 made the margin 0/0 = nan. The refined times see it.
+def test_a_damping_that_touches_zero_between_samples_is_refused():
     Md, Cd, Kd = _schedules((0.0, 0.0, 1.0, -1.0, 1.0, 1.0, -1.0, 0.5, 20.0))
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)  # numpy's, dividing by the zero
-        try:
-            report = u.check_stability(Md, Cd, Kd, 4.0)
-        except ValueError as err:
-            assert_named(err)
-            return
-    assert np.isfinite(report.margin), report
+        warnings.simplefilter("error")  # no division warning on the way to the refusal
+        with pytest.raises(ValueError, match=r"^Cd must be positive definite on \[0, t_final\]: its smallest "
+                                             r"value is 0 at t = 1\.571 s"):
+            u.check_stability(Md, Cd, Kd, 4.0)
 
 
 def test_an_unstable_schedule_is_neither_certified_nor_stable_by_floquet():

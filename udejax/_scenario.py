@@ -460,6 +460,7 @@ def _check_structure(s: Scenario) -> None:
         raise ValueError(f"Scenario.t_final: must be a finite number > 0 [s], got {s.t_final!r}")
     if isinstance(s.dt, bool) or not (isinstance(s.dt, (int, float)) and 0 < s.dt <= s.t_final):
         raise ValueError(f"Scenario.dt: must be a number in (0, t_final], got {s.dt!r}")
+    _check_step_count(s)  # before n_steps: t_final / dt may be too large to round
     if abs(s.n_steps * s.dt - s.t_final) > 1e-9 * s.t_final:
         raise ValueError(
             f"Scenario.dt: t_final = {s.t_final} is not a whole number of steps dt = {s.dt}"
@@ -482,23 +483,32 @@ def _sample_bytes(s: Scenario) -> int:
     return (1 + 3 * n + 7 * m) * jnp.dtype(jnp.result_type(s.q0)).itemsize
 
 
-def _check_size(s: Scenario) -> None:
-    """Refuse a horizon of more than MAX_STEPS steps, or a record of more
-    than MAX_RECORD_BYTES, naming the limit and what it would take; these
-    are checked before anything is traced, so a slip in dt cannot hang."""
+def _gb(size: float) -> str:
+    return f"{size / 1e9:.3g} GB"
+
+
+def _check_step_count(s: Scenario) -> None:
+    """Refuse a horizon of more than MAX_STEPS steps, naming the limit and
+    what its record would take: checked before anything is traced, so that
+    a slip in dt cannot hang, and in floats, which an inf count fits."""
     steps = s.t_final / s.dt
-    gb = lambda b: f"{b / 1e9:.3g} GB"  # noqa: E731
     if steps > MAX_STEPS:
+        every = s.record_every if isinstance(s.record_every, int) and s.record_every >= 1 else 1
         raise ValueError(
             f"Scenario.dt: t_final / dt = {s.t_final:g} s / {s.dt:g} s is {steps:.3g} RK4 steps, "
             f"beyond the limit of {MAX_STEPS:.0e} steps (its record alone would take at least "
-            f"{gb(steps / s.record_every * _sample_bytes(s))}); use a larger dt or a shorter t_final")
+            f"{_gb(steps / every * _sample_bytes(s))}); use a larger dt or a shorter t_final")
+
+
+def _check_size(s: Scenario) -> None:
+    """Refuse a record of more than MAX_RECORD_BYTES, naming the limit and
+    what it would take, before anything is traced."""
     need = s.n_records * _sample_bytes(s)
     if need > MAX_RECORD_BYTES:
         raise ValueError(
             f"Scenario.record_every: {s.n_records} samples (every {s.record_every} of "
-            f"{s.n_steps} steps) would take at least {gb(need)}, beyond the limit of "
-            f"{gb(MAX_RECORD_BYTES)} per rollout; record less often (a larger record_every)")
+            f"{s.n_steps} steps) would take at least {_gb(need)}, beyond the limit of "
+            f"{_gb(MAX_RECORD_BYTES)} per rollout; record less often (a larger record_every)")
 
 
 def _check_rest_start(s: Scenario, modes: np.ndarray | None = None) -> None:
