@@ -456,17 +456,22 @@ def check_stability(Md, Cd, Kd, t_final: float, *, points_per_period: int = 32,
 
     # Pass 1 on the grid, then refine every quantity between grid points.
     best = study.best_alpha(c)
-    extra = [refine_minimum(grid, f) for f in study.margin_functions(c, best)]
-    if matrix:
-        for end in study.matrix_interval(c, best)[:2]:
-            if math.isfinite(end) and end > 0:
-                extra += [refine_minimum(grid, f) for f in study.margin_functions(c, end)]
-    else:
-        extra += [refine_minimum(grid, f) for f in study.bound_functions(c)]
+    # A schedule that reaches 0 between grid samples (C_d = 1 - sin t at
+    # π/2) divides by zero where the refinement finds it; _validate below
+    # refuses it at those times.
+    with np.errstate(divide="ignore", invalid="ignore"):
+        extra = [refine_minimum(grid, f) for f in study.margin_functions(c, best)]
+        if matrix:
+            for end in study.matrix_interval(c, best)[:2]:
+                if math.isfinite(end) and end > 0:
+                    extra += [refine_minimum(grid, f) for f in study.margin_functions(c, end)]
+        else:
+            extra += [refine_minimum(grid, f) for f in study.bound_functions(c)]
     t_extra = np.unique(np.concatenate(extra))
     if t_extra.size:
         c = _Coef(*(np.concatenate([a, b]) for a, b in zip(c, coef_at(t_extra))))
     ts = np.concatenate([grid, t_extra])
+    _validate(c, ts, matrix)
 
     # Pass 2 on grid + refined times.
     best = study.best_alpha(c)
